@@ -1,0 +1,64 @@
+"""The `wgp` command line: thin typer commands over library functions."""
+
+import functools
+import sys
+
+import typer
+
+from warp_kernels import InputError as KernelInputError
+from wgp.errors import WgpError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Grasp-dependent placement feasibility labels for a Franka Panda.")
+
+
+@app.callback()
+def _root():
+    """Grasp-dependent placement feasibility labels for a Franka Panda."""
+
+
+def fail_cleanly(fn):
+    """Turn a WgpError (or a kernel input error) into one line on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except (WgpError, KernelInputError) as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(code=2) from None
+
+    return wrapper
+
+
+@app.command()
+@fail_cleanly
+def robot(
+    urdf: str = typer.Option(None, help="URDF file (default: the example-robot-data Panda)."),
+    device: str = typer.Option("cpu", help="Warp device for the FK throughput line: cpu or cuda[:N]."),
+    batch: int = typer.Option(16384, min=1, help="Configurations in the FK throughput line."),
+):
+    """Print the kinematic chain, its joint limits and a quick FK throughput line."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from wgp.robot import describe_robot, load_robot
+
+    info = describe_robot(load_robot(urdf), device=device, batch=batch)
+    console = Console()
+    table = Table(title=f"{info['name']}: {info['dof']}-DoF chain to {info['tool_link']} (TCP {info['tcp_offset']} m)")
+    for col in ("joint", "type", "parent → child", "lower", "upper", "velocity"):
+        table.add_column(col)
+    for row in info["joints"]:
+        table.add_row(*row)
+    console.print(table)
+    console.print(f"fingers: {', '.join(info['finger_joints'])}; max opening {info['max_opening']:.3f} m; "
+                  f"{info['allowed_pairs']} SRDF-allowed self-collision pairs; collision meshes on {info['mesh_links']} links")
+    console.print(f"FK throughput on {info['device']}: {info['fk_per_s'] / 1e6:.2f} M configurations/s (batch {batch}, {info['threads']} threads)")
+
+
+def main():
+    app()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Executed simulation (Newton physics, OMPL planning, IK gate): filled in by later issues."""

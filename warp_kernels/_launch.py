@@ -1,0 +1,48 @@
+"""Launch a batch kernel over every CPU core: Warp runs one CPU launch on one thread and releases the GIL."""
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import warp as wp
+
+__all__ = ["launch_batched", "cpu_thread_count"]
+
+_MIN_CHUNK = 256  # rows per thread below which splitting costs more than it saves
+_pool: ThreadPoolExecutor | None = None
+
+
+def cpu_thread_count() -> int:
+    """Threads used for CPU launches: `WARP_KERNELS_THREADS` if set, else the cores this process may use."""
+    env = os.environ.get("WARP_KERNELS_THREADS")
+    if env:
+        return max(1, int(env))
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def _executor(threads: int) -> ThreadPoolExecutor:
+    global _pool
+    if _pool is None or _pool._max_workers < threads:
+        _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="warp_kernels")
+    return _pool
+
+
+def launch_batched(kernel, batch: int, *, params: list, batched: list, extra_dim: tuple = (), device=None, threads=None):
+    """Launch `kernel` with dim `(batch, *extra_dim)` and arguments `params + batched`.
+
+    `params` are passed as they are (chain data, scalars); every array in `batched` has the batch as its
+    first axis. On the CPU the batch is cut into contiguous chunks, one launch per thread, each on views
+    of the batched arrays, so the result is identical to one launch; on CUDA it is one launch.
+    """
+    device = wp.get_device(device)
+    threads = cpu_thread_count() if threads is None else threads
+    chunks = min(threads, max(1, batch // _MIN_CHUNK)) if device.is_cpu else 1
+    if chunks <= 1:
+        wp.launch(kernel, dim=(batch, *extra_dim), inputs=[*params, *batched], device=device)
+        return
+    bounds = [batch * k // chunks for k in range(chunks + 1)]
+
+    def run(k):
+        lo, hi = bounds[k], bounds[k + 1]
+        wp.launch(kernel, dim=(hi - lo, *extra_dim), inputs=[*params, *[a[lo:hi] for a in batched]], device=device)
+
+    list(_executor(chunks).map(run, range(chunks)))
