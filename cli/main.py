@@ -56,6 +56,11 @@ def robot(
     console.print(f"FK throughput on {info['device']}: {info['fk_per_s'] / 1e6:.2f} M configurations/s (batch {batch}, {info['threads']} threads)")
 
 
+from cli.label import label  # noqa: E402  (after fail_cleanly; cli.label does not import cli.main)
+
+app.command()(fail_cleanly(label))
+
+
 def main():
     app()
 

@@ -223,3 +223,12 @@ def test_plot_scene_example(tmp_path):
     spec.loader.exec_module(module)
     written = module.main(["--test", "--out", str(tmp_path)])
     assert written and all(p.is_file() and p.stat().st_size > 10_000 for p in written)
+
+
+def test_object_pose_broadcasts_its_arguments():
+    scene = build_scene()
+    faces, spins = np.array([0, 3, 5]), np.array([0.0, 0.4, 2.0])
+    grid = scene.object_pose(np.arange(4)[:, None], faces[None, :], spins[None, :])
+    assert grid.shape == (4, 3, 7)
+    for p in range(4):
+        np.testing.assert_array_equal(grid[p], scene.object_pose(np.full(3, p), faces, spins))

@@ -52,6 +52,7 @@ __all__ = [
     "ik_lm_solve",
     "ik_multi_seed_solve",
     "ik_conditioning",
+    "eval_conditioning",
     "solve_ik",
     "solve_ik_path",
 ]
@@ -537,6 +538,8 @@ def solve_ik_path_kernel(
     given: int,
     track_iters: int,
     conditioning: int,
+    stop_on_failure: int,
+    max_jump: float,
     paths_in: wp.array3d[float],  # (batch, samples, 7)
     seeds_in: wp.array3d[float],  # (batch, given, dof) seeds for sample 0
     problem_in: wp.array[wp.int32],  # (batch,)
@@ -553,7 +556,20 @@ def solve_ik_path_kernel(
     b = wp.tid()
     samples = paths_in.shape[1]
     q_prev = vec_q()
+    failed = bool(False)
     for i in range(samples):
+        if failed:  # stop_on_failure: the rest of the path keeps the last solution, unsolved
+            for j in range(ik.dof):
+                q_out[b, i, j] = q_prev[j]
+            success_out[b, i] = False
+            pos_err_out[b, i] = wp.inf
+            rot_err_out[b, i] = wp.inf
+            iters_out[b, i] = 0
+            jump_out[b, i] = 0.0
+            if conditioning != 0:
+                cond_out[b, i] = wp.inf
+                manip_out[b, i] = 0.0
+            continue
         p_t = wp.vec3(paths_in[b, i, 0], paths_in[b, i, 1], paths_in[b, i, 2])
         r_t = wp.normalize(wp.quat(paths_in[b, i, 3], paths_in[b, i, 4], paths_in[b, i, 5], paths_in[b, i, 6]))
         q = vec_q()
@@ -581,6 +597,25 @@ def solve_ik_path_kernel(
             cond_out[b, i] = c
             manip_out[b, i] = m
         q_prev = q
+        if stop_on_failure != 0 and (not ok or jump > max_jump):
+            failed = True
+
+
+@wp.kernel
+def eval_conditioning_kernel(
+    ik: IKChainData,
+    q_in: wp.array2d[float],  # (batch, dof)
+    # outputs
+    cond_out: wp.array[float],  # (batch,)
+    manip_out: wp.array[float],  # (batch,)
+):
+    b = wp.tid()
+    q = vec_q()
+    for j in range(ik.dof):
+        q[j] = q_in[b, j]
+    c, m = ik_conditioning(ik, q)
+    cond_out[b] = c
+    manip_out[b] = m
 
 
 # ---------------------------------------------------------------------------------------------- host side
@@ -873,6 +908,7 @@ def solve_ik_path(
     seeds=None,
     config: IKConfig | None = None,
     conditioning: bool = False,
+    stop_on_failure: bool = False,
     device=None,
     threads: int | None = None,
 ) -> IKPathResult:
@@ -893,6 +929,9 @@ def solve_ik_path(
         seeds: optional (batch, seeds, dof) or (batch, dof) seeds for sample 0.
         config: `IKConfig`.
         conditioning: also return the condition number and manipulability per sample.
+        stop_on_failure: stop tracking a path at its first failed sample (unsolved or a jump above
+            `config.max_jump`); later samples repeat that solution with success False, errors +inf
+            and 0 iterations. Much faster when only path success matters.
         device: Warp device (default: the chain's).
         threads: CPU threads (default: all cores).
 
@@ -921,7 +960,8 @@ def solve_ik_path(
     cond = wp.empty(shape, dtype=float, device=dev)
     manip = wp.empty(shape, dtype=float, device=dev)
     launch_batched(
-        solve_ik_path_kernel, batch, params=[ik, _settings(config), given, int(config.track_iters), int(conditioning)],
+        solve_ik_path_kernel, batch,
+        params=[ik, _settings(config), given, int(config.track_iters), int(conditioning), int(stop_on_failure), float(config.max_jump)],
         batched=[paths, seeds, problem, q, success, pos_err, rot_err, iters, jump, cond, manip],
         device=dev, threads=threads,
     )
@@ -935,3 +975,27 @@ def solve_ik_path(
         max_jump=max_jump, within_limits=within, path_success=ok,
         cond=cond if conditioning else None, manipulability=manip if conditioning else None,
     )
+
+
+def eval_conditioning(chain: KinematicChain, q, *, link, offset=(0.0, 0.0, 0.0), device=None, threads: int | None = None):
+    """Jacobian condition number and Yoshikawa manipulability of a tool point at joint configurations.
+
+    Args:
+        chain: the kinematic chain.
+        q: (batch, dof) joint positions, rad or m, finite.
+        link: link name or index carrying the point.
+        offset: (3,) point in the link frame, m.
+        device: Warp device (default: the chain's).
+        threads: CPU threads (default: all cores).
+
+    Returns:
+        (cond, manipulability): (batch,) numpy float32 each; cond is inf at a singularity.
+    """
+    chain = chain.on(device)
+    ik = _ik_chain_data(chain, link, offset)
+    q = chain.check_q("q", q)
+    batch = q.shape[0]
+    cond = wp.empty(batch, dtype=float, device=chain.device)
+    manip = wp.empty(batch, dtype=float, device=chain.device)
+    launch_batched(eval_conditioning_kernel, batch, params=[ik], batched=[q, cond, manip], device=chain.device, threads=threads)
+    return cond.numpy(), manip.numpy()

@@ -244,8 +244,8 @@ class Scene:
         idx = np.asarray(pedestal_index)
         if not np.issubdtype(idx.dtype, np.integer) or idx.size and (idx.min() < 0 or idx.max() >= self.pedestal_count):
             raise InputError(f"pedestal_index must be integers in [0, {self.pedestal_count}), got {pedestal_index!r}")
-        q = support_quat(support_face, spin)
-        idx, face = np.broadcast_to(idx, q.shape[:-1]), np.broadcast_to(support_face, q.shape[:-1])
+        idx, face, spin = np.broadcast_arrays(idx, np.asarray(support_face), np.asarray(spin, dtype=np.float64))
+        q = support_quat(face, spin)
         p = self.pedestal_centers[idx].copy()
         p[..., 2] += 0.5 * self.cuboid_size[face // 2]
         return np.concatenate([p, q], axis=-1)

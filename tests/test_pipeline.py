@@ -1,0 +1,316 @@
+"""The label pipeline and `wgp label`: determinism across worker counts, kill-and-resume, bad config, no silent overwrite.
+
+These tests label with a stand-in labeller defined here (this module is importable as
+`test_pipeline` in spawned workers and in the CLI subprocess), so they test the pipeline, not the
+labels; `test_real_labeller_smoke` runs the real `wgp.labels` once on a tiny run.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from wgp.config import PRESETS, config_hash, config_to_dict, load_run_config, run_config_from_dict
+from wgp.dataset import LABEL_COLUMNS, MANIFEST_NAME, open_dataset
+from wgp.errors import ConfigError, DatasetError, InputError
+from wgp.pipeline import plan_run, run_label, shard_inputs
+
+TESTS = Path(__file__).resolve().parent
+REPO = TESTS.parent
+STUB = "test_pipeline"
+
+TINY_TOML = """
+shard_candidates = 60
+[episodes]
+pedestals = [9, 11, 16]
+spin_count = 1
+max_grasps = 6
+[pairing]
+pairs_per_pick = 4
+reuse_cap = 6
+"""
+
+
+# ---- the stand-in labeller ---------------------------------------------------------------------
+
+@dataclass
+class StubContext:
+    device: str
+    timings: dict = field(default_factory=lambda: {"ik": 0.0, "collision": 0.0})
+
+
+def make_label_context(scene, *, template, labels, device="cpu"):
+    if device != "cpu":
+        raise InputError(f"stub labeller: no device {device!r}")
+    return StubContext(device=device)
+
+
+def label_shard(ctx, picks, pairs):
+    """Deterministic fake labels from the candidate geometry; sleeps WGP_STUB_SLEEP s per shard."""
+    time.sleep(float(os.environ.get("WGP_STUB_SLEEP", "0")))
+    t0 = time.perf_counter()
+    r = pairs["pick_row"]
+    ik = (pairs["distance"] < 0.45) & (picks["support_face"][r] != 4)
+    pt = pairs["ang_bin"] >= 3
+    col = pairs["support_face"] % 2 == 1
+    ctx.timings["ik"] += time.perf_counter() - t0
+    return {
+        "ik": ik,
+        "pt_collision": pt,
+        "col_collision": col,
+        "y_ik": ik.astype(np.int8),
+        "y_col": (~((ik & pt) | (~ik & col))).astype(np.int8),
+        "min_clearance": pairs["T_W_Of"][:, 2] - 0.1,
+        "fail_segment": np.where(ik, -1, 4).astype(np.int8),
+    }
+
+
+# ---- helpers -------------------------------------------------------------------------------------
+
+@pytest.fixture
+def tiny_toml(tmp_path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY_TOML)
+    return path
+
+
+def _cli(*args, env_extra=None, **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO), os.environ.get("PYTHONPATH", "")])}
+    env.update(env_extra or {})
+    wgp = Path(sys.executable).with_name("wgp")
+    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
+    return subprocess.Popen([*cmd, "label", *args], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True, **kw)
+
+
+def _run_cli(*args, env_extra=None, timeout=120) -> subprocess.CompletedProcess:
+    p = _cli(*args, env_extra=env_extra)
+    out, err = p.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+def _shard_digests(out: Path) -> dict:
+    return {s["index"]: (s["rows"], s["sha256"]) for s in json.loads((out / MANIFEST_NAME).read_text())["shards"]}
+
+
+def _tree(out: Path) -> dict:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+
+# ---- config ---------------------------------------------------------------------------------------
+
+def test_config_layers_and_hash(tiny_toml):
+    cfg = load_run_config(tiny_toml, preset="quick", seed=5)
+    assert cfg.seed == 5 and cfg.shard_candidates == 60
+    assert cfg.episodes.pedestals == (9, 11, 16) and cfg.episodes.spin_count == 1
+    assert cfg.pairing.pairs_per_pick == 4
+    assert cfg.episodes.max_grasps == 6  # from the file, over the preset's 24
+    again = run_config_from_dict(json.loads(json.dumps(config_to_dict(cfg))))
+    assert config_hash(again) == config_hash(cfg)
+    assert config_hash(load_run_config(tiny_toml, seed=6)) != config_hash(cfg)
+
+
+@pytest.mark.parametrize(
+    "text, field_name",
+    [
+        ("[episodes]\nspin_count = 0\n", "episodes.spin_count"),
+        ("[pairing]\npairs_per_pick = -1\n", "pairing.pairs_per_pick"),
+        ("[pairing]\nno_such_key = 1\n", "pairing.no_such_key"),
+        ("[nosection]\nx = 1\n", "nosection"),
+        ("seed = -3\n", "seed"),
+        ("[labels]\nmargin = 1.0\n", "labels.margin"),
+        ("[episodes\n", "not valid TOML"),
+    ],
+)
+def test_bad_config_names_the_field(tmp_path, text, field_name):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=field_name.replace(".", r"\.")):
+        load_run_config(path)
+
+
+def test_quick_preset_size():
+    plan = plan_run(load_run_config(preset="quick"))
+    assert 5_000 <= plan.candidates <= 20_000
+    assert plan.shard_count >= 2
+    assert PRESETS["paper"]["pairing"]["pairs_per_pick"] * 37_440 >= 1_000_000
+
+
+# ---- plan and shards -----------------------------------------------------------------------------
+
+def test_shards_hold_whole_picks(tiny_toml):
+    plan = plan_run(load_run_config(tiny_toml))
+    bounds = plan.shard_bounds
+    assert bounds[0] == 0 and bounds[-1] == plan.candidates and np.all(np.diff(bounds) > 0)
+    cut = bounds[1:-1]
+    assert np.all(plan.pairs.pick[cut] != plan.pairs.pick[cut - 1]), "a pick is split across shards"
+    seen = []
+    for i in range(plan.shard_count):
+        picks, pairs, base = shard_inputs(plan, i)
+        assert len(np.unique(picks["pick_id"])) == len(picks["pick_id"])
+        np.testing.assert_array_equal(picks["pick_id"][pairs["pick_row"]], base["pick_id"])
+        np.testing.assert_allclose(picks["T_W_Oi"][pairs["pick_row"]], base["T_W_Oi"])
+        seen.append(picks["pick_id"])
+    seen = np.concatenate(seen)
+    assert len(np.unique(seen)) == len(seen), "a pick appears in two shards"
+
+
+# ---- run_label ------------------------------------------------------------------------------------
+
+def test_workers_1_and_2_give_identical_shards(tiny_toml, tmp_path):
+    cfg = load_run_config(tiny_toml)
+    s1 = run_label(cfg, tmp_path / "w1", workers=1, labeller=STUB)
+    s2 = run_label(cfg, tmp_path / "w2", workers=2, labeller=STUB)
+    assert s1.candidates == s2.candidates == plan_run(cfg).candidates
+    assert _shard_digests(tmp_path / "w1") == _shard_digests(tmp_path / "w2")
+    assert s1.rate_ik == s2.rate_ik and s1.bins == s2.bins
+    ds = open_dataset(tmp_path / "w2")
+    ids = ds.to_numpy(["candidate_id"])["candidate_id"]
+    np.testing.assert_array_equal(ids, np.arange(len(ids)))
+    assert set(s1.timings) >= {"plan", "label", "io", "ik", "collision"}
+
+
+def test_progress_and_rerun_skips_finished(tiny_toml, tmp_path):
+    cfg = load_run_config(tiny_toml)
+    calls = []
+    s = run_label(cfg, tmp_path / "o", labeller=STUB, progress=lambda d, t: calls.append((d, t)))
+    assert calls[0] == (0, s.candidates) and calls[-1] == (s.candidates, s.candidates)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    before = _tree(tmp_path / "o")
+    calls.clear()
+    again = run_label(cfg, tmp_path / "o", labeller=STUB, progress=lambda d, t: calls.append((d, t)))
+    assert again.shards_skipped == again.shards and calls == [(s.candidates, s.candidates)]
+    assert _tree(tmp_path / "o") == before
+
+
+def test_different_run_is_refused_unless_overwrite(tiny_toml, tmp_path):
+    out = tmp_path / "o"
+    run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    before = _tree(out)
+    other = load_run_config(tiny_toml, seed=1)
+    with pytest.raises(DatasetError, match="different run.*--overwrite"):
+        run_label(other, out, labeller=STUB)
+    assert _tree(out) == before
+    s = run_label(other, out, labeller=STUB, overwrite=True)
+    assert json.loads((out / MANIFEST_NAME).read_text())["seed"] == 1
+    assert s.shards_skipped == 0 and len(open_dataset(out)) == s.candidates
+
+
+def test_foreign_directory_is_never_touched(tiny_toml, tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    for overwrite in (False, True):
+        with pytest.raises(DatasetError, match="not empty"):
+            run_label(load_run_config(tiny_toml), out, labeller=STUB, overwrite=overwrite)
+    assert _tree(out) == {"notes.txt": b"mine"}
+
+
+def test_failure_before_the_first_shard_leaves_nothing(tiny_toml, tmp_path):
+    with pytest.raises(InputError, match="no device"):
+        run_label(load_run_config(tiny_toml), tmp_path / "o", labeller=STUB, device="cuda:9")
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ConfigError, match="workers"):
+        run_label(load_run_config(tiny_toml), tmp_path / "o", labeller=STUB, workers=0)
+    assert not (tmp_path / "o").exists()
+
+
+def test_corrupt_finished_shard_is_redone(tiny_toml, tmp_path):
+    out = tmp_path / "o"
+    run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    before = _tree(out)
+    shard = out / "shards" / "shard-00001.parquet"
+    shard.write_bytes(shard.read_bytes()[:-10])
+    with pytest.raises(DatasetError, match="corrupt"):
+        open_dataset(out)
+    s = run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    assert s.shards_skipped == s.shards - 1
+    assert _tree(out) == before
+
+
+# ---- the CLI --------------------------------------------------------------------------------------
+
+def test_cli_bad_config_exit_2_and_nothing_written(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[pairing]\nreuse_cap = 0\n")
+    out = tmp_path / "o"
+    r = _run_cli("--out", str(out), "--config", str(bad), "--labeller", STUB)
+    assert r.returncode == 2, r.stderr
+    assert "pairing.reuse_cap" in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_existing_output_not_overwritten(tiny_toml, tmp_path):
+    out = tmp_path / "o"
+    assert _run_cli("--out", str(out), "--config", str(tiny_toml), "--labeller", STUB).returncode == 0
+    before = _tree(out)
+    r = _run_cli("--out", str(out), "--config", str(tiny_toml), "--seed", "3", "--labeller", STUB)
+    assert r.returncode == 2 and "--overwrite" in r.stderr
+    assert _tree(out) == before
+
+
+def test_cli_kill_and_resume_equals_uninterrupted(tiny_toml, tmp_path):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    args = ("--config", str(tiny_toml), "--workers", "2", "--labeller", STUB)
+    r = _run_cli("--out", str(full), *args)
+    assert r.returncode == 0, r.stderr
+    assert "positive rates" in r.stdout
+    total = len(open_dataset(full))
+
+    p = _cli("--out", str(killed), *args, env_extra={"WGP_STUB_SLEEP": "0.7"})
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline:
+            manifest = killed / MANIFEST_NAME
+            if manifest.is_file():
+                try:
+                    n = len(json.loads(manifest.read_text())["shards"])
+                except ValueError:
+                    n = 0
+                if n >= 1:
+                    break
+            time.sleep(0.05)
+        else:
+            pytest.fail("no shard finished in time")
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+    part = json.loads((killed / MANIFEST_NAME).read_text())
+    assert not part["complete"] and 1 <= len(part["shards"]) < part["shards_total"]
+    with pytest.raises(DatasetError, match="incomplete"):
+        open_dataset(killed)
+
+    r = _run_cli("--out", str(killed), *args)
+    assert r.returncode == 0, r.stderr
+    assert _shard_digests(killed) == _shard_digests(full)
+    a = open_dataset(killed).read()
+    b = open_dataset(full).read()
+    assert a.num_rows == b.num_rows == total and a.equals(b)
+    ids = a.column("candidate_id").to_numpy()
+    assert len(np.unique(ids)) == len(ids) == total, "lost or duplicated rows"
+    assert not list((killed / "shards").glob(".*.tmp"))
+
+
+def test_real_labeller_smoke(tmp_path):
+    """One tiny run through the real wgp.labels (Warp kernels on the CPU): it fills every schema column."""
+    toml = tmp_path / "t.toml"
+    toml.write_text(TINY_TOML.replace("max_grasps = 6", "max_grasps = 2").replace("shard_candidates = 60", "shard_candidates = 1000"))
+    s = run_label(load_run_config(toml), tmp_path / "o")
+    ds = open_dataset(tmp_path / "o")
+    cols = ds.to_numpy(["y_ik", "y_col", "ik", "pt_collision", "col_collision"])
+    assert len(cols["y_ik"]) == s.candidates > 0
+    np.testing.assert_array_equal(cols["y_ik"] == 1, cols["ik"])
+    assert pq.read_schema(ds.shard_paths[0]).metadata[b"wgp.schema_version"] == b"1"
+    table = ds.read()
+    empty = [c for c in LABEL_COLUMNS if table.column(c).null_count]
+    assert not empty, f"the real labeller does not return {empty}"
+    shutil.rmtree(tmp_path / "o")

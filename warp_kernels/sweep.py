@@ -1,0 +1,728 @@
+"""Collision sweeps of a sphere-model robot (and the cuboid it holds) against a static environment.
+
+Model: each link is a set of spheres in its frame (`SphereModel`), with one bounding sphere per
+link for culling. The held object is a cuboid (`sdf.ObjectGeometry`) whose pose follows the tool:
+T_W_O = T_W_G(q) * T_G_O, with G the tool frame (tool link * tool offset).
+
+Per sample the sweeps compute four signed distances (m; negative = penetration):
+
+1. robot ↔ environment: spheres of the links flagged for the environment (the base link, bolted
+   to the ground, is normally not);
+2. object ↔ environment: only where the object is held;
+3. self: sphere pairs of the listed link pairs (the caller drops SRDF-allowed and adjacent pairs);
+4. robot ↔ object: every link but the gripper links (hand and fingers touch it on purpose: they
+   straddle it while it rests before the pick, and hold it afterwards).
+
+Object modes per sample: `OBJECT_NONE` (0, no object), `OBJECT_HELD` (1, moves with the tool),
+`OBJECT_FIXED` (2, rests at `T_W_O` of its path).
+
+Allowed support contact: `object_tol` (m, per sample, >= 0) is the penetration of the object
+into the environment that still passes. Set it to a small value (e.g. 2 mm, the IK position
+tolerance) at the samples where the held object rests on its support — the grasp sample of the
+pick and the release sample of the place — and 0 everywhere else.
+
+A sample collides when d_env < clearance, d_object_env < clearance - object_tol,
+d_self < self_clearance or d_robot_object < clearance. Distances are saturated at the
+environment's `max_cutoff` (0.2 m for the default pedestal grid) and are +inf where a test does
+not apply.
+
+Building blocks (`@wp.func`): `links_env_distance`, `self_distance`, `robot_object_distance`,
+`sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
+`check_collisions` (one boolean per configuration, early exit).
+"""
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from ._launch import launch_batched
+from ._validate import InputError, resolve_device
+from .chain import ChainData, KinematicChain
+from .fk import chain_fk
+from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, box_sdf, env_distance, env_object_distance
+
+__all__ = [
+    "OBJECT_NONE",
+    "OBJECT_HELD",
+    "OBJECT_FIXED",
+    "HIT_NONE",
+    "HIT_ROBOT_ENV",
+    "HIT_OBJECT_ENV",
+    "HIT_SELF",
+    "HIT_ROBOT_OBJECT",
+    "SphereModelData",
+    "SphereModel",
+    "SweepResult",
+    "links_env_distance",
+    "self_distance",
+    "robot_object_distance",
+    "sample_collision",
+    "sweep_collisions",
+    "check_collisions",
+]
+
+OBJECT_NONE = wp.constant(0)
+OBJECT_HELD = wp.constant(1)
+OBJECT_FIXED = wp.constant(2)
+HIT_NONE = wp.constant(0)
+HIT_ROBOT_ENV = wp.constant(1)
+HIT_OBJECT_ENV = wp.constant(2)
+HIT_SELF = wp.constant(3)
+HIT_ROBOT_OBJECT = wp.constant(4)
+_BIG = 1.0e6
+
+
+@wp.struct
+class SphereModelData:
+    """Spheres per link, link bounding spheres, link flags and self-collision pairs."""
+
+    sphere_center: wp.array[wp.vec3]  # (sphere_count,) m, in the link frame, sorted by link
+    sphere_radius: wp.array[float]  # (sphere_count,) m
+    link_sphere_start: wp.array[wp.int32]  # (link_count + 1,) spheres of link l: [start[l], start[l + 1])
+    link_bound_center: wp.array[wp.vec3]  # (link_count,) m, bounding sphere of the link's spheres
+    link_bound_radius: wp.array[float]  # (link_count,) m, 0 for a link without spheres
+    link_env: wp.array[wp.int32]  # (link_count,) 1 = checked against the environment
+    link_gripper: wp.array[wp.int32]  # (link_count,) 1 = may touch the held object (hand, fingers)
+    pair_link: wp.array[wp.vec2i]  # (pair_count,) self-collision link pairs
+    pair_count: int
+    link_count: int
+    tool_link: int
+    X_tool_G: wp.transform  # tool frame G in the tool link frame
+
+
+# ---------------------------------------------------------------------------------------------
+# building blocks
+
+
+@wp.func
+def links_env_distance(
+    model: SphereModelData,
+    env: Any,
+    body_q: wp.array[wp.transform],  # (link_count,) world link poses
+    cutoff: float,
+    best: float,
+    stop_below: float,
+):
+    """Smallest signed distance (m) of the environment-flagged spheres, started at `best`, and its link.
+
+    Returns (distance, link), link -1 if nothing came below `best`. Stops as soon as the distance
+    is below `stop_below` (pass -inf for exact minima). Links whose bounding sphere cannot beat
+    `best` are skipped.
+    """
+    link = int(-1)
+    for l in range(model.link_count):
+        if model.link_env[l] == 0:
+            continue
+        X = body_q[l]
+        rb = model.link_bound_radius[l]
+        db = env_distance(env, wp.transform_point(X, model.link_bound_center[l]), best + rb) - rb
+        if db >= best:
+            continue
+        for k in range(model.link_sphere_start[l], model.link_sphere_start[l + 1]):
+            r = model.sphere_radius[k]
+            d = env_distance(env, wp.transform_point(X, model.sphere_center[k]), best + r) - r
+            if d < best:
+                best = d
+                link = l
+                if best < stop_below:
+                    return best, link
+    return best, link
+
+
+@wp.func
+def self_distance(
+    model: SphereModelData,
+    body_q: wp.array[wp.transform],  # (link_count,)
+    best: float,
+    stop_below: float,
+):
+    """Smallest sphere–sphere signed distance (m) over the self-collision pairs, started at `best`.
+
+    Returns (distance, pair index), -1 if nothing came below `best`.
+    """
+    pair = int(-1)
+    for k in range(model.pair_count):
+        la = model.pair_link[k][0]
+        lb = model.pair_link[k][1]
+        Xa = body_q[la]
+        Xb = body_q[lb]
+        ca = wp.transform_point(Xa, model.link_bound_center[la])
+        cb = wp.transform_point(Xb, model.link_bound_center[lb])
+        if wp.length(ca - cb) - model.link_bound_radius[la] - model.link_bound_radius[lb] >= best:
+            continue
+        X_b_a = wp.transform_inverse(Xb) * Xa
+        for i in range(model.link_sphere_start[la], model.link_sphere_start[la + 1]):
+            p = wp.transform_point(X_b_a, model.sphere_center[i])
+            ri = model.sphere_radius[i]
+            for j in range(model.link_sphere_start[lb], model.link_sphere_start[lb + 1]):
+                d = wp.length(p - model.sphere_center[j]) - ri - model.sphere_radius[j]
+                if d < best:
+                    best = d
+                    pair = k
+                    if best < stop_below:
+                        return best, pair
+    return best, pair
+
+
+@wp.func
+def robot_object_distance(
+    model: SphereModelData,
+    obj: ObjectData,
+    body_q: wp.array[wp.transform],  # (link_count,)
+    X_W_O: wp.transform,
+    mode: int,
+    best: float,
+    stop_below: float,
+):
+    """Smallest signed distance (m) of robot spheres to the cuboid at `X_W_O`, started at `best`, and its link.
+
+    The gripper links are skipped: they touch the object on purpose, straddling it while it rests
+    (the approach) and holding it afterwards.
+    """
+    link = int(-1)
+    X_O_W = wp.transform_inverse(X_W_O)
+    c_o = wp.transform_get_translation(X_W_O)
+    zero = wp.vec3(0.0)
+    for l in range(model.link_count):
+        rb = model.link_bound_radius[l]
+        if rb <= 0.0:
+            continue
+        if model.link_gripper[l] != 0:
+            continue
+        cb = wp.transform_point(body_q[l], model.link_bound_center[l])
+        if wp.length(cb - c_o) - rb - obj.radius >= best:  # bounding spheres apart
+            continue
+        X_O_l = X_O_W * body_q[l]
+        if box_sdf(zero, obj.half, wp.transform_point(X_O_l, model.link_bound_center[l])) - rb >= best:
+            continue
+        for k in range(model.link_sphere_start[l], model.link_sphere_start[l + 1]):
+            d = box_sdf(zero, obj.half, wp.transform_point(X_O_l, model.sphere_center[k])) - model.sphere_radius[k]
+            if d < best:
+                best = d
+                link = l
+                if best < stop_below:
+                    return best, link
+    return best, link
+
+
+@wp.func
+def _object_pose(model: SphereModelData, body_q: wp.array[wp.transform], mode: int, T_G_O: wp.transform, T_W_O: wp.transform):
+    if mode == OBJECT_HELD:
+        return body_q[model.tool_link] * model.X_tool_G * T_G_O
+    return T_W_O
+
+
+@wp.func
+def sample_collision(
+    model: SphereModelData,
+    env: Any,
+    obj: ObjectData,
+    body_q: wp.array[wp.transform],  # (link_count,) from chain_fk
+    mode: int,
+    T_G_O: wp.transform,
+    T_W_O: wp.transform,
+    object_tol: float,
+    cutoff: float,
+    clearance: float,
+    self_clearance: float,
+) -> int:
+    """First collision kind found for one configuration (HIT_*; HIT_NONE = free), with early exit."""
+    d, l = links_env_distance(model, env, body_q, cutoff, clearance, clearance)
+    if d < clearance:
+        return HIT_ROBOT_ENV
+    d, l = self_distance(model, body_q, self_clearance, self_clearance)
+    if d < self_clearance:
+        return HIT_SELF
+    if mode != OBJECT_NONE:
+        X_W_O = _object_pose(model, body_q, mode, T_G_O, T_W_O)
+        if mode == OBJECT_HELD:
+            t = clearance - object_tol
+            if env_object_distance(env, obj, X_W_O, wp.min(t, cutoff)) < t:
+                return HIT_OBJECT_ENV
+        d, l = robot_object_distance(model, obj, body_q, X_W_O, mode, clearance, clearance)
+        if d < clearance:
+            return HIT_ROBOT_OBJECT
+    return HIT_NONE
+
+
+# ---------------------------------------------------------------------------------------------
+# kernels
+
+
+@wp.kernel
+def check_collisions_kernel(
+    chain: ChainData,
+    model: SphereModelData,
+    env: Any,
+    obj: ObjectData,
+    cutoff: float,
+    clearance: float,
+    self_clearance: float,
+    q_in: wp.array2d[float],  # (n, dof)
+    object_mode_in: wp.array[wp.int32],  # (n,)
+    T_G_O_in: wp.array[wp.transform],  # (n,)
+    T_W_O_in: wp.array[wp.transform],  # (n,)
+    object_tol_in: wp.array[float],  # (n,) m
+    # outputs
+    body_q_out: wp.array2d[wp.transform],  # (n, link_count) scratch
+    hit_out: wp.array[wp.int32],  # (n,) HIT_* kind, 0 = free
+):
+    b = wp.tid()
+    chain_fk(chain, q_in, b, body_q_out)
+    hit_out[b] = sample_collision(
+        model, env, obj, body_q_out[b], object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
+        cutoff, clearance, self_clearance,
+    )
+
+
+@wp.kernel
+def sweep_samples_kernel(
+    chain: ChainData,
+    model: SphereModelData,
+    env: Any,
+    obj: ObjectData,
+    cutoff: float,
+    clearance: float,
+    self_clearance: float,
+    q_in: wp.array3d[float],  # (batch, samples, dof)
+    object_mode_in: wp.array2d[wp.int32],  # (batch, samples)
+    T_G_O_in: wp.array[wp.transform],  # (batch,)
+    T_W_O_in: wp.array[wp.transform],  # (batch,)
+    object_tol_in: wp.array2d[float],  # (batch, samples) m
+    # outputs
+    body_q_out: wp.array3d[wp.transform],  # (batch, samples, link_count) link poses
+    d_env_out: wp.array2d[float],  # (batch, samples) m
+    d_object_env_out: wp.array2d[float],  # (batch, samples) m
+    d_self_out: wp.array2d[float],  # (batch, samples) m
+    d_robot_object_out: wp.array2d[float],  # (batch, samples) m
+    hit_kind_out: wp.array2d[wp.int32],  # (batch, samples) HIT_*
+    hit_link_out: wp.array2d[wp.int32],  # (batch, samples) robot link of the hit, -1 for the object
+    hit_other_out: wp.array2d[wp.int32],  # (batch, samples) other link of a self hit, else -1
+):
+    b, s = wp.tid()
+    body_q_b = body_q_out[b]
+    chain_fk(chain, q_in[b], s, body_q_b)
+    body_q = body_q_b[s]
+    mode = object_mode_in[b, s]
+    stop = float(-wp.inf)
+    kind = int(HIT_NONE)
+    link = int(-1)
+    other = int(-1)
+    d_env, l_env = links_env_distance(model, env, body_q, cutoff, cutoff, stop)
+    d_env_out[b, s] = d_env
+    if d_env < clearance:
+        kind = HIT_ROBOT_ENV
+        link = l_env
+    d_obj = float(wp.inf)
+    d_ro = float(wp.inf)
+    if mode != OBJECT_NONE:
+        X_W_O = _object_pose(model, body_q, mode, T_G_O_in[b], T_W_O_in[b])
+        if mode == OBJECT_HELD:
+            d_obj = env_object_distance(env, obj, X_W_O, cutoff)
+            if kind == HIT_NONE and d_obj < clearance - object_tol_in[b, s]:
+                kind = HIT_OBJECT_ENV
+        d_ro, l_ro = robot_object_distance(model, obj, body_q, X_W_O, mode, cutoff, stop)
+        if kind == HIT_NONE and d_ro < clearance:
+            kind = HIT_ROBOT_OBJECT
+            link = l_ro
+    d_self, pair = self_distance(model, body_q, cutoff, stop)
+    if kind == HIT_NONE and d_self < self_clearance:
+        kind = HIT_SELF
+        link = model.pair_link[pair][0]
+        other = model.pair_link[pair][1]
+    d_object_env_out[b, s] = d_obj
+    d_robot_object_out[b, s] = d_ro
+    d_self_out[b, s] = d_self
+    hit_kind_out[b, s] = kind
+    hit_link_out[b, s] = link
+    hit_other_out[b, s] = other
+
+
+@wp.kernel
+def first_hit_kernel(
+    hit_kind_in: wp.array2d[wp.int32],  # (batch, samples)
+    hit_link_in: wp.array2d[wp.int32],  # (batch, samples)
+    segment_in: wp.array2d[wp.int32],  # (batch, samples)
+    # outputs
+    first_out: wp.array2d[wp.int32],  # (batch, 4) sample, segment, link, kind; -1 (kind 0) if free
+):
+    b = wp.tid()
+    for s in range(hit_kind_in.shape[1]):
+        k = hit_kind_in[b, s]
+        if k != HIT_NONE:
+            first_out[b, 0] = s
+            first_out[b, 1] = segment_in[b, s]
+            first_out[b, 2] = hit_link_in[b, s]
+            first_out[b, 3] = k
+            return
+    first_out[b, 0] = -1
+    first_out[b, 1] = -1
+    first_out[b, 2] = -1
+    first_out[b, 3] = HIT_NONE
+
+
+# ---------------------------------------------------------------------------------------------
+# host side
+
+
+@dataclass(frozen=True, eq=False)
+class SphereModel:
+    """A robot as spheres on the links of a `KinematicChain`, with flags and self-collision pairs.
+
+    Build with `SphereModel.from_arrays(...)`; `data` is the `SphereModelData` struct and `chain`
+    the chain on the same device.
+    """
+
+    chain: KinematicChain
+    sphere_link: np.ndarray  # (S,) int32, sorted
+    sphere_center: np.ndarray  # (S, 3) m, link frame
+    sphere_radius: np.ndarray  # (S,) m
+    self_pairs: np.ndarray  # (P, 2) int32 link pairs
+    link_env: np.ndarray  # (L,) int32
+    link_gripper: np.ndarray  # (L,) int32
+    tool_link: int
+    tool_offset: np.ndarray  # (7,) G in the tool link frame
+    data: SphereModelData = field(repr=False)
+    _copies: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def sphere_count(self) -> int:
+        return len(self.sphere_radius)
+
+    @property
+    def device(self) -> wp.Device:
+        return self.chain.device
+
+    @staticmethod
+    def from_arrays(
+        chain: KinematicChain,
+        *,
+        sphere_link,
+        sphere_center,
+        sphere_radius,
+        self_pairs=(),
+        env_links=None,
+        gripper_links=(),
+        tool_link=None,
+        tool_offset=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        device=None,
+    ) -> "SphereModel":
+        """Validate and upload a sphere model.
+
+        Args:
+            chain: the kinematic chain the spheres ride on.
+            sphere_link: (S,) link index (or name) of each sphere.
+            sphere_center: (S, 3) sphere centres in their link frame, m.
+            sphere_radius: (S,) radii, m (> 0).
+            self_pairs: (P, 2) link pairs (indices or names) checked for self-collision.
+            env_links: links checked against the environment; default every link with spheres.
+            gripper_links: links allowed to touch the held object (hand, fingers).
+            tool_link: link carrying the tool frame G; default the last link.
+            tool_offset: (3,) or (7,) pose of G in the tool link frame, m.
+            device: Warp device (default: the chain's).
+        """
+        chain = chain.on(device)
+        L = chain.link_count
+
+        def idx(v):
+            return chain.link_index(v) if isinstance(v, str) else int(v)
+
+        links = np.array([idx(v) for v in np.asarray(sphere_link, dtype=object).reshape(-1)], dtype=np.int32)
+        centers = np.asarray(sphere_center, dtype=np.float64).reshape(-1, 3)
+        radii = np.asarray(sphere_radius, dtype=np.float64).reshape(-1)
+        if not (len(links) == len(centers) == len(radii)) or len(links) == 0:
+            raise InputError(
+                f"sphere_link {links.shape}, sphere_center {centers.shape}, sphere_radius {radii.shape} must describe the same S >= 1 spheres"
+            )
+        if np.any(links < 0) or np.any(links >= L):
+            raise InputError(f"sphere_link values must be link indices in [0, {L})")
+        if not (np.isfinite(centers).all() and np.isfinite(radii).all()) or np.any(radii <= 0):
+            raise InputError("sphere centres must be finite and radii finite and > 0 (m)")
+        order = np.argsort(links, kind="stable")
+        links, centers, radii = links[order], centers[order], radii[order]
+        start = np.searchsorted(links, np.arange(L + 1)).astype(np.int32)
+        bc = np.zeros((L, 3))
+        br = np.zeros(L)
+        for l in range(L):
+            c, r = centers[start[l] : start[l + 1]], radii[start[l] : start[l + 1]]
+            if len(c):
+                lo, hi = (c - r[:, None]).min(0), (c + r[:, None]).max(0)
+                bc[l] = 0.5 * (lo + hi)
+                br[l] = float(np.max(np.linalg.norm(c - bc[l], axis=1) + r)) * (1 + 1e-6) + 1e-7
+        pairs = [(idx(a), idx(b)) for a, b in (self_pairs if len(self_pairs) else [])]
+        pairs = np.array(pairs, dtype=np.int32).reshape(-1, 2)
+        if len(pairs) and (pairs.min() < 0 or pairs.max() >= L or np.any(pairs[:, 0] == pairs[:, 1])):
+            raise InputError(f"self_pairs must be pairs of distinct link indices in [0, {L})")
+        has = br > 0
+        env = has.copy() if env_links is None else np.isin(np.arange(L), [idx(v) for v in env_links]) & has
+        grip = np.isin(np.arange(L), [idx(v) for v in gripper_links])
+        tool = L - 1 if tool_link is None else idx(tool_link)
+        if not 0 <= tool < L:
+            raise InputError(f"tool_link must be a link of the chain, got {tool_link!r}")
+        off = np.asarray(tool_offset, dtype=np.float64).reshape(-1)
+        if off.shape == (3,):
+            off = np.concatenate([off, [0, 0, 0, 1.0]])
+        if off.shape != (7,) or not np.isfinite(off).all() or abs(np.linalg.norm(off[3:]) - 1) > 1e-4:
+            raise InputError("tool_offset must be (3,) m or a (7,) pose [x, y, z, qx, qy, qz, qw] with a unit quaternion")
+        dev = chain.device
+        data = SphereModelData()
+        data.sphere_center = wp.array(centers.astype(np.float32), dtype=wp.vec3, device=dev)
+        data.sphere_radius = wp.array(radii.astype(np.float32), dtype=float, device=dev)
+        data.link_sphere_start = wp.array(start, dtype=wp.int32, device=dev)
+        data.link_bound_center = wp.array(bc.astype(np.float32), dtype=wp.vec3, device=dev)
+        data.link_bound_radius = wp.array(br.astype(np.float32), dtype=float, device=dev)
+        data.link_env = wp.array(env.astype(np.int32), dtype=wp.int32, device=dev)
+        data.link_gripper = wp.array(grip.astype(np.int32), dtype=wp.int32, device=dev)
+        data.pair_link = wp.array(pairs if len(pairs) else np.zeros((1, 2), np.int32), dtype=wp.vec2i, device=dev)
+        data.pair_count = len(pairs)
+        data.link_count = L
+        data.tool_link = tool
+        data.X_tool_G = wp.transform(wp.vec3(*off[:3]), wp.quat(*off[3:]))
+        return SphereModel(
+            chain=chain, sphere_link=links, sphere_center=centers, sphere_radius=radii, self_pairs=pairs,
+            link_env=env.astype(np.int32), link_gripper=grip.astype(np.int32), tool_link=tool, tool_offset=off, data=data,
+        )
+
+    def on(self, device) -> "SphereModel":
+        """This model on `device`; copies are cached."""
+        device = resolve_device(device)
+        if device == self.device:
+            return self
+        if device.alias not in self._copies:
+            self._copies[device.alias] = SphereModel.from_arrays(
+                self.chain.on(device), sphere_link=self.sphere_link, sphere_center=self.sphere_center,
+                sphere_radius=self.sphere_radius, self_pairs=self.self_pairs, env_links=np.flatnonzero(self.link_env),
+                gripper_links=np.flatnonzero(self.link_gripper), tool_link=self.tool_link, tool_offset=self.tool_offset,
+            )
+        return self._copies[device.alias]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Per-sample distances (m, +inf where a test does not apply, saturated at the cutoff) and per-path first hits."""
+
+    d_env: np.ndarray  # (batch, samples) robot ↔ environment
+    d_object_env: np.ndarray  # (batch, samples) held object ↔ environment
+    d_self: np.ndarray  # (batch, samples) self, over the checked pairs
+    d_robot_object: np.ndarray  # (batch, samples) robot ↔ object
+    hit_kind: np.ndarray  # (batch, samples) int32 HIT_* (0 = free)
+    hit_link: np.ndarray  # (batch, samples) int32 robot link of the hit, -1 if none / the object
+    hit_other: np.ndarray  # (batch, samples) int32 second link of a self hit, else -1
+    first_sample: np.ndarray  # (batch,) int32 first colliding sample, -1 if the path is free
+    first_segment: np.ndarray  # (batch,) int32 its segment id, -1 if free
+    first_link: np.ndarray  # (batch,) int32 its link, -1 if free or the object hit the environment
+    first_kind: np.ndarray  # (batch,) int32 its HIT_* kind, 0 if free
+
+    @property
+    def colliding(self) -> np.ndarray:
+        """(batch,) bool, True where some sample collides."""
+        return self.first_sample >= 0
+
+
+def _env_on(env, device):
+    if not isinstance(env, (BoxEnvironment, MeshEnvironment)):
+        raise InputError(f"env must be a BoxEnvironment or MeshEnvironment, got {type(env).__name__}")
+    return env.on(device)
+
+
+def _array(name, value, shape, dtype, device, *, finite=True):
+    if isinstance(value, wp.array) and value.shape == shape and value.device == device:
+        return value
+    a = np.asarray(value.numpy() if isinstance(value, wp.array) else value)
+    if a.shape != shape:
+        try:
+            a = np.broadcast_to(a, shape)
+        except ValueError:
+            raise InputError(f"{name} must have shape {shape} (or broadcast to it), got {a.shape}") from None
+    if finite and a.dtype.kind == "f" and not np.isfinite(a).all():
+        raise InputError(f"{name} contains NaN or inf; all values must be finite")
+    return wp.array(np.ascontiguousarray(a, dtype=np.float32 if dtype in (float, wp.transform) else np.int32), dtype=dtype, device=device)
+
+
+def _poses(name, value, n, device):
+    if value is None:
+        value = np.array([0, 0, 0, 0, 0, 0, 1.0])
+    if isinstance(value, wp.array) and value.dtype == wp.transform and value.shape == (n,) and value.device == device:
+        return value
+    a = np.asarray(value, dtype=np.float64)
+    a = np.broadcast_to(a, (n, 7)) if a.shape in ((7,), (1, 7)) else a
+    if a.shape != (n, 7):
+        raise InputError(f"{name} must have shape ({n}, 7) [x, y, z, qx, qy, qz, qw] or (7,), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise InputError(f"{name} contains NaN or inf; poses must be finite")
+    if np.any(np.abs(np.linalg.norm(a[:, 3:], axis=1) - 1.0) > 1e-3):
+        raise InputError(f"{name} has a non-unit quaternion; quaternions (x, y, z, w) must have norm 1")
+    return wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=wp.transform, device=device)
+
+
+def _modes(value, shape, device):
+    if value is None:
+        value = 0
+    a = value if isinstance(value, wp.array) else np.asarray(value)
+    if not isinstance(a, wp.array):
+        if a.dtype.kind == "b":
+            a = a.astype(np.int32)
+        if a.dtype.kind not in "iu":
+            raise InputError(f"object_mode must be integers 0 (none), 1 (held) or 2 (fixed), got dtype {a.dtype}")
+        if a.size and (a.min() < 0 or a.max() > 2):
+            raise InputError("object_mode values must be 0 (none), 1 (held) or 2 (fixed)")
+    return _array("object_mode", a, shape, wp.int32, device)
+
+
+def _cut(env, clearance, self_clearance):
+    for name, v in (("clearance", clearance), ("self_clearance", self_clearance)):
+        if not np.isfinite(v):
+            raise InputError(f"{name} must be finite (m), got {v}")
+    return float(env.max_cutoff)
+
+
+def _object(obj, device):
+    if obj is None:
+        obj = ObjectGeometry.cuboid((1e-3, 1e-3, 1e-3), point_spacing=1.0)
+    if not isinstance(obj, ObjectGeometry):
+        raise InputError(f"object must be an ObjectGeometry, got {type(obj).__name__}")
+    return obj.on(device)
+
+
+def check_collisions(
+    model: SphereModel,
+    env,
+    q,
+    *,
+    object: ObjectGeometry | None = None,
+    object_mode=None,
+    T_G_O=None,
+    T_W_O=None,
+    object_tol=0.0,
+    clearance: float = 0.0,
+    self_clearance: float = 0.0,
+    device=None,
+    threads: int | None = None,
+    body_q: wp.array | None = None,
+) -> wp.array:
+    """Collision kind of each configuration, stopping at the first collision found (fast boolean check).
+
+    Args:
+        model: the robot sphere model.
+        env: `BoxEnvironment` or `MeshEnvironment`.
+        q: (n, dof) joint positions, rad, finite.
+        object: the cuboid (`ObjectGeometry`); needed where object_mode != 0.
+        object_mode: (n,) or scalar OBJECT_NONE / OBJECT_HELD / OBJECT_FIXED; default none.
+        T_G_O: (n, 7) or (7,) object pose in the tool frame (held mode).
+        T_W_O: (n, 7) or (7,) object pose in the world (fixed mode).
+        object_tol: (n,) or scalar allowed object ↔ environment penetration, m.
+        clearance: distance below which robot/object ↔ environment counts as a collision, m.
+        self_clearance: the same for self-collision, m.
+        device: Warp device (default: the model's).
+        threads: CPU threads (default: all cores).
+        body_q: optional (n, link_count) `wp.transform` scratch array to reuse.
+
+    Returns:
+        (n,) int32 `wp.array`: 0 free, else the HIT_* kind of the first collision found
+        (checked in the order robot–env, self, object–env, robot–object).
+    """
+    device = resolve_device(device) if device is not None else model.device
+    model = model.on(device)
+    env = _env_on(env, device)
+    chain = model.chain
+    qa = chain.check_q("q", q)
+    n = qa.shape[0]
+    obj = _object(object, device)
+    mode = _modes(object_mode, (n,), device)
+    tgo = _poses("T_G_O", T_G_O, n, device)
+    two = _poses("T_W_O", T_W_O, n, device)
+    tol = _array("object_tol", object_tol, (n,), float, device)
+    cutoff = _cut(env, clearance, self_clearance)
+    if body_q is None or body_q.shape != (n, chain.link_count):
+        body_q = wp.empty((n, chain.link_count), dtype=wp.transform, device=device)
+    hit = wp.empty(n, dtype=wp.int32, device=device)
+    launch_batched(
+        check_collisions_kernel,
+        n,
+        params=[chain.data, model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
+        batched=[qa, mode, tgo, two, tol, body_q, hit],
+        device=device,
+        threads=threads,
+    )
+    return hit
+
+
+def sweep_collisions(
+    model: SphereModel,
+    env,
+    q,
+    *,
+    segment=None,
+    object: ObjectGeometry | None = None,
+    object_mode=None,
+    T_G_O=None,
+    T_W_O=None,
+    object_tol=0.0,
+    clearance: float = 0.0,
+    self_clearance: float = 0.0,
+    device=None,
+    threads: int | None = None,
+) -> SweepResult:
+    """Per-sample collision distances along a batch of joint paths, and the first hit of each path.
+
+    Args:
+        model: the robot sphere model.
+        env: `BoxEnvironment` or `MeshEnvironment`.
+        q: (batch, samples, dof) joint paths, rad, finite.
+        segment: (batch, samples) int segment id of each sample (reported for the first hit); default 0.
+        object: the cuboid (`ObjectGeometry`); needed where object_mode != 0.
+        object_mode: (batch, samples), (batch, 1) or scalar OBJECT_NONE / OBJECT_HELD / OBJECT_FIXED.
+        T_G_O: (batch, 7) or (7,) object pose in the tool frame (held samples), m.
+        T_W_O: (batch, 7) or (7,) resting object pose in the world (fixed samples), m.
+        object_tol: (batch, samples) or broadcastable, allowed object ↔ environment penetration, m
+            (small at the pick-grasp and place-release samples where the object rests on its support).
+        clearance, self_clearance: collision thresholds, m.
+        device: Warp device (default: the model's).
+        threads: CPU threads (default: all cores).
+
+    Returns:
+        `SweepResult` (numpy arrays).
+    """
+    device = resolve_device(device) if device is not None else model.device
+    model = model.on(device)
+    env = _env_on(env, device)
+    chain = model.chain
+    qn = q.numpy() if isinstance(q, wp.array) else np.asarray(q)
+    if qn.ndim != 3 or qn.shape[2] != chain.dof or qn.shape[0] == 0 or qn.shape[1] == 0:
+        raise InputError(f"q must have shape (batch, samples, {chain.dof}), got {qn.shape}")
+    if qn.dtype.kind not in "fiu" or not np.isfinite(qn).all():
+        raise InputError("q must hold finite real numbers (rad)")
+    B, S = qn.shape[:2]
+    qa = wp.array(np.ascontiguousarray(qn, dtype=np.float32), dtype=float, device=device)
+    seg = _array("segment", 0 if segment is None else segment, (B, S), wp.int32, device)
+    obj = _object(object, device)
+    mode = _modes(object_mode, (B, S), device)
+    tgo = _poses("T_G_O", T_G_O, B, device)
+    two = _poses("T_W_O", T_W_O, B, device)
+    tol = _array("object_tol", object_tol, (B, S), float, device)
+    if np.any(tol.numpy() < 0):
+        raise InputError("object_tol must be >= 0 (m)")
+    cutoff = _cut(env, clearance, self_clearance)
+    body_q = wp.empty((B, S, chain.link_count), dtype=wp.transform, device=device)
+    outs_f = [wp.full((B, S), np.nan, dtype=float, device=device) for _ in range(4)]
+    outs_i = [wp.full((B, S), -7, dtype=wp.int32, device=device) for _ in range(3)]
+    launch_batched(
+        sweep_samples_kernel,
+        B,
+        params=[chain.data, model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
+        batched=[qa, mode, tgo, two, tol, body_q, *outs_f, *outs_i],
+        extra_dim=(S,),
+        device=device,
+        threads=threads,
+    )
+    first = wp.full((B, 4), -7, dtype=wp.int32, device=device)
+    wp.launch(first_hit_kernel, dim=B, inputs=[outs_i[0], outs_i[1], seg], outputs=[first], device=device)
+    f = first.numpy()
+    d_env, d_obj, d_self, d_ro = (a.numpy() for a in outs_f)
+    kind, link, other = (a.numpy() for a in outs_i)
+    return SweepResult(
+        d_env=d_env, d_object_env=d_obj, d_self=d_self, d_robot_object=d_ro, hit_kind=kind, hit_link=link,
+        hit_other=other, first_sample=f[:, 0], first_segment=f[:, 1], first_link=f[:, 2], first_kind=f[:, 3],
+    )

@@ -1,0 +1,185 @@
+"""The run configuration of `wgp label`: presets, TOML loading, the seed and a stable hash.
+
+A run config is the scene, grasp, template, episode, pairing and label configs plus the seed and
+the shard size. It is resolved in three layers, later ones winning field by field:
+
+1. the preset ("quick": a small run for the README, under 2 minutes on 2 CPU cores; "paper":
+   about 10^6 candidates), see `PRESETS`;
+2. a TOML file: top-level ``seed`` and ``shard_candidates``, and one table per section, e.g.::
+
+       seed = 7
+       [episodes]
+       spin_count = 2
+       pedestals = [0, 5, 9]
+       [pairing]
+       pairs_per_pick = 6
+
+3. an explicit seed (the CLI's ``--seed``).
+
+Unknown sections or keys, wrong types and out-of-range values raise `ConfigError` naming the
+field. `config_hash` is the sha256 of the canonical JSON of `config_to_dict`; the dataset manifest
+stores both, and resuming a run checks the hash.
+"""
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+
+from .episodes import EpisodeConfig
+from .errors import ConfigError
+from .grasps import GraspConfig
+from .labels import LabelConfig
+from .pairing import PairingConfig
+from .scene import SceneConfig
+from .template import TemplateConfig
+
+__all__ = ["RunConfig", "PRESETS", "load_run_config", "run_config_from_dict", "config_to_dict", "config_hash"]
+
+
+_SECTIONS = {
+    "scene": SceneConfig,
+    "grasps": GraspConfig,
+    "template": TemplateConfig,
+    "episodes": EpisodeConfig,
+    "pairing": PairingConfig,
+    "labels": LabelConfig,
+}
+
+
+@dataclass(kw_only=True, frozen=True)
+class RunConfig:
+    """Everything that determines the contents of a label dataset (not the worker count or device)."""
+
+    seed: int = 0
+    """Seed of every random choice, in [0, 2^63)."""
+    shard_candidates: int = 20000
+    """Target candidates per Parquet shard, in [1, 10^7]; shards hold whole picks, so a shard may
+    run over by less than one pick's K pairs. Also the unit of resume and of work per process."""
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    grasps: GraspConfig = field(default_factory=GraspConfig)
+    template: TemplateConfig = field(default_factory=TemplateConfig)
+    episodes: EpisodeConfig = field(default_factory=EpisodeConfig)
+    pairing: PairingConfig = field(default_factory=PairingConfig)
+    labels: LabelConfig = field(default_factory=LabelConfig)
+
+    def __post_init__(self):
+        for name, value, lo, hi in (("seed", self.seed, 0, 2**63 - 1), ("shard_candidates", self.shard_candidates, 1, 10**7)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= int(value) <= hi:
+                raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+            object.__setattr__(self, name, int(value))
+        for name, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+
+
+PRESETS: dict[str, dict] = {
+    # 7,680 candidates: 4 pedestals 0.2-0.6 m apart (every distance bin), 2 spins per face, 12 of the
+    # 72 grasps; K = 16 >= the 13 non-empty bins, so the sorted bin order reaches the far bins too.
+    "quick": {
+        "shard_candidates": 2000,
+        "episodes": {"pedestals": [9, 11, 12, 16], "spin_count": 2, "max_grasps": 12},
+        "pairing": {"pairs_per_pick": 16, "reuse_cap": 32},
+    },
+    # 1,010,880 candidates: all 26 pedestals, 4 spins per face, all 72 grasps; 37,440 valid picks × K = 27
+    # (K >= the 15 non-empty bins).
+    "paper": {
+        "shard_candidates": 20000,
+        "episodes": {"spin_count": 4},
+        "pairing": {"pairs_per_pick": 27, "reuse_cap": 54},
+    },
+}
+"""Preset name -> overrides of the RunConfig defaults, in the TOML layout."""
+
+
+def _tuples(value):
+    """TOML arrays (lists) -> tuples, recursively, to match the frozen configs' tuple fields."""
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def run_config_from_dict(values: dict) -> RunConfig:
+    """A RunConfig from a dict in the TOML layout (top-level seed / shard_candidates, one table per section)."""
+    top = {}
+    sections = {}
+    for key, value in values.items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                raise ConfigError(f"[{key}] must be a table of settings, got {value!r}")
+            cls = _SECTIONS[key]
+            names = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise ConfigError(f"unknown key {key}.{unknown[0]}; allowed: {', '.join(sorted(names)) or '(none)'}")
+            try:
+                sections[key] = cls(**{k: _tuples(v) for k, v in value.items()})
+            except ConfigError as e:
+                raise ConfigError(str(e) if str(e).startswith(f"{key}.") else f"{key}.{e}") from None
+            except (TypeError, ValueError) as e:
+                raise ConfigError(f"[{key}]: {e}") from None
+        elif key in ("seed", "shard_candidates"):
+            top[key] = value
+        else:
+            allowed = ["seed", "shard_candidates"] + [f"[{s}]" for s in _SECTIONS]
+            raise ConfigError(f"unknown key {key!r} in the run config; allowed: {', '.join(allowed)}")
+    return RunConfig(**top, **sections)
+
+
+def load_run_config(path: str | Path | None = None, *, preset: str = "quick", seed: int | None = None) -> RunConfig:
+    """Resolve preset, then the TOML file at `path` (if any), then `seed` (if given) into a RunConfig."""
+    if preset not in PRESETS:
+        raise ConfigError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    values = PRESETS[preset]
+    if path is not None:
+        path = Path(path)
+        try:
+            with path.open("rb") as f:
+                values = _merge(values, tomllib.load(f))
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
+        except OSError as e:
+            raise ConfigError(f"config file {path} cannot be read: {e}") from None
+    if seed is not None:
+        values = _merge(values, {"seed": seed})
+    return run_config_from_dict(values)
+
+
+def _plain(value):
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    return value
+
+
+def config_to_dict(config: RunConfig) -> dict:
+    """The resolved config as plain JSON/TOML values in the TOML layout; `run_config_from_dict` inverts it."""
+    return _plain(config)
+
+
+def config_hash(config: RunConfig) -> str:
+    """sha256 (hex) of the canonical JSON of `config_to_dict(config)`."""
+    text = json.dumps(config_to_dict(config), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()

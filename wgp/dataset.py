@@ -1,0 +1,367 @@
+"""The label dataset: Parquet shards plus `manifest.json`, a documented schema and a loader.
+
+Layout of a dataset directory::
+
+    DIR/manifest.json            run identity, config, packages, the shards written so far
+    DIR/shards/shard-00000.parquet
+    DIR/shards/shard-00001.parquet ...
+
+`pandas.read_parquet(DIR / "shards")` and `polars.read_parquet(DIR / "shards" / "*.parquet")`
+read it directly; `open_dataset(DIR)` checks every shard's sha256 and row count against the
+manifest first. Shards and the manifest are written atomically (a hidden temporary file in the same
+folder, fsync, `os.replace`), so a killed run never leaves a half-written file under its final name.
+
+Schema (version `SCHEMA_VERSION`), one row per grasp–place candidate. Poses are
+``fixed_size_list<float32, 7>`` ``[x, y, z, qx, qy, qz, qw]`` (m; unit quaternion, Warp order);
+polars reads them as ``Array(Float32, 7)``, pandas as object columns of 7-element arrays, and
+`LabelDataset.to_numpy` as (n, 7) float32 arrays.
+
+Identity and episodes
+    candidate_id int64      row of the run's plan, 0..M-1 (unique; shards hold contiguous ranges)
+    pick_id, place_id int32 rows of the pick and place episode sets (`wgp.episodes`)
+    grasp_id int32          stable grasp id (`wgp.grasps`)
+    pedestal_i, pedestal_f int16        pick / place position (pedestal index)
+    support_face_i, support_face_f int8 face resting on the pedestal, 0..5 = +X, -X, +Y, -Y, +Z, -Z
+    spin_i, spin_f float32  spin of the resting pose about world +Z (rad)
+Poses and grasp
+    T_W_Oi, T_Oi_G, T_W_Of  object at pick in W, grasp (TCP) in the object frame, object at place in W
+    meta fixed_size_list<float32, 8>    [u_frac, v_frac, onehot(face)] of the grasp
+    grasp_face int8         face the grasp is on, 0..5
+    closing_width float32   object extent across the jaw (m)
+Bins and route (`wgp.pairing`)
+    distance float32        d = ‖p_f − p_i‖ between pedestal top centres (m)
+    angle float32           θ = geodesic angle between the pick and place orientations (rad)
+    dist_bin, ang_bin int8  DistBin(d), AngBin(θ); the edges are in the manifest
+    route_id int16          row of the run's route list (position-to-position edge)
+Flags (the paper's raw flags; True = the event happened)
+    ik bool                 path-wise IK over the place sweep P(f)→G(f) succeeds (with joint
+                            interpolation within limits)
+    pt_collision bool       collision along that sweep
+    col_collision bool      collision at G(f)
+Targets (int8 0/1, 1 = feasible, see DESIGN.md "Label polarity")
+    y_ik                    = ik
+    y_col                   = 1 − [(ik ∧ pt_collision) ∨ (¬ik ∧ col_collision)], i.e. 1 = collision-free
+Diagnostics (beyond the paper; null where the labeller does not compute them)
+    ik_full bool            path-wise IK along the whole template P(i)→G(i)→L(i)→L(f)→P(f)→G(f) on one
+                            fixed branch (smallest joint change)
+    ik_approach_i, ik_lift_i, ik_transit, ik_descend_f, ik_approach_f bool
+                            the same, per template segment (`wgp.template.SEGMENTS`)
+    collision_full bool     collision along L(i)→L(f)→P(f)→G(f) on that branch
+    fail_segment int8       first failing segment 0..4 along the full template, −1 if none
+    fail_reason int8        why: index into `wgp.labels.FAIL_REASONS` (0 = none)
+    min_clearance float32   smallest signed distance robot/object ↔ environment along L(i)→…→G(f) (m)
+    pos_err, rot_err float32            largest IK residuals along the full template (m, rad)
+    place_pos_err, place_rot_err float32  the same along the place sweep P(f)→G(f)
+    max_joint_jump float32  largest joint change between successive samples (rad)
+    cond_max float32        largest Jacobian condition number at the template waypoints
+    cond_G_f float32        Jacobian condition number at G(f)
+
+The labeller (`wgp.labels.label_shard`) returns the flag, target and diagnostic columns
+(`LABEL_COLUMNS`); flags and targets are required, diagnostics optional.
+"""
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .errors import DatasetError
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "SCHEMA",
+    "BASE_COLUMNS",
+    "LABEL_COLUMNS",
+    "REQUIRED_LABEL_COLUMNS",
+    "MANIFEST_NAME",
+    "SHARD_DIR",
+    "shard_name",
+    "build_table",
+    "write_shard",
+    "write_json_atomic",
+    "read_manifest",
+    "file_sha256",
+    "LabelDataset",
+    "open_dataset",
+]
+
+SCHEMA_VERSION = 1
+MANIFEST_NAME = "manifest.json"
+SHARD_DIR = "shards"
+
+
+def _pose():
+    return pa.list_(pa.float32(), 7)
+
+
+_FIELDS = [
+    # identity and episodes
+    ("candidate_id", pa.int64()),
+    ("pick_id", pa.int32()),
+    ("place_id", pa.int32()),
+    ("grasp_id", pa.int32()),
+    ("pedestal_i", pa.int16()),
+    ("support_face_i", pa.int8()),
+    ("spin_i", pa.float32()),
+    ("pedestal_f", pa.int16()),
+    ("support_face_f", pa.int8()),
+    ("spin_f", pa.float32()),
+    # poses and grasp
+    ("T_W_Oi", _pose()),
+    ("T_Oi_G", _pose()),
+    ("T_W_Of", _pose()),
+    ("meta", pa.list_(pa.float32(), 8)),
+    ("grasp_face", pa.int8()),
+    ("closing_width", pa.float32()),
+    # bins and route
+    ("distance", pa.float32()),
+    ("angle", pa.float32()),
+    ("dist_bin", pa.int8()),
+    ("ang_bin", pa.int8()),
+    ("route_id", pa.int16()),
+    # flags
+    ("ik", pa.bool_()),
+    ("pt_collision", pa.bool_()),
+    ("col_collision", pa.bool_()),
+    # targets
+    ("y_ik", pa.int8()),
+    ("y_col", pa.int8()),
+    # diagnostics
+    ("ik_full", pa.bool_()),
+    ("ik_approach_i", pa.bool_()),
+    ("ik_lift_i", pa.bool_()),
+    ("ik_transit", pa.bool_()),
+    ("ik_descend_f", pa.bool_()),
+    ("ik_approach_f", pa.bool_()),
+    ("collision_full", pa.bool_()),
+    ("fail_segment", pa.int8()),
+    ("fail_reason", pa.int8()),
+    ("min_clearance", pa.float32()),
+    ("pos_err", pa.float32()),
+    ("rot_err", pa.float32()),
+    ("place_pos_err", pa.float32()),
+    ("place_rot_err", pa.float32()),
+    ("max_joint_jump", pa.float32()),
+    ("cond_max", pa.float32()),
+    ("cond_G_f", pa.float32()),
+]
+SCHEMA = pa.schema(_FIELDS, metadata={"wgp.schema_version": str(SCHEMA_VERSION)})
+"""The Arrow schema of every shard."""
+
+REQUIRED_LABEL_COLUMNS = ("ik", "pt_collision", "col_collision", "y_ik", "y_col")
+LABEL_COLUMNS = tuple(name for name, _ in _FIELDS[_FIELDS.index(("ik", pa.bool_())):])
+"""Columns the labeller returns (flags, targets, diagnostics)."""
+BASE_COLUMNS = tuple(name for name, _ in _FIELDS if name not in LABEL_COLUMNS)
+"""Columns the pipeline fills from the episodes and pairs."""
+
+
+def shard_name(index: int) -> str:
+    """File name of shard `index` inside `SHARD_DIR`."""
+    return f"shard-{index:05d}.parquet"
+
+
+def _to_arrow(name: str, values, type_: pa.DataType, n: int) -> pa.Array:
+    if values is None:
+        return pa.nulls(n, type_)
+    arr = np.asarray(values)
+    if pa.types.is_fixed_size_list(type_):
+        k = type_.list_size
+        if arr.shape != (n, k):
+            raise DatasetError(f"column {name} must have shape ({n}, {k}), got {arr.shape}")
+        flat = pa.array(arr.reshape(-1).astype(type_.value_type.to_pandas_dtype()), type=type_.value_type)
+        return pa.FixedSizeListArray.from_arrays(flat, k)
+    if arr.shape != (n,):
+        raise DatasetError(f"column {name} must have shape ({n},), got {arr.shape}")
+    if pa.types.is_integer(type_) and arr.dtype.kind in "iub":
+        info = np.iinfo(type_.to_pandas_dtype())
+        if arr.size and (arr.min() < info.min or arr.max() > info.max):
+            raise DatasetError(f"column {name} has values outside {type_}")
+    return pa.array(arr.astype(type_.to_pandas_dtype()), type=type_)
+
+
+def build_table(columns: dict) -> pa.Table:
+    """A table in `SCHEMA` from numpy columns; missing optional diagnostics become nulls.
+
+    Raises DatasetError for an unknown or missing required column, or a wrong shape.
+    """
+    unknown = sorted(set(columns) - set(SCHEMA.names))
+    if unknown:
+        raise DatasetError(f"columns not in the dataset schema v{SCHEMA_VERSION}: {unknown}")
+    required = set(BASE_COLUMNS) | set(REQUIRED_LABEL_COLUMNS)
+    missing = sorted(required - set(columns))
+    if missing:
+        raise DatasetError(f"missing required dataset columns: {missing}")
+    n = len(np.asarray(columns["candidate_id"]))
+    arrays = [_to_arrow(f.name, columns.get(f.name), f.type, n) for f in SCHEMA]
+    return pa.Table.from_arrays(arrays, schema=SCHEMA)
+
+
+def file_sha256(path) -> str:
+    """sha256 (hex) of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _replace_atomic(tmp: Path, final: Path) -> None:
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, final)
+
+
+def write_shard(out_dir, index: int, columns: dict) -> dict:
+    """Write shard `index` of the dataset at `out_dir` atomically; returns its manifest entry.
+
+    Returns:
+        {"index", "file" (relative to out_dir), "rows", "sha256"}.
+    """
+    table = build_table(columns)
+    folder = Path(out_dir) / SHARD_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    final = folder / shard_name(index)
+    tmp = folder / f".{shard_name(index)}.{os.getpid()}.tmp"
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        digest = file_sha256(tmp)
+        _replace_atomic(tmp, final)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return {"index": int(index), "file": f"{SHARD_DIR}/{final.name}", "rows": table.num_rows, "sha256": digest}
+
+
+def write_json_atomic(path, data: dict) -> None:
+    """Write `data` as JSON to `path` atomically (temporary file + os.replace)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        _replace_atomic(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def read_manifest(path) -> dict:
+    """The manifest of the dataset directory `path`; DatasetError if missing or unreadable."""
+    file = Path(path) / MANIFEST_NAME
+    try:
+        manifest = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{path} is not a wgp label dataset: no {MANIFEST_NAME}") from None
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"{file} cannot be read: {e}") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != "wgp-label-dataset":
+        raise DatasetError(f"{file} is not a wgp label dataset manifest")
+    return manifest
+
+
+def _column_numpy(col: pa.ChunkedArray) -> np.ndarray:
+    """A column as numpy: fixed-size lists -> (n, k); nulls -> NaN (the column becomes float32)."""
+    arr = col.combine_chunks()
+    t = arr.type
+    if pa.types.is_fixed_size_list(t):
+        k = t.list_size
+        if arr.null_count:
+            out = np.full((len(arr), k), np.nan, dtype=np.float32)
+            ok = np.asarray(arr.is_valid())
+            if ok.any():
+                out[ok] = _column_numpy(pa.chunked_array([arr.filter(pa.array(ok))]))
+            return out
+        values = arr.values.to_numpy(zero_copy_only=False)[arr.offset * k : (arr.offset + len(arr)) * k]
+        return values.reshape(len(arr), k)
+    if arr.null_count:
+        return np.asarray(arr.cast(pa.float32()).fill_null(np.nan).to_numpy(zero_copy_only=False))
+    return arr.to_numpy(zero_copy_only=False)
+
+
+@dataclass(frozen=True, eq=False)
+class LabelDataset:
+    """A verified label dataset on disk (see `open_dataset`).
+
+    Attributes:
+        path: the dataset directory.
+        manifest: the parsed manifest.json.
+        shard_paths: the shard files in index order.
+    """
+
+    path: Path
+    manifest: dict
+    shard_paths: tuple[Path, ...]
+
+    def __len__(self) -> int:
+        return sum(int(s["rows"]) for s in self.manifest["shards"])
+
+    def read(self, columns=None) -> pa.Table:
+        """All rows (in candidate order) as one Arrow table, optionally only `columns`."""
+        if not self.shard_paths:
+            return SCHEMA.empty_table() if columns is None else SCHEMA.empty_table().select(list(columns))
+        return pa.concat_tables([pq.read_table(p, columns=columns, schema=SCHEMA) for p in self.shard_paths])
+
+    def to_pandas(self, columns=None):
+        """All rows as a pandas DataFrame (pose columns hold 7-element arrays)."""
+        return self.read(columns).to_pandas()
+
+    def to_numpy(self, columns=None) -> dict[str, np.ndarray]:
+        """All rows as {column: array}; fixed-size lists are (n, k) arrays, null diagnostics NaN."""
+        table = self.read(columns)
+        return {name: _column_numpy(table.column(name)) for name in table.column_names}
+
+    def iter_batches(self, batch_size: int, *, columns=None, shuffle: bool = False, seed: int = 0,
+                     drop_last: bool = False) -> Iterator[dict[str, np.ndarray]]:
+        """Yield {column: array} batches of `batch_size` rows, in candidate order or a seeded shuffle."""
+        if batch_size < 1:
+            raise DatasetError(f"batch_size must be >= 1, got {batch_size}")
+        data = self.to_numpy(columns)
+        n = len(self)
+        idx = np.random.default_rng(seed).permutation(n) if shuffle else np.arange(n)
+        stop = n - n % batch_size if drop_last else n
+        for start in range(0, stop, batch_size):
+            rows = idx[start : start + batch_size]
+            yield {k: v[rows] for k, v in data.items()}
+
+    def iter_torch_batches(self, batch_size: int, *, columns=None, shuffle: bool = False, seed: int = 0,
+                           drop_last: bool = False, device="cpu"):
+        """Like `iter_batches`, as torch tensors on `device` (torch is imported here only)."""
+        import torch
+
+        for batch in self.iter_batches(batch_size, columns=columns, shuffle=shuffle, seed=seed, drop_last=drop_last):
+            yield {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
+
+
+def open_dataset(path, *, verify: bool = True, allow_incomplete: bool = False) -> LabelDataset:
+    """Open the dataset at `path`, checking each shard's sha256 and row count against the manifest.
+
+    Raises DatasetError if the manifest is missing, the schema version differs, a shard is missing
+    or corrupt, or the run is incomplete (unless `allow_incomplete`).
+    """
+    path = Path(path)
+    manifest = read_manifest(path)
+    if manifest.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(f"{path} has schema version {manifest.get('schema_version')}; this wgp reads version {SCHEMA_VERSION}")
+    if not manifest.get("complete") and not allow_incomplete:
+        raise DatasetError(f"{path} is an incomplete run ({len(manifest['shards'])} of {manifest['shards_total']} shards); "
+                           f"rerun the same `wgp label` command to finish it")
+    shards = sorted(manifest["shards"], key=lambda s: s["index"])
+    paths = []
+    for entry in shards:
+        file = path / entry["file"]
+        if not file.is_file():
+            raise DatasetError(f"shard {file} listed in the manifest is missing")
+        if verify:
+            if file_sha256(file) != entry["sha256"]:
+                raise DatasetError(f"shard {file} is corrupt: its sha256 does not match the manifest")
+            try:
+                rows = pq.ParquetFile(file).metadata.num_rows
+            except (OSError, pa.ArrowException) as e:
+                raise DatasetError(f"shard {file} cannot be read: {e}") from None
+            if rows != entry["rows"]:
+                raise DatasetError(f"shard {file} has {rows} rows, the manifest says {entry['rows']}")
+        paths.append(file)
+    return LabelDataset(path=path, manifest=manifest, shard_paths=tuple(paths))

@@ -1,0 +1,487 @@
+"""The label pipeline behind `wgp label`: plan, shard, label in N processes, resume, summarise.
+
+1. **Plan** (`plan_run`, in the calling process, a pure function of the RunConfig): scene, grasps,
+   pick and place episodes, Algorithm 2 pairs, and shard boundaries. Shards are contiguous runs of
+   whole picks (a pick and all its pairs, so pick-side work is done once per pick) of about
+   `shard_candidates` rows. Nothing here depends on the worker count, so the same config and seed
+   give the same shards for any `workers`.
+2. **Label**: each shard goes to a worker (a `spawn` process pool of `workers` processes, or the
+   calling process when workers = 1). A worker builds its label context once, then per shard
+   calls `label_shard(context, picks, pairs)` and writes the shard atomically (`wgp.dataset`).
+3. **Manifest**: only the calling process writes `manifest.json`, atomically, after every finished
+   shard; a shard counts as done once it is in the manifest with its sha256.
+4. **Resume**: rerunning into the same directory verifies the manifest's identity (schema version,
+   config hash, labeller, device, and the plan's shard sizes) and each listed shard's sha256, then
+   labels only the missing shards. A different identity is an error unless `overwrite`, which
+   deletes the old dataset files first. A directory with other content is never touched.
+
+The labeller is a module exposing
+``make_label_context(scene, *, template, labels, device) -> context`` (the run's Scene,
+TemplateConfig and LabelConfig) and ``label_shard(context, picks, pairs) -> dict``;
+`DEFAULT_LABELLER` ("wgp.labels") is the real one and `labeller=` names another (tests use a
+stand-in). `label_shard` gets:
+
+- ``picks``: the shard's n picks: ``pick_id`` (n,), ``T_W_Oi`` (n, 7), ``T_O_G`` (n, 7),
+  ``grasp`` (n,) row of the run's GraspSet, ``grasp_id`` (n,), ``pedestal`` (n,),
+  ``support_face`` (n,), ``spin`` (n,) rad;
+- ``pairs``: its m candidates: ``pick_row`` (m,) row of ``picks``, ``place_id`` (m,),
+  ``T_W_Of`` (m, 7), ``pedestal``, ``support_face``, ``spin``, ``distance`` (m), ``angle``
+  (rad), ``dist_bin``, ``ang_bin``, ``route_id`` (each (m,));
+
+and returns the `wgp.dataset.LABEL_COLUMNS` for the m candidates (flags and targets required).
+If the context has a ``timings`` dict (seconds by stage, e.g. "ik", "collision", accumulated over
+calls), the pipeline records each shard's increase.
+"""
+
+import importlib
+import multiprocessing
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import __version__
+from .config import RunConfig, config_hash, config_to_dict
+from .dataset import (
+    LABEL_COLUMNS,
+    MANIFEST_NAME,
+    REQUIRED_LABEL_COLUMNS,
+    SCHEMA_VERSION,
+    SHARD_DIR,
+    file_sha256,
+    open_dataset,
+    read_manifest,
+    write_json_atomic,
+    write_shard,
+)
+from .episodes import EpisodeSet, build_episodes
+from .errors import ConfigError, DatasetError, WgpError
+from .grasps import GraspSet, generate_grasps
+from .pairing import PairSet, pair_episodes
+from .scene import Scene, build_scene
+
+__all__ = ["DEFAULT_LABELLER", "RunPlan", "LabelSummary", "plan_run", "shard_inputs", "run_label", "summarize"]
+
+DEFAULT_LABELLER = "wgp.labels"
+"""Module that provides make_label_context / label_shard for real runs."""
+
+Progress = Callable[[int, int], None]
+"""progress(candidates_done, candidates_total); first called with the count already on disk."""
+
+
+@dataclass(frozen=True, eq=False)
+class RunPlan:
+    """Everything a run labels, before any labelling.
+
+    Attributes:
+        config: the run config.
+        scene, grasps: built from it.
+        picks, places: the pick and place episode sets.
+        pairs: the Algorithm 2 pairs (candidate i = row i).
+        shard_bounds: (S + 1,) int64 candidate offsets; shard s is rows [bounds[s], bounds[s+1]).
+    """
+
+    config: RunConfig
+    scene: Scene
+    grasps: GraspSet
+    picks: EpisodeSet
+    places: EpisodeSet
+    pairs: PairSet
+    shard_bounds: np.ndarray
+
+    @property
+    def candidates(self) -> int:
+        return len(self.pairs)
+
+    @property
+    def shard_count(self) -> int:
+        return len(self.shard_bounds) - 1
+
+    @property
+    def shard_rows(self) -> list[int]:
+        return np.diff(self.shard_bounds).tolist()
+
+
+def _shard_bounds(pick: np.ndarray, target: int) -> np.ndarray:
+    """Offsets cutting the pick-grouped pair list into runs of whole picks of about `target` rows."""
+    M = len(pick)
+    starts = np.flatnonzero(np.r_[True, pick[1:] != pick[:-1]]) if M else np.zeros(0, dtype=np.int64)
+    bounds = [0]
+    while bounds[-1] < M:
+        k = np.searchsorted(starts, bounds[-1] + target)
+        bounds.append(int(starts[k]) if k < len(starts) else M)
+    return np.array(bounds, dtype=np.int64)
+
+
+def plan_run(config: RunConfig) -> RunPlan:
+    """Scene, grasps, episodes, pairs and shard boundaries of `config` (deterministic)."""
+    scene = build_scene(config.scene)
+    grasps = generate_grasps(config.grasps, scene.cuboid_size)
+    if len(grasps) == 0:
+        raise ConfigError("the grasp config leaves no grasp that fits the gripper; widen grasps.v_fracs or max_opening")
+    picks = build_episodes(scene, grasps, config.episodes, seed=config.seed, role="pick")
+    places = build_episodes(scene, grasps, config.episodes, seed=config.seed, role="place")
+    pairs = pair_episodes(picks, places, scene.pedestal_centers, config.pairing, seed=config.seed)
+    if len(pairs) == 0:
+        raise ConfigError("the config gives no candidate pairs (check episodes.pedestals, pairing routes and distances)")
+    bounds = _shard_bounds(pairs.pick, config.shard_candidates)
+    return RunPlan(config=config, scene=scene, grasps=grasps, picks=picks, places=places, pairs=pairs, shard_bounds=bounds)
+
+
+def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
+    """(picks, pairs, base columns) of shard `index`: the labeller inputs and the non-label dataset columns."""
+    lo, hi = int(plan.shard_bounds[index]), int(plan.shard_bounds[index + 1])
+    P, E, G = plan.pairs, plan.picks, plan.grasps
+    pick_id, place_id = P.pick[lo:hi], P.place[lo:hi]
+    first = np.r_[True, pick_id[1:] != pick_id[:-1]]  # pairs are grouped by pick
+    shard_picks, pick_row = pick_id[first], np.cumsum(first) - 1
+    g = E.grasp[shard_picks]
+    picks = {
+        "pick_id": shard_picks,
+        "T_W_Oi": E.T_W_O[shard_picks],
+        "T_O_G": G.T_O_G[g],
+        "grasp": g.astype(np.int64),
+        "grasp_id": E.grasp_id[shard_picks],
+        "pedestal": E.pedestal[shard_picks],
+        "support_face": E.support_face[shard_picks],
+        "spin": E.spin[shard_picks],
+    }
+    L = plan.places
+    pairs = {
+        "pick_row": pick_row.astype(np.int64),
+        "place_id": place_id,
+        "T_W_Of": L.T_W_O[place_id],
+        "pedestal": L.pedestal[place_id],
+        "support_face": L.support_face[place_id],
+        "spin": L.spin[place_id],
+        "distance": P.distance[lo:hi],
+        "angle": P.angle[lo:hi],
+        "dist_bin": P.dist_bin[lo:hi],
+        "ang_bin": P.ang_bin[lo:hi],
+        "route_id": P.route_id[lo:hi],
+    }
+    gp = g[pick_row]
+    base = {
+        "candidate_id": np.arange(lo, hi, dtype=np.int64),
+        "pick_id": pick_id,
+        "place_id": place_id,
+        "grasp_id": E.grasp_id[pick_id],
+        "pedestal_i": E.pedestal[pick_id],
+        "support_face_i": E.support_face[pick_id],
+        "spin_i": E.spin[pick_id],
+        "pedestal_f": pairs["pedestal"],
+        "support_face_f": pairs["support_face"],
+        "spin_f": pairs["spin"],
+        "T_W_Oi": E.T_W_O[pick_id],
+        "T_Oi_G": G.T_O_G[gp],
+        "T_W_Of": pairs["T_W_Of"],
+        "meta": G.meta[gp],
+        "grasp_face": G.face[gp],
+        "closing_width": G.closing_width[gp],
+        "distance": pairs["distance"],
+        "angle": pairs["angle"],
+        "dist_bin": pairs["dist_bin"],
+        "ang_bin": pairs["ang_bin"],
+        "route_id": pairs["route_id"],
+    }
+    return picks, pairs, base
+
+
+def _load_labeller(name: str):
+    """The labeller module `name` (make_label_context, label_shard): the one place labels are plugged in."""
+    try:
+        module = importlib.import_module(name)
+    except ImportError as e:
+        raise ConfigError(f"labeller module {name!r} cannot be imported: {e}") from None
+    for attr in ("make_label_context", "label_shard"):
+        if not callable(getattr(module, attr, None)):
+            raise ConfigError(f"labeller module {name!r} has no {attr}()")
+    return module
+
+
+def _check_labels(labels: dict, m: int) -> dict:
+    unknown = sorted(set(labels) - set(LABEL_COLUMNS))
+    missing = sorted(set(REQUIRED_LABEL_COLUMNS) - set(labels))
+    if unknown or missing:
+        raise DatasetError(f"the labeller's columns do not fit the dataset schema: unknown {unknown}, missing {missing}")
+    ik, pt, col = (np.asarray(labels[k], dtype=bool) for k in ("ik", "pt_collision", "col_collision"))
+    y_col = ~((ik & pt) | (~ik & col))
+    if len(ik) != m or not (np.array_equal(np.asarray(labels["y_ik"]) == 1, ik) and np.array_equal(np.asarray(labels["y_col"]) == 1, y_col)):
+        raise DatasetError("the labeller's y_ik / y_col do not follow the flags (y_ik = ik, y_col = collision-free)")
+    return labels
+
+
+def _make_context(labeller, config: RunConfig, device: str):
+    return labeller.make_label_context(build_scene(config.scene), template=config.template, labels=config.labels, device=device)
+
+
+def _label_and_write(labeller, context, out_dir: Path, index: int, picks: dict, pairs: dict, base: dict):
+    """Label one shard and write it; returns (manifest entry, timings)."""
+    before = dict(getattr(context, "timings", {}))
+    t0 = time.perf_counter()
+    labels = dict(labeller.label_shard(context, picks, pairs))
+    timings = {k: float(v) - before.get(k, 0.0) for k, v in getattr(context, "timings", {}).items()}
+    timings["label"] = time.perf_counter() - t0
+    labels = _check_labels(labels, len(base["candidate_id"]))
+    t1 = time.perf_counter()
+    entry = write_shard(out_dir, index, {**base, **labels})
+    timings["io"] = time.perf_counter() - t1
+    return entry, timings
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(config: RunConfig, device: str, labeller_name: str) -> None:
+    labeller = _load_labeller(labeller_name)
+    _WORKER.update(labeller=labeller, context=_make_context(labeller, config, device))
+
+
+def _worker_shard(out_dir: Path, index: int, picks: dict, pairs: dict, base: dict):
+    return _label_and_write(_WORKER["labeller"], _WORKER["context"], out_dir, index, picks, pairs, base)
+
+
+def _packages() -> dict:
+    out = {"wgp": __version__}
+    for dist in ("numpy", "pyarrow", "warp-lang"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def _identity(plan: RunPlan, labeller: str, device: str) -> dict:
+    """Manifest fields that must match for a rerun to continue a run."""
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "config_hash": config_hash(plan.config),
+        "labeller": labeller,
+        "device": device,
+        "candidates_total": plan.candidates,
+        "shards_total": plan.shard_count,
+        "shard_rows": plan.shard_rows,
+    }
+
+
+def _remove_dataset_files(out: Path) -> None:
+    (out / MANIFEST_NAME).unlink(missing_ok=True)
+    shards = out / SHARD_DIR
+    if shards.is_dir():
+        for f in list(shards.glob("shard-*.parquet")) + list(shards.glob(".*.tmp")):
+            f.unlink()
+        if not any(shards.iterdir()):
+            shards.rmdir()
+
+
+def _prepare_output(out: Path, identity: dict, overwrite: bool) -> dict[int, dict]:
+    """Create or check the output directory; returns the verified finished shards {index: entry}."""
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out} exists and is not a directory")
+    if not out.exists() or not any(out.iterdir()):
+        return {}
+    if not (out / MANIFEST_NAME).is_file():
+        raise DatasetError(f"--out {out} is not empty and holds no wgp dataset; choose a new or empty directory")
+    manifest = read_manifest(out)
+    same = all(manifest.get(k) == v for k, v in identity.items())
+    if overwrite:
+        _remove_dataset_files(out)
+        return {}
+    if not same:
+        diff = [k for k, v in identity.items() if manifest.get(k) != v]
+        raise DatasetError(
+            f"--out {out} holds a dataset of a different run ({', '.join(diff)} differ); "
+            f"pass --overwrite to replace it or choose another directory"
+        )
+    for tmp in (out / SHARD_DIR).glob(".*.tmp") if (out / SHARD_DIR).is_dir() else ():
+        tmp.unlink()
+    done = {}
+    rows = identity["shard_rows"]
+    for entry in manifest.get("shards", []):
+        file = out / entry["file"]
+        i = int(entry["index"])
+        if 0 <= i < len(rows) and entry["rows"] == rows[i] and file.is_file() and file_sha256(file) == entry["sha256"]:
+            done[i] = entry
+    return done
+
+
+def _write_manifest(out: Path, plan: RunPlan, identity: dict, done: dict[int, dict], *, preset: str | None) -> None:
+    manifest = {
+        "format": "wgp-label-dataset",
+        **identity,
+        "seed": plan.config.seed,
+        "preset": preset,
+        "config": config_to_dict(plan.config),
+        "packages": _packages(),
+        "bins": {"distance_edges": list(plan.config.pairing.distance_edges), "angle_edges": list(plan.config.pairing.angle_edges)},
+        "routes": [[int(a), int(b)] for a, b in zip(plan.pairs.routes.src, plan.pairs.routes.dst)],
+        "complete": len(done) == plan.shard_count,
+        "shards": [done[i] for i in sorted(done)],
+    }
+    write_json_atomic(out / MANIFEST_NAME, manifest)
+
+
+@dataclass(frozen=True)
+class LabelSummary:
+    """What a finished run produced.
+
+    Attributes:
+        path: the dataset directory.
+        candidates: rows in the dataset.
+        shards, shards_skipped: shards in total, and already on disk before this run.
+        seconds: wall time of this call; candidates_per_s: candidates labelled by it per second.
+        rate_ik, rate_col: fraction of y_ik = 1 and y_col = 1 over all rows.
+        bins: one dict per non-empty (dist_bin, ang_bin): count, rate_ik, rate_col.
+        distance_edges, angle_edges: the bin thresholds (m, rad).
+        timings: seconds by stage summed over the shards labelled by this call (plan, label, io,
+            and the labeller's own stages such as ik / collision).
+    """
+
+    path: Path
+    candidates: int
+    shards: int
+    shards_skipped: int
+    seconds: float
+    candidates_per_s: float
+    rate_ik: float
+    rate_col: float
+    bins: list
+    distance_edges: tuple
+    angle_edges: tuple
+    timings: dict = field(default_factory=dict)
+
+
+def summarize(path, **run_info) -> LabelSummary:
+    """Positive rates per head overall and per (distance, angle) bin of the complete dataset at `path`."""
+    ds = open_dataset(path, verify=False)
+    cols = ds.to_numpy(["y_ik", "y_col", "dist_bin", "ang_bin"])
+    n = len(cols["y_ik"])
+    bins = []
+    if n:
+        keys = np.stack([cols["dist_bin"], cols["ang_bin"]], axis=1).astype(np.int64)
+        uniq, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.reshape(-1)
+        s_ik = np.bincount(inv, weights=cols["y_ik"].astype(np.float64))
+        s_col = np.bincount(inv, weights=cols["y_col"].astype(np.float64))
+        for k, (d, a) in enumerate(uniq):
+            bins.append({"dist_bin": int(d), "ang_bin": int(a), "count": int(counts[k]),
+                         "rate_ik": s_ik[k] / counts[k], "rate_col": s_col[k] / counts[k]})
+    edges = ds.manifest["bins"]
+    return LabelSummary(
+        path=Path(path),
+        candidates=n,
+        shards=int(ds.manifest["shards_total"]),
+        rate_ik=float(cols["y_ik"].mean()) if n else 0.0,
+        rate_col=float(cols["y_col"].mean()) if n else 0.0,
+        bins=bins,
+        distance_edges=tuple(edges["distance_edges"]),
+        angle_edges=tuple(edges["angle_edges"]),
+        **{"shards_skipped": 0, "seconds": 0.0, "candidates_per_s": 0.0, **run_info},
+    )
+
+
+def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, *, device: str, workers: int,
+                  progress: Progress | None, timings: dict, preset: str | None) -> int:
+    """Label the shards not in `done` (updating it and the manifest as each finishes); returns rows labelled."""
+    rows, total = plan.shard_rows, plan.candidates
+    n_done = sum(rows[i] for i in done)
+    if progress:
+        progress(n_done, total)
+    todo = [i for i in range(plan.shard_count) if i not in done]
+    labelled = 0
+
+    def finish(entry, shard_timings):
+        nonlocal n_done, labelled
+        done[entry["index"]] = entry
+        _write_manifest(out, plan, identity, done, preset=preset)
+        n_done += entry["rows"]
+        labelled += entry["rows"]
+        for k, v in shard_timings.items():
+            timings[k] = timings.get(k, 0.0) + v
+        if progress:
+            progress(n_done, total)
+
+    t0 = time.perf_counter()
+    if todo and workers == 1:
+        context = _make_context(module, plan.config, device)
+        timings["context"] = time.perf_counter() - t0
+        for i in todo:
+            finish(*_label_and_write(module, context, out, i, *shard_inputs(plan, i)))
+    elif todo:
+        pool = ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)),
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_init,
+            initargs=(plan.config, device, identity["labeller"]),
+        )
+        try:
+            queue, running = list(todo), set()
+            while queue or running:
+                while queue and len(running) < 2 * workers:
+                    i = queue.pop(0)
+                    running.add(pool.submit(_worker_shard, out, i, *shard_inputs(plan, i)))
+                finished, running = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    finish(*fut.result())
+        except BrokenProcessPool:
+            raise WgpError("a label worker process died; rerun the same command to resume") from None
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    timings["label_wall"] = time.perf_counter() - t0
+    return labelled
+
+
+def run_label(
+    config: RunConfig,
+    out_dir,
+    *,
+    device: str = "cpu",
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: Progress | None = None,
+    labeller: str = DEFAULT_LABELLER,
+    preset: str | None = None,
+) -> LabelSummary:
+    """Label every candidate of `config` into the dataset directory `out_dir` (see the module docstring).
+
+    Args:
+        config: the run config.
+        out_dir: dataset directory; created if missing, resumed if it holds the same run.
+        device: Warp device of the labeller ("cpu", "cuda:0").
+        workers: processes, in [1, 256]; 1 labels in the calling process.
+        overwrite: replace a dataset of a different run in `out_dir`.
+        progress: called as progress(candidates_done, candidates_total).
+        labeller: module with make_label_context / label_shard.
+        preset: the preset name, recorded in the manifest.
+    """
+    t_start = time.perf_counter()
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 256:
+        raise ConfigError(f"workers must be an integer in [1, 256], got {workers!r}")
+    module = _load_labeller(labeller)
+    plan = plan_run(config)
+    t_plan = time.perf_counter() - t_start
+    out = Path(out_dir)
+    identity = _identity(plan, labeller, device)
+    created = not out.exists()
+    done = _prepare_output(out, identity, overwrite)
+    skipped = len(done)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_manifest(out, plan, identity, done, preset=preset)
+    timings: dict[str, float] = {"plan": t_plan}
+    try:
+        labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers, progress=progress,
+                                 timings=timings, preset=preset)
+    except BaseException:
+        if created and not done:  # failed before any shard (e.g. a bad device): leave nothing behind
+            _remove_dataset_files(out)
+            if not any(out.iterdir()):
+                out.rmdir()
+        raise
+    seconds = time.perf_counter() - t_start
+    rate = labelled / timings["label_wall"] if labelled else 0.0
+    return summarize(out, shards_skipped=skipped, seconds=seconds, candidates_per_s=rate, timings=timings)
