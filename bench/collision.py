@@ -71,7 +71,7 @@ def main():
     wp.config.quiet = True
     wp.init()
 
-    from warp_kernels._launch import cpu_thread_count
+    from warp_kernels import cpu_thread_count
     from warp_kernels.sweep import check_collisions
     from wgp.collision import DEFAULT_MARGIN, CollisionChecker
     from wgp.robot import load_robot

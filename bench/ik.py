@@ -24,7 +24,7 @@ import warp as wp
 wp.config.quiet = True
 
 from warp_kernels import eval_fk  # noqa: E402
-from warp_kernels._launch import cpu_thread_count  # noqa: E402
+from warp_kernels import cpu_thread_count  # noqa: E402
 from warp_kernels.ik import IKConfig, solve_ik, solve_ik_path  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
 from wgp.transforms import pose_apply, quat_from_axis_angle, quat_mul  # noqa: E402

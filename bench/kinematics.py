@@ -22,7 +22,7 @@ from _common import machine_info, median_time  # noqa: E402
 
 import pytorch_kinematics as pk  # noqa: E402
 from warp_kernels import eval_fk, eval_jacobian  # noqa: E402
-from warp_kernels._launch import cpu_thread_count  # noqa: E402
+from warp_kernels import cpu_thread_count  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
 
 

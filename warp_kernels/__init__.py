@@ -3,6 +3,7 @@
 Imports only warp and numpy, so any Warp project can `import warp_kernels`.
 """
 
+from ._launch import cpu_thread_count
 from ._validate import InputError
 from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
 from .fk import chain_fk, chain_jacobian, eval_fk, eval_jacobian, joint_transform
@@ -39,6 +40,7 @@ __all__ = [
     "SweepResult",
     "box_sdf",
     "check_collisions",
+    "cpu_thread_count",
     "env_distance",
     "env_object_distance",
     "eval_conditioning",

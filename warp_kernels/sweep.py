@@ -291,6 +291,7 @@ def sweep_samples_kernel(
     T_G_O_in: wp.array[wp.transform],  # (batch,)
     T_W_O_in: wp.array[wp.transform],  # (batch,)
     object_tol_in: wp.array2d[float],  # (batch, samples) m
+    sample_count_in: wp.array[wp.int32],  # (batch,) samples checked per path; later ones are skipped
     # outputs
     body_q_out: wp.array3d[wp.transform],  # (batch, samples, link_count) link poses
     d_env_out: wp.array2d[float],  # (batch, samples) m
@@ -302,6 +303,15 @@ def sweep_samples_kernel(
     hit_other_out: wp.array2d[wp.int32],  # (batch, samples) other link of a self hit, else -1
 ):
     b, s = wp.tid()
+    if s >= sample_count_in[b]:
+        d_env_out[b, s] = wp.inf
+        d_object_env_out[b, s] = wp.inf
+        d_robot_object_out[b, s] = wp.inf
+        d_self_out[b, s] = wp.inf
+        hit_kind_out[b, s] = HIT_NONE
+        hit_link_out[b, s] = -1
+        hit_other_out[b, s] = -1
+        return
     body_q_b = body_q_out[b]
     chain_fk(chain, q_in[b], s, body_q_b)
     body_q = body_q_b[s]
@@ -571,11 +581,16 @@ def _modes(value, shape, device):
     return _array("object_mode", a, shape, wp.int32, device)
 
 
-def _cut(env, clearance, self_clearance):
+def _cut(env, clearance, self_clearance, cutoff=None):
     for name, v in (("clearance", clearance), ("self_clearance", self_clearance)):
         if not np.isfinite(v):
             raise InputError(f"{name} must be finite (m), got {v}")
-    return float(env.max_cutoff)
+    if cutoff is None:
+        return float(env.max_cutoff)
+    lo = max(clearance, self_clearance)
+    if not (np.isfinite(cutoff) and lo < cutoff <= env.max_cutoff):
+        raise InputError(f"cutoff must be in ({lo:g}, {env.max_cutoff:g}] m, got {cutoff}")
+    return float(cutoff)
 
 
 def _object(obj, device):
@@ -662,6 +677,8 @@ def sweep_collisions(
     object_tol=0.0,
     clearance: float = 0.0,
     self_clearance: float = 0.0,
+    cutoff: float | None = None,
+    sample_count=None,
     device=None,
     threads: int | None = None,
 ) -> SweepResult:
@@ -679,6 +696,10 @@ def sweep_collisions(
         object_tol: (batch, samples) or broadcastable, allowed object ↔ environment penetration, m
             (small at the pick-grasp and place-release samples where the object rests on its support).
         clearance, self_clearance: collision thresholds, m.
+        cutoff: distances saturate here, m, in (max(clearance, self_clearance), env.max_cutoff];
+            default env.max_cutoff. A small cutoff culls more and runs faster.
+        sample_count: (batch,) int samples to check per path (e.g. up to its first IK failure);
+            later samples are skipped (distances +inf, no hit). Default: all.
         device: Warp device (default: the model's).
         threads: CPU threads (default: all cores).
 
@@ -704,7 +725,8 @@ def sweep_collisions(
     tol = _array("object_tol", object_tol, (B, S), float, device)
     if np.any(tol.numpy() < 0):
         raise InputError("object_tol must be >= 0 (m)")
-    cutoff = _cut(env, clearance, self_clearance)
+    cutoff = _cut(env, clearance, self_clearance, cutoff)
+    count = _array("sample_count", S if sample_count is None else sample_count, (B,), wp.int32, device)
     body_q = wp.empty((B, S, chain.link_count), dtype=wp.transform, device=device)
     outs_f = [wp.full((B, S), np.nan, dtype=float, device=device) for _ in range(4)]
     outs_i = [wp.full((B, S), -7, dtype=wp.int32, device=device) for _ in range(3)]
@@ -712,7 +734,7 @@ def sweep_collisions(
         sweep_samples_kernel,
         B,
         params=[chain.data, model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
-        batched=[qa, mode, tgo, two, tol, body_q, *outs_f, *outs_i],
+        batched=[qa, mode, tgo, two, tol, count, body_q, *outs_f, *outs_i],
         extra_dim=(S,),
         device=device,
         threads=threads,

@@ -289,7 +289,7 @@ class CollisionChecker:
         return hit.numpy() != 0
 
     def sweep(self, q, *, segment=None, T_O_G=None, object_mode=None, T_W_O=None, object_tol=None,
-              use_mesh: bool = False, threads=None) -> SweepResult:
+              cutoff: float | None = None, sample_count=None, use_mesh: bool = False, threads=None) -> SweepResult:
         """Per-sample distances and first hits along joint paths (see `warp_kernels.sweep_collisions`).
 
         Args:
@@ -301,6 +301,8 @@ class CollisionChecker:
             T_W_O: (batch, 7) resting object pose (fixed samples).
             object_tol: (batch, samples) allowed object ↔ environment penetration, m; default
                 `support_contact_tol(object_mode)`.
+            cutoff: distance saturation, m (default the environment's); smaller is faster.
+            sample_count: (batch,) samples checked per path; later ones are skipped.
         """
         shape = np.shape(q)[:2]
         if object_mode is None:
@@ -310,7 +312,8 @@ class CollisionChecker:
             object_tol = support_contact_tol(object_mode)
         return sweep_collisions(
             self.model, self._env(use_mesh), q, segment=segment, object=self.object, object_mode=object_mode,
-            T_G_O=self._T_G_O(T_O_G), T_W_O=T_W_O, object_tol=object_tol, clearance=self.clearance, threads=threads,
+            T_G_O=self._T_G_O(T_O_G), T_W_O=T_W_O, object_tol=object_tol, clearance=self.clearance, cutoff=cutoff,
+            sample_count=sample_count, threads=threads,
         )
 
     def is_valid(self, q) -> bool:

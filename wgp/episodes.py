@@ -101,8 +101,10 @@ class EpisodeConfig:
 
     pedestals: tuple[int, ...] = ()
     """Pedestal indices to use as positions, each in [0, 1000); empty = every pedestal of the scene."""
-    support_faces: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
-    """Support faces (0..5 = +X, -X, +Y, -Y, +Z, -Z) the cuboid may rest on; non-empty, distinct."""
+    support_faces: tuple[int, ...] = (0, 1, 2, 3)
+    """Support faces (0..5 = +X, -X, +Y, -Y, +Z, -Z) the cuboid may rest on; non-empty, distinct.
+    Default ±X, ±Y, as in the paper's trials (three grasp faces survive the support filter): lying on
+    ±Z, every surviving grasp closes across the 5.1 cm height, so its lower finger enters the support."""
     spin_count: int = 4
     """Spins about world +Z per support face, in [1, 360]."""
     spin_mode: SpinMode = SpinMode.GRID

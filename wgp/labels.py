@@ -4,10 +4,10 @@ For each candidate (ᵂT_Oi, ᴼT_G, ᵂT_Of) on the template P(i)→G(i)→L(i)
 
 The paper's flags (place sweep S = P(f)→G(f)):
     ik             IK solutions exist at every sample of S on one branch (no joint jump above
-                   `IKConfig.max_jump`, every sample within the joint limits, so every joint-space
-                   interpolation between successive samples is too). Solved at G(f) from seeds and
-                   tracked back to P(f) — existence of a continuous branch does not depend on the
-                   direction.
+                   `max_joint_jump`, every sample within the joint limits, so every joint-space
+                   interpolation between successive samples is too). Taken from the full-template
+                   branch where that solved S, else solved at G(f) from seeds and tracked back to
+                   P(f): a continuous branch exists in one direction iff in the other.
     pt_collision   a collision somewhere along S on that branch.
     col_collision  a collision at G(f); True when G(f) has no IK solution at all.
 Targets (DESIGN.md polarity, 1 = feasible):
@@ -19,7 +19,8 @@ Extended diagnostics (beyond the paper, whose failure analysis says the transit 
     collision_full          a collision along L(i)→L(f)→P(f)→G(f) on that branch (samples before the
                             first IK failure).
     fail_segment, fail_reason   the first failing segment along the full template and why.
-    min_clearance           smallest signed distance (m) along L(i)→L(f)→P(f)→G(f).
+    min_clearance           smallest signed distance (m) along L(i)→L(f)→P(f)→G(f), saturated at
+                            `clearance_cutoff`; NaN where the branch never got there.
     pos_err, rot_err        largest IK residuals along the full template, up to its first failure (m, rad).
     max_joint_jump          largest joint change between successive samples (rad).
     cond_max, cond_G_f      Jacobian condition number: largest at the template waypoints, and at G(f).
@@ -72,6 +73,8 @@ class LabelConfig:
     """Seed of the IK seed generator, in [0, 2**31)."""
     max_joint_jump: float = 0.5
     """Largest joint change between successive samples on one branch (rad), in (0, π]."""
+    clearance_cutoff: float = 0.05
+    """Distances saturate here (m), in (clearance, 0.2]: `min_clearance` reads at most this; smaller is faster."""
 
     def __post_init__(self):
         for name, lo, hi, unit in (
@@ -80,6 +83,7 @@ class LabelConfig:
             ("support_tol", 0.0, 0.01, "m"),
             ("finger_opening", 1e-9, 0.08, "m"),
             ("max_joint_jump", 1e-9, math.pi, "rad"),
+            ("clearance_cutoff", 1e-3, 0.2, "m"),
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
@@ -151,9 +155,11 @@ def _waypoint_samples(segment: np.ndarray) -> np.ndarray:
     return np.stack([*first, np.full(len(segment), segment.shape[1] - 1)], axis=1)
 
 
-def _sweep(ctx: LabelContext, q, segment, T_O_G, object_mode, T_W_O, object_tol):
+def _sweep(ctx: LabelContext, q, segment, T_O_G, object_mode, T_W_O, object_tol, sample_count):
+    """Collision sweep of joint paths, checking the first `sample_count` samples of each."""
     t0 = time.perf_counter()
-    res = ctx.checker.sweep(q, segment=segment, T_O_G=T_O_G, object_mode=object_mode, T_W_O=T_W_O, object_tol=object_tol)
+    res = ctx.checker.sweep(q, segment=segment, T_O_G=T_O_G, object_mode=object_mode, T_W_O=T_W_O, object_tol=object_tol,
+                            cutoff=ctx.labels.clearance_cutoff, sample_count=sample_count)
     ctx.timings["collision"] += time.perf_counter() - t0
     return res
 
@@ -185,6 +191,46 @@ def _check_inputs(picks: dict, pairs: dict):
         raise InputError(f"pairs.pick_row must index the {n} picks, got values in [{rows.min()}, {rows.max()}]")
 
 
+def _place_flags(ctx: LabelContext, T_W_Of, T_O_G, coll, ik_c: dict, col_c) -> dict:
+    """ik, pt_collision and col_collision of the place sweep P(f) -> G(f), per pair.
+
+    Where the full branch solved its whole L(i) -> ... -> G(f) path, its P(f) -> G(f) samples (the same
+    samples as the place sweep's) are a valid branch, reused as they are. The other pairs are solved
+    afresh at G(f) from seeds (the first: the full branch's last configuration) and tracked back to
+    P(f): a continuous branch exists in one direction iff it exists in the other.
+    """
+    in_place = coll.segment == _APPROACH_F  # padding repeats G(f) and stays in this segment
+    hit_c = col_c.hit_kind != 0
+    out = {
+        "ik": ik_c["path_success"].copy(),
+        "pt_collision": (hit_c & in_place).any(axis=1),
+        "col_collision": hit_c[:, -1].copy(),
+        "pos_err": _nanmax(np.where(in_place, ik_c["pos_err"], np.nan)),
+        "rot_err": _nanmax(np.where(in_place, ik_c["rot_err"], np.nan)),
+        "q_G_f": ik_c["q"][:, -1].copy(),
+        "ok_G_f": ik_c["success"][:, -1].copy(),
+    }
+    fresh = np.flatnonzero(~ik_c["path_success"])
+    if fresh.size == 0:
+        return out
+    t0 = time.perf_counter()
+    place = template_path(None, T_W_Of[fresh], T_O_G[fresh], ctx.template, "place")
+    ctx.timings["template"] += time.perf_counter() - t0
+    rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
+    res = _track(ctx, rev, ik_c["q"][fresh, -1], ctx.ik_fresh)
+    sw = _sweep(ctx, res["q"], place.segment[:, ::-1], T_O_G[fresh], OBJECT_HELD, None,
+                np.full(rev.shape[:2], ctx.labels.support_tol, np.float32), np.maximum(_first_true(res["bad"]), 1))
+    hit = sw.hit_kind != 0
+    out["ik"][fresh] = res["path_success"]
+    out["pt_collision"][fresh] = (hit & _before_first(res["bad"])).any(axis=1)
+    out["col_collision"][fresh] = ~res["success"][:, 0] | hit[:, 0]
+    out["pos_err"][fresh] = _nanmax(res["pos_err"])
+    out["rot_err"][fresh] = _nanmax(res["rot_err"])
+    out["q_G_f"][fresh] = res["q"][:, 0]
+    out["ok_G_f"][fresh] = res["success"][:, 0]
+    return out
+
+
 def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     """Labels and diagnostics of the pairs of one shard.
 
@@ -211,7 +257,8 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     mode_p = np.where(pick.segment == _APPROACH_I, OBJECT_FIXED, OBJECT_HELD).astype(np.int32)
     tol_p = np.zeros(pick.samples.shape[:2], np.float32)
     tol_p[np.arange(len(tol_p)), np.argmax(mode_p == OBJECT_HELD, axis=1)] = lcfg.support_tol  # G(i): still on its support
-    col_p = _sweep(ctx, ik_p["q"], pick.segment, T_O_G, mode_p, T_W_Oi, tol_p)
+    first_bad_p = _first_true(ik_p["bad"])
+    col_p = _sweep(ctx, ik_p["q"], pick.segment, T_O_G, mode_p, T_W_Oi, tol_p, np.minimum(pick.counts, first_bad_p))
 
     # Place side on the same branch: L(i) -> L(f) -> P(f) -> G(f), warm-started from q(L(i)).
     t0 = time.perf_counter()
@@ -219,22 +266,13 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     ctx.timings["template"] += time.perf_counter() - t0
     ik_c = _track(ctx, coll.samples, ik_p["q"][r, -1], ctx.ik_track)
     tol_c = np.where(coll.segment == _APPROACH_F, lcfg.support_tol, 0.0).astype(np.float32)
-    col_c = _sweep(ctx, ik_c["q"], coll.segment, T_O_G[r], OBJECT_HELD, None, tol_c)
+    # only the samples the branch reached: up to its first IK failure
+    col_c = _sweep(ctx, ik_c["q"], coll.segment, T_O_G[r], OBJECT_HELD, None, tol_c,
+                   np.minimum(coll.counts, _first_true(ik_c["bad"])))
 
-    # The paper's place sweep: solve at G(f) (first seed: the full branch's G(f)), track back to P(f).
-    t0 = time.perf_counter()
-    place = template_path(None, T_W_Of, T_O_G[r], tcfg, "place")
-    ctx.timings["template"] += time.perf_counter() - t0
-    rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
-    ik_pl = _track(ctx, rev, ik_c["q"][:, -1], ctx.ik_fresh)
-    col_pl = _sweep(ctx, ik_pl["q"], place.segment[:, ::-1], T_O_G[r], OBJECT_HELD, None,
-                    np.full(rev.shape[:2], lcfg.support_tol, np.float32))
-
-    # Paper flags and targets.
-    ik = ik_pl["path_success"]
-    hit_pl = col_pl.hit_kind != 0
-    col_collision = ~ik_pl["success"][:, 0] | hit_pl[:, 0]
-    pt_collision = (hit_pl & _before_first(ik_pl["bad"])).any(axis=1)
+    # The paper's flags and targets, on the place sweep P(f) -> G(f).
+    place = _place_flags(ctx, T_W_Of, T_O_G[r], coll, ik_c, col_c)
+    ik, pt_collision, col_collision = place["ik"], place["pt_collision"], place["col_collision"]
     y_col = ~((ik & pt_collision) | (~ik & col_collision))
 
     # Full template on one branch: the pick samples (gathered per pair), then the place-side samples.
@@ -262,7 +300,7 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     q_wp = np.concatenate([ik_p["q"][r[:, None], wp_p[r]], ik_c["q"][rows[:, None], wp_c]], axis=1)
     ok_wp = np.concatenate([ik_p["success"][r[:, None], wp_p[r]], ik_c["success"][rows[:, None], wp_c]], axis=1)
     cond_wp = _conditioning(ctx, q_wp, ok_wp)
-    cond_G_f = _conditioning(ctx, ik_pl["q"][:, 0], ik_pl["success"][:, 0])
+    cond_G_f = _conditioning(ctx, place["q_G_f"], place["ok_G_f"])
 
     out = {
         "ik": ik,
@@ -277,8 +315,8 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
         "min_clearance": np.where(np.isfinite(clear_c), clear_c, np.nan).astype(np.float32),
         "pos_err": _nanmax(np.concatenate([ik_p["pos_err"][r], ik_c["pos_err"]], axis=1)).astype(np.float32),
         "rot_err": _nanmax(np.concatenate([ik_p["rot_err"][r], ik_c["rot_err"]], axis=1)).astype(np.float32),
-        "place_pos_err": _nanmax(ik_pl["pos_err"]).astype(np.float32),
-        "place_rot_err": _nanmax(ik_pl["rot_err"]).astype(np.float32),
+        "place_pos_err": place["pos_err"].astype(np.float32),
+        "place_rot_err": place["rot_err"].astype(np.float32),
         "max_joint_jump": np.maximum(ik_p["max_jump"][r], ik_c["max_jump"]).astype(np.float32),
         "cond_max": _nanmax(cond_wp).astype(np.float32),
         "cond_G_f": cond_G_f.astype(np.float32),

@@ -333,8 +333,7 @@ def describe_robot(robot: Robot, *, device="cpu", batch: int = 16384, repeats: i
 
     import warp as wp
 
-    from warp_kernels import eval_fk
-    from warp_kernels._launch import cpu_thread_count
+    from warp_kernels import cpu_thread_count, eval_fk
 
     chain = robot.chain(device=device)
     rng = np.random.default_rng(0)
