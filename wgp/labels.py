@@ -19,8 +19,10 @@ Extended diagnostics (beyond the paper, whose failure analysis says the transit 
     collision_full          a collision along L(i)→L(f)→P(f)→G(f) on that branch (samples before the
                             first IK failure).
     fail_segment, fail_reason   the first failing segment along the full template and why.
-    min_clearance           smallest signed distance (m) along L(i)→L(f)→P(f)→G(f), saturated at
-                            `clearance_cutoff`; NaN where the branch never got there.
+    min_clearance           smallest signed distance (m) along L(i)→L(f)→P(f)→G(f) (robot ↔ scene,
+                            self, robot ↔ object, object ↔ scene except on P(f)→G(f) where it slides
+                            onto its support), saturated at `clearance_cutoff`; NaN where the branch
+                            never got there.
     pos_err, rot_err        largest IK residuals along the full template, up to its first failure (m, rad).
     max_joint_jump          largest joint change between successive samples (rad).
     cond_max, cond_G_f      Jacobian condition number: largest at the template waypoints, and at G(f).
@@ -292,7 +294,8 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     reason[by_ik] = np.where(unsolved[rows, at][by_ik], 1, 2)
     by_hit = failed & ~by_ik
     reason[by_hit] = [_HIT_REASON[int(k)] for k in hit[rows, at][by_hit]]
-    d_c = np.minimum.reduce([col_c.d_env, col_c.d_object_env, col_c.d_self, col_c.d_robot_object])
+    d_obj = np.where(tol_c > 0, np.inf, col_c.d_object_env)  # not where it slides onto its support on purpose
+    d_c = np.minimum.reduce([col_c.d_env, d_obj, col_c.d_self, col_c.d_robot_object])
     clear_c = np.where(before_ik[:, n_pick:], d_c, np.inf).min(axis=1)
 
     # Jacobian conditioning at the six waypoints of the full branch, where IK solved them.
