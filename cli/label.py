@@ -62,7 +62,7 @@ def label(
     out: Path = typer.Option(..., "--out", help="Dataset directory (created; rerun the same command to resume)."),
     device: str = typer.Option("cpu", help="Warp device of the label kernels: cpu or cuda[:N]."),
     config: Path = typer.Option(None, "--config", help="TOML file overriding the preset (see wgp.config)."),
-    preset: Preset = typer.Option(Preset.quick, help="quick (~5k candidates, well under 2 min) or paper (~10^6)."),
+    preset: Preset = typer.Option(Preset.quick, help="quick (~7k candidates, well under 2 min) or paper (~10^6)."),
     seed: int = typer.Option(None, help="Seed of every random choice (overrides the config's)."),
     workers: int = typer.Option(1, min=1, max=256, help="Label processes."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a dataset of a different run in --out."),

@@ -142,7 +142,8 @@ def test_quick_preset_size():
     plan = plan_run(load_run_config(preset="quick"))
     assert 5_000 <= plan.candidates <= 20_000
     assert plan.shard_count >= 2
-    assert PRESETS["paper"]["pairing"]["pairs_per_pick"] * 37_440 >= 1_000_000
+    paper = plan_run(load_run_config(preset="paper"))
+    assert paper.candidates >= 1_000_000
 
 
 # ---- plan and shards -----------------------------------------------------------------------------

@@ -84,15 +84,15 @@ PRESETS: dict[str, dict] = {
     # 72 grasps; K = 16 >= the 13 non-empty bins, so the sorted bin order reaches the far bins too.
     "quick": {
         "shard_candidates": 2000,
-        "episodes": {"pedestals": [9, 11, 12, 16], "spin_count": 2, "max_grasps": 12},
+        "episodes": {"pedestals": [9, 11, 12, 16], "spin_count": 3, "max_grasps": 12},
         "pairing": {"pairs_per_pick": 16, "reuse_cap": 32},
     },
-    # 1,010,880 candidates: all 26 pedestals, 4 spins per face, all 72 grasps; 37,440 valid picks × K = 27
-    # (K >= the 15 non-empty bins).
+    # 1,010,880 candidates: all 26 pedestals, 4 support faces (±X, ±Y) × 6 spins, all 72 grasps;
+    # 33,696 valid picks × K = 30 (K >= the 15 non-empty bins).
     "paper": {
         "shard_candidates": 20000,
-        "episodes": {"spin_count": 4},
-        "pairing": {"pairs_per_pick": 27, "reuse_cap": 54},
+        "episodes": {"spin_count": 6},
+        "pairing": {"pairs_per_pick": 30, "reuse_cap": 60},
     },
 }
 """Preset name -> overrides of the RunConfig defaults, in the TOML layout."""
