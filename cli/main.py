@@ -4,9 +4,12 @@ import functools
 import sys
 
 import typer
+import warp as wp
 
-from warp_kernels import InputError as KernelInputError
-from wgp.errors import WgpError
+wp.config.log_level = wp.LOG_ERROR  # no Warp start-up banner between our own lines (set before Warp initialises)
+
+from warp_kernels import InputError as KernelInputError  # noqa: E402
+from wgp.errors import WgpError  # noqa: E402
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Grasp-dependent placement feasibility labels for a Franka Panda.")
 
