@@ -20,7 +20,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _common import machine_info  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
 from wgp.pipeline import DEFAULT_LABELLER, plan_run, run_label  # noqa: E402
 
@@ -55,6 +57,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     config = load_run_config(args.config, preset=args.preset, seed=args.seed)
+    print(machine_info())
     t0 = time.perf_counter()
     plan = plan_run(config)
     print(f"plan: {plan.candidates:,} candidates, {plan.picks.valid.sum():,} valid picks, {plan.shard_count} shards "
@@ -67,6 +70,12 @@ def main(argv=None) -> int:
         print(f"workers {w}: {r['candidates']:,} candidates in {r['wall_s']:.1f} s = {r['end_to_end_per_s']:,.0f}/s end to end, "
               f"{r['label_stage_per_s']:,.0f}/s labelling; time (s, summed over workers): {split}; "
               f"y_ik {r['rate_ik']:.3f}, y_col {r['rate_col']:.3f}")
+    goal = 3000.0  # candidates/s: 10^6 in <= 6 minutes
+    base = results[0]["end_to_end_per_s"]
+    for r in results:
+        print(f"workers {r['workers']}: {r['end_to_end_per_s'] / goal:.2f}x the 3,000/s goal; "
+              f"{r['end_to_end_per_s'] / base:.2f}x workers {results[0]['workers']}; "
+              f"10^6 candidates would take {1e6 / r['end_to_end_per_s'] / 60:.1f} min")
     if args.json:
         Path(args.json).write_text(json.dumps({"preset": args.preset, "device": args.device, "results": results}, indent=1))
     return 0

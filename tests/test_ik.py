@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-import pytorch_kinematics as pk
+from conftest import random_q
 from warp_kernels import InputError, eval_fk, eval_jacobian
 from warp_kernels.ik import IKConfig, solve_ik, solve_ik_path
 from wgp.transforms import pose_apply, pose_mul, quat_angle, quat_from_axis_angle, slerp
@@ -14,20 +14,6 @@ from wgp.transforms import pose_apply, pose_mul, quat_angle, quat_from_axis_angl
 POS_TOL = 1e-3  # m, IK success
 ROT_TOL = math.radians(1.0)  # rad, IK success
 FK_SLACK = 2e-5  # float32 kernel residuals vs float64 pytorch-kinematics FK (m or rad)
-
-
-@pytest.fixture(scope="module")
-def chain(robot):
-    return robot.chain()
-
-
-@pytest.fixture(scope="module")
-def pk_chain(robot):
-    return pk.build_serial_chain_from_urdf(robot.urdf_path.read_bytes(), robot.tool_link).to(dtype=torch.float64)
-
-
-def random_q(chain, n, seed=0):
-    return np.random.default_rng(seed).uniform(chain.q_lower, chain.q_upper, (n, chain.dof)).astype(np.float32)
 
 
 def tcp_poses(robot, chain, q):
@@ -251,3 +237,44 @@ def test_bad_input_errors(robot, chain):
         solve_ik(chain, good, config=IKConfig(seed_count=0), **kw)
     with pytest.raises(TypeError):
         solve_ik(chain, good, robot.tool_link)  # options are keyword-only
+
+
+def test_warm_started_sample_equals_a_fresh_solve_from_the_previous_solution(device, robot, chain):
+    """Tracking carries the previous sample's pose, Jacobian and damping over instead of recomputing them.
+    With `track_damping = damping` each sample must then be bit-identical to `solve_ik` seeded with the
+    previous sample's solution (the plain path); the default warm damping only changes the iterations."""
+    rng = np.random.default_rng(23)
+    mid = 0.5 * (chain.q_lower + chain.q_upper)
+    q0 = (mid + 0.4 * (rng.random((30, chain.dof)) - 0.5) * (chain.q_upper - chain.q_lower)).astype(np.float32)
+    q0[:, 3] = rng.uniform(-2.3, -1.2, 30)
+    paths = straight_paths(robot, chain, q0, samples=6)
+    kw = dict(link=robot.tool_link, offset=robot.tcp_offset, device=device)
+    restart = IKConfig(track_damping=IKConfig().damping)
+    r = solve_ik_path(chain, paths, seeds=q0, config=restart, **kw).numpy()
+    assert r["success"].all()
+    plain = IKConfig(seed_count=0, max_iters=restart.track_iters)
+    for i in range(1, paths.shape[1]):
+        f = solve_ik(chain, paths[:, i], seeds=r["q"][:, i - 1], config=plain, **kw).numpy()
+        for k in ("q", "pos_err", "rot_err", "iters"):
+            np.testing.assert_array_equal(r[k][:, i], f[k], err_msg=f"sample {i}: {k} of tracking vs a fresh solve")
+    warm = solve_ik_path(chain, paths, seeds=q0, **kw).numpy()
+    assert warm["path_success"].all() and np.all(warm["max_jump"] < 0.2)
+    assert warm["iters"][:, 1:].sum() < 0.7 * r["iters"][:, 1:].sum(), "warm damping must save iterations"
+    np.testing.assert_allclose(warm["q"], r["q"], atol=0.1, err_msg="both damping schedules track the same branch (up to null-space drift)")
+
+
+def test_path_results_identical_across_thread_counts(device, robot, chain):
+    q0 = random_q(chain, 600, seed=24)
+    paths = straight_paths(robot, chain, q0, samples=5)
+    kw = dict(link=robot.tool_link, offset=robot.tcp_offset, config=IKConfig(seed_count=4), stop_on_failure=True, device=device)
+    a = solve_ik_path(chain, paths, **kw).numpy()
+    b = solve_ik_path(chain, paths, threads=1, **kw).numpy()
+    for k in ("q", "success", "pos_err", "rot_err", "iters", "jump", "path_success"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=f"{k} differs between thread counts")
+
+
+def test_track_damping_is_validated():
+    with pytest.raises(InputError, match="IKConfig.track_damping"):
+        IKConfig(track_damping=1.0)  # above damping
+    with pytest.raises(InputError, match="IKConfig.track_damping"):
+        IKConfig(track_damping=0.0)

@@ -5,7 +5,7 @@ import pytest
 import torch
 import warp as wp
 
-import pytorch_kinematics as pk
+from conftest import random_q
 from warp_kernels import InputError, KinematicChain, eval_fk, eval_jacobian
 from warp_kernels.fk import eval_fk_kernel, eval_jacobian_kernel
 from wgp.transforms import quat_to_matrix
@@ -18,20 +18,6 @@ FD_TOL = 5e-4  # Jacobian / gradient entries vs central differences of float32 F
 
 def assert_close(actual, expected, tol, what):
     np.testing.assert_allclose(actual, expected, atol=tol, rtol=0, err_msg=what)
-
-
-@pytest.fixture(scope="module")
-def chain(robot):
-    return robot.chain()
-
-
-@pytest.fixture(scope="module")
-def pk_chain(robot):
-    return pk.build_serial_chain_from_urdf(robot.urdf_path.read_bytes(), robot.tool_link).to(dtype=torch.float64)
-
-
-def random_q(chain, n, seed=0):
-    return np.random.default_rng(seed).uniform(chain.q_lower, chain.q_upper, (n, chain.dof)).astype(np.float32)
 
 
 def test_fk_matches_pytorch_kinematics(device, chain, pk_chain):

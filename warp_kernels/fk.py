@@ -242,6 +242,7 @@ def _output(arr, name: str, shape: tuple, dtype, device, requires_grad: bool = F
 
 
 def _link_arg(chain: KinematicChain, link) -> int:
+    """Index of `link`, a link name or index; the one link-argument check of the FK and IK launchers."""
     if isinstance(link, str):
         return chain.link_index(link)
     if not isinstance(link, (int, np.integer)) or not 0 <= int(link) < chain.link_count:

@@ -14,8 +14,9 @@ kernel and only while the problem is unsolved.
 
 Path tracking solves sample 0 of each waypoint sequence from seeds and warm-starts every next sample
 from the previous solution: the minimum-norm damped step keeps the smallest joint change, i.e. one
-fixed IK branch. A joint jump above `max_jump` between successive samples is a failure. Joint
-limits are a box, which is convex: every sample inside the limits implies the joint-space linear
+fixed IK branch. A warm-started sample reuses the previous sample's tool pose, Jacobian and (clamped,
+`IKConfig.track_damping`) LM damping: only the target moved. A joint jump above `max_jump` between
+successive samples is a failure. Joint limits are a box, which is convex: every sample inside the limits implies the joint-space linear
 interpolation between successive samples is inside them too (this is checked, not assumed).
 
 Building blocks (`@wp.func`): `ik_tip_fk`, `ik_tip_fk_jacobian`, `pose_error`, `cholesky6_solve`,
@@ -34,6 +35,7 @@ import warp as wp
 from ._launch import launch_batched
 from ._validate import InputError
 from .chain import JOINT_FIXED, JOINT_REVOLUTE, KinematicChain
+from .fk import _link_arg
 
 __all__ = [
     "IK_MAX_DOF",
@@ -98,6 +100,10 @@ class IKConfig:
         damping_down: factor on lambda after an accepted step (in (0, 1)).
         max_jump: largest allowed max-abs joint change between successive path samples, rad or m.
         track_iters: LM iterations per warm-started path sample.
+        track_damping: smallest initial LM damping of a warm-started path sample, m^2: a sample starts from
+            the damping the previous one ended with, clamped into [track_damping, damping] (only the target
+            moved, so the heavy initial damping is not needed again); `track_damping = damping` restarts
+            every sample at `damping`.
         active_set: joints that a step drives past a limit stop there and the others re-solve for the
             rest of the error (much better than plain clamping near limits).
         seed_spread: generated seeds (after the first) lie in the central `seed_spread` fraction of each
@@ -118,6 +124,7 @@ class IKConfig:
     damping_down: float = 0.25
     max_jump: float = 0.5
     track_iters: int = 30
+    track_damping: float = 1.0e-3
     active_set: bool = True
     seed_spread: float = 0.8
 
@@ -128,7 +135,7 @@ class IKConfig:
             raise InputError(
                 f"seed_mode must be one of {', '.join(m.value for m in IKSeedMode)}, got {self.seed_mode!r}"
             ) from None
-        for name in ("pos_tol", "rot_tol", "rot_weight", "damping", "damping_min", "damping_max", "max_jump"):
+        for name in ("pos_tol", "rot_tol", "rot_weight", "damping", "damping_min", "damping_max", "max_jump", "track_damping"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"IKConfig.{name} must be a finite number > 0, got {v!r}")
@@ -140,6 +147,8 @@ class IKConfig:
             raise InputError(f"IKConfig.rng_seed must be an integer in [0, 2**31), got {self.rng_seed!r}")
         if not self.damping_min <= self.damping <= self.damping_max:
             raise InputError("IKConfig needs damping_min <= damping <= damping_max")
+        if not self.damping_min <= self.track_damping <= self.damping:
+            raise InputError(f"IKConfig.track_damping must be in [damping_min, damping], got {self.track_damping!r}")
         if not self.damping_up > 1.0:
             raise InputError(f"IKConfig.damping_up must be > 1, got {self.damping_up!r}")
         if not (isinstance(self.seed_spread, (int, float)) and 0.0 < self.seed_spread <= 1.0):
@@ -181,6 +190,7 @@ class IKSettings:
     rng_seed: int
     active_set: int
     seed_spread: float
+    track_damping: float
 
 
 @wp.func
@@ -213,7 +223,8 @@ def ik_tip_fk_jacobian(ik: IKChainData, q: vec_q):
         if ik.joint_type[k] == JOINT_REVOLUTE:
             o = wp.transform_get_translation(X)
             J[k] = wp.spatial_vector(o[0], o[1], o[2], axis[0], axis[1], axis[2])  # origin, fixed up below
-            X = X * wp.transform(wp.vec3(0.0), wp.quat_from_axis_angle(ik.joint_axis[k], qv))
+            # X * (0, rotation): the same numbers as the full transform product, without rotating a zero vector
+            X = wp.transform(o, wp.transform_get_rotation(X) * wp.quat_from_axis_angle(ik.joint_axis[k], qv))
         else:
             J[k] = wp.spatial_vector(axis[0], axis[1], axis[2], 0.0, 0.0, 0.0)
             X = X * wp.transform(ik.joint_axis[k] * qv, wp.quat_identity())
@@ -293,29 +304,51 @@ def _errors(e: wp.spatial_vector):
 
 
 @wp.func
-def ik_lm_solve(ik: IKChainData, s: IKSettings, p_target: wp.vec3, r_target: wp.quat, q_init: vec_q, max_iters: int):
-    """Levenberg-Marquardt from `q_init` (clamped into the limits) until within tolerance or `max_iters`.
+def _weighted_columns(ik: IKChainData, J: mat_J, w: float) -> mat_J:
+    """`J` with the rotation part of each column scaled by `w` (the columns of W^1/2 J)."""
+    Jw = mat_J()
+    for k in range(ik.count):
+        Jw[k] = _weighted(J[k], w)
+    return Jw
+
+
+@wp.func
+def _lm_iterate(
+    ik: IKChainData,
+    s: IKSettings,
+    p_target: wp.vec3,
+    r_target: wp.quat,
+    q_start: vec_q,
+    X_start: wp.transform,
+    J_start: mat_J,
+    lam_start: float,
+    max_iters: int,
+):
+    """LM iterations from `q_start` (within the limits), whose tool pose and Jacobian are `X_start`, `J_start`,
+    starting at damping `lam_start` (m^2).
 
     Returns:
-        q: final joint positions (within limits).
+        q, X, J: final joint positions (within limits) and their tool pose and Jacobian.
         pos_err: position residual, m.
         rot_err: rotation residual, rad.
         iters: LM iterations spent.
+        lam: final damping, m^2.
     """
-    q = _clamp_q(ik, q_init)
-    X, J = ik_tip_fk_jacobian(ik, q)
+    q = q_start
+    X = X_start
+    J = J_start
+    Jw = _weighted_columns(ik, J, s.rot_weight)
     e = pose_error(X, p_target, r_target)
     pe, re = _errors(e)
     ew = _weighted(e, s.rot_weight)
     cost = wp.dot(ew, ew)
-    lam = s.damping
+    lam = lam_start
     it = int(0)
     while it < max_iters and (pe > s.pos_tol or re > s.rot_tol):
         it += 1
         A = wp.spatial_matrix()
         for k in range(ik.count):
-            c = _weighted(J[k], s.rot_weight)
-            A += wp.outer(c, c)
+            A += wp.outer(Jw[k], Jw[k])
         for d in range(6):
             A[d, d] += lam
         y = cholesky6_solve(A, ew)
@@ -326,28 +359,29 @@ def ik_lm_solve(ik: IKChainData, s: IKSettings, p_target: wp.vec3, r_target: wp.
         e_rest = ew
         for k in range(ik.count):
             j = ik.joint_q_index[k]
-            c = _weighted(J[k], s.rot_weight)
-            qn = q[j] + wp.dot(c, y)
+            qn = q[j] + wp.dot(Jw[k], y)
             if qn < ik.q_lower[j] or qn > ik.q_upper[j]:
                 qc = wp.clamp(qn, ik.q_lower[j], ik.q_upper[j])
                 q_new[j] = qc
                 hit[k] = 1.0
                 any_hit = 1
-                e_rest = e_rest - c * (qc - q[j])
-                A -= wp.outer(c, c)
+                e_rest = e_rest - Jw[k] * (qc - q[j])
+                A -= wp.outer(Jw[k], Jw[k])
         if any_hit != 0 and s.active_set != 0:
             y = cholesky6_solve(A, e_rest)
         for k in range(ik.count):
             if hit[k] == 0.0 or s.active_set == 0:
                 j = ik.joint_q_index[k]
-                q_new[j] = wp.clamp(q[j] + wp.dot(_weighted(J[k], s.rot_weight), y), ik.q_lower[j], ik.q_upper[j])
+                q_new[j] = wp.clamp(q[j] + wp.dot(Jw[k], y), ik.q_lower[j], ik.q_upper[j])
         X2, J2 = ik_tip_fk_jacobian(ik, q_new)
         e2 = pose_error(X2, p_target, r_target)
         ew2 = _weighted(e2, s.rot_weight)
         cost2 = wp.dot(ew2, ew2)
         if cost2 < cost:
             q = q_new
+            X = X2
             J = J2
+            Jw = _weighted_columns(ik, J, s.rot_weight)
             e = e2
             ew = ew2
             cost = cost2
@@ -357,6 +391,22 @@ def ik_lm_solve(ik: IKChainData, s: IKSettings, p_target: wp.vec3, r_target: wp.
             lam = lam * s.damping_up
             if lam > s.damping_max:
                 break
+    return q, X, J, pe, re, it, lam
+
+
+@wp.func
+def ik_lm_solve(ik: IKChainData, s: IKSettings, p_target: wp.vec3, r_target: wp.quat, q_init: vec_q, max_iters: int):
+    """Levenberg-Marquardt from `q_init` (clamped into the limits) until within tolerance or `max_iters`.
+
+    Returns:
+        q: final joint positions (within limits).
+        pos_err: position residual, m.
+        rot_err: rotation residual, rad.
+        iters: LM iterations spent.
+    """
+    q0 = _clamp_q(ik, q_init)
+    X0, J0 = ik_tip_fk_jacobian(ik, q0)
+    q, X, J, pe, re, it, lam = _lm_iterate(ik, s, p_target, r_target, q0, X0, J0, s.damping, max_iters)
     return q, pe, re, it
 
 
@@ -399,6 +449,60 @@ def _load_q(ik: IKChainData, src: wp.array3d[float], b: int, i: int) -> vec_q:
 
 
 @wp.func
+def _multi_seed(
+    ik: IKChainData,
+    s: IKSettings,
+    p_target: wp.vec3,
+    r_target: wp.quat,
+    seeds: wp.array3d[float],  # (batch, >= given, dof)
+    given: int,
+    b: int,
+    problem: int,
+):
+    """`ik_multi_seed_solve`, also returning the tool pose, Jacobian and damping at the returned solution."""
+    total = given + s.seed_count
+    best_q = vec_q()
+    best_X = wp.transform_identity()
+    best_J = mat_J()
+    best_lam = s.damping
+    best_cost = float(1.0e30)
+    best_pe = float(1.0e30)
+    best_re = float(1.0e30)
+    iters = int(0)
+    tried = int(0)
+    ok = bool(False)
+    for i in range(total):
+        q0 = vec_q()
+        if i < given:
+            q0 = _clamp_q(ik, _load_q(ik, seeds, b, i))
+        else:
+            q0 = _clamp_q(ik, _generated_seed(ik, s, problem, i - given))
+        X0, J0 = ik_tip_fk_jacobian(ik, q0)
+        q, X, J, pe, re, it, lam = _lm_iterate(ik, s, p_target, r_target, q0, X0, J0, s.damping, s.max_iters)
+        iters += it
+        tried += 1
+        cost = pe * pe + s.rot_weight * s.rot_weight * re * re
+        if cost < best_cost or i == 0:
+            best_cost = cost
+            best_q = q
+            best_X = X
+            best_J = J
+            best_lam = lam
+            best_pe = pe
+            best_re = re
+        if pe <= s.pos_tol and re <= s.rot_tol:
+            best_q = q
+            best_X = X
+            best_J = J
+            best_lam = lam
+            best_pe = pe
+            best_re = re
+            ok = True
+            break
+    return best_q, best_X, best_J, best_lam, ok, best_pe, best_re, iters, tried
+
+
+@wp.func
 def ik_multi_seed_solve(
     ik: IKChainData,
     s: IKSettings,
@@ -414,36 +518,8 @@ def ik_multi_seed_solve(
     Returns the converged solution, or the lowest-error one: q, success, pos_err (m), rot_err (rad),
     total iterations, seeds tried.
     """
-    total = given + s.seed_count
-    best_q = vec_q()
-    best_cost = float(1.0e30)
-    best_pe = float(1.0e30)
-    best_re = float(1.0e30)
-    iters = int(0)
-    tried = int(0)
-    ok = bool(False)
-    for i in range(total):
-        q0 = vec_q()
-        if i < given:
-            q0 = _load_q(ik, seeds, b, i)
-        else:
-            q0 = _generated_seed(ik, s, problem, i - given)
-        q, pe, re, it = ik_lm_solve(ik, s, p_target, r_target, q0, s.max_iters)
-        iters += it
-        tried += 1
-        cost = pe * pe + s.rot_weight * s.rot_weight * re * re
-        if cost < best_cost or i == 0:
-            best_cost = cost
-            best_q = q
-            best_pe = pe
-            best_re = re
-        if pe <= s.pos_tol and re <= s.rot_tol:
-            best_q = q
-            best_pe = pe
-            best_re = re
-            ok = True
-            break
-    return best_q, ok, best_pe, best_re, iters, tried
+    q, X, J, lam, ok, pe, re, iters, tried = _multi_seed(ik, s, p_target, r_target, seeds, given, b, problem)
+    return q, ok, pe, re, iters, tried
 
 
 @wp.func
@@ -556,6 +632,9 @@ def solve_ik_path_kernel(
     b = wp.tid()
     samples = paths_in.shape[1]
     q_prev = vec_q()
+    X = wp.transform_identity()  # tool pose, Jacobian and damping at q_prev
+    J = mat_J()
+    lam = s.damping
     failed = bool(False)
     for i in range(samples):
         if failed:  # stop_on_failure: the rest of the path keeps the last solution, unsolved
@@ -579,9 +658,11 @@ def solve_ik_path_kernel(
         it = int(0)
         jump = float(0.0)
         if i == 0:
-            q, ok, pe, re, it, tried = ik_multi_seed_solve(ik, s, p_t, r_t, seeds_in, given, b, problem_in[b])
+            q, X, J, lam, ok, pe, re, it, tried = _multi_seed(ik, s, p_t, r_t, seeds_in, given, b, problem_in[b])
         else:
-            q, pe, re, it = ik_lm_solve(ik, s, p_t, r_t, q_prev, track_iters)
+            # warm start: q_prev's pose and Jacobian are known (only the target moved)
+            lam0 = wp.clamp(lam, s.track_damping, s.damping)
+            q, X, J, pe, re, it, lam = _lm_iterate(ik, s, p_t, r_t, q_prev, X, J, lam0, track_iters)
             ok = pe <= s.pos_tol and re <= s.rot_tol
             for j in range(ik.dof):
                 jump = wp.max(jump, wp.abs(q[j] - q_prev[j]))
@@ -653,17 +734,9 @@ def _matrix_to_pose(M: np.ndarray) -> np.ndarray:
     return np.concatenate([M[:3, 3], q])
 
 
-def _link_index(chain: KinematicChain, link) -> int:
-    if isinstance(link, str):
-        return chain.link_index(link)
-    if not isinstance(link, (int, np.integer)) or not 0 <= int(link) < chain.link_count:
-        raise InputError(f"link must be a link name or an index in [0, {chain.link_count}), got {link!r}")
-    return int(link)
-
-
 def _ik_chain_data(chain: KinematicChain, link, offset) -> IKChainData:
     """The folded ancestor-joint data of `link` + `offset` on the chain's device (cached per chain)."""
-    link = _link_index(chain, link)
+    link = _link_arg(chain, link)
     offset = np.asarray(offset, dtype=np.float64).reshape(-1)
     if offset.shape != (3,) or not np.isfinite(offset).all():
         raise InputError(f"offset must be 3 finite numbers (m), got {offset.tolist()}")
@@ -724,6 +797,7 @@ def _settings(config: IKConfig) -> IKSettings:
     s.rng_seed = int(config.rng_seed)
     s.active_set = int(config.active_set)
     s.seed_spread = float(config.seed_spread)
+    s.track_damping = float(config.track_damping)
     return s
 
 
@@ -767,6 +841,27 @@ def _check_seeds(chain: KinematicChain, seeds, batch: int) -> wp.array:
     if not np.isfinite(arr).all():
         raise InputError("seeds contains NaN or inf; all values must be finite")
     return wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=wp.float32, device=chain.device), arr.shape[1]
+
+
+def _prepare(chain: KinematicChain, name: str, poses, link, offset, seeds, config, device):
+    """The checked inputs shared by `solve_ik` (`name` "targets", (batch, 7)) and `solve_ik_path` ("paths", (batch, samples, 7)).
+
+    Returns:
+        config, chain (on `device`), IKChainData, poses and seeds (float32 on the device), given seed count,
+        (batch,) int32 problem indices.
+    """
+    config = IKConfig() if config is None else config
+    if not isinstance(config, IKConfig):
+        raise InputError(f"config must be an IKConfig, got {type(config).__name__}")
+    chain = chain.on(device)
+    ik = _ik_chain_data(chain, link, offset)
+    poses = _check_poses(name, poses, chain.device, samples=name == "paths")
+    batch = poses.shape[0]
+    seeds, given = _check_seeds(chain, seeds, batch)
+    if given + config.seed_count == 0:
+        raise InputError("no seeds: give seeds or set IKConfig.seed_count >= 1")
+    problem = wp.array(np.arange(batch, dtype=np.int32), dtype=wp.int32, device=chain.device)
+    return config, chain, ik, poses, seeds, given, problem
 
 
 @dataclass
@@ -862,18 +957,9 @@ def solve_ik(
     Returns:
         `IKResult`.
     """
-    config = IKConfig() if config is None else config
-    if not isinstance(config, IKConfig):
-        raise InputError(f"config must be an IKConfig, got {type(config).__name__}")
-    chain = chain.on(device)
-    ik = _ik_chain_data(chain, link, offset)
-    targets = _check_poses("targets", targets, chain.device, samples=False)
+    config, chain, ik, targets, seeds, given, problem = _prepare(chain, "targets", targets, link, offset, seeds, config, device)
     batch = targets.shape[0]
-    seeds, given = _check_seeds(chain, seeds, batch)
-    if given + config.seed_count == 0:
-        raise InputError("no seeds: give seeds or set IKConfig.seed_count >= 1")
     dev = chain.device
-    problem = wp.array(np.arange(batch, dtype=np.int32), dtype=wp.int32, device=dev)
     res = IKResult(
         q=wp.empty((batch, chain.dof), dtype=float, device=dev),
         success=wp.empty(batch, dtype=wp.bool, device=dev),
@@ -938,18 +1024,9 @@ def solve_ik_path(
     Returns:
         `IKPathResult`.
     """
-    config = IKConfig() if config is None else config
-    if not isinstance(config, IKConfig):
-        raise InputError(f"config must be an IKConfig, got {type(config).__name__}")
-    chain = chain.on(device)
-    ik = _ik_chain_data(chain, link, offset)
-    paths = _check_poses("paths", paths, chain.device, samples=True)
+    config, chain, ik, paths, seeds, given, problem = _prepare(chain, "paths", paths, link, offset, seeds, config, device)
     batch, samples = paths.shape[0], paths.shape[1]
-    seeds, given = _check_seeds(chain, seeds, batch)
-    if given + config.seed_count == 0:
-        raise InputError("no seeds: give seeds or set IKConfig.seed_count >= 1")
     dev = chain.device
-    problem = wp.array(np.arange(batch, dtype=np.int32), dtype=wp.int32, device=dev)
     shape = (batch, samples) if conditioning else (batch, 1)
     q = wp.empty((batch, samples, chain.dof), dtype=float, device=dev)
     success = wp.empty((batch, samples), dtype=wp.bool, device=dev)
