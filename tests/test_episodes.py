@@ -23,7 +23,7 @@ def grasps(scene):
 
 
 def test_enumeration_is_position_orientation_grasp(scene, grasps):
-    cfg = EpisodeConfig(pedestals=(3, 10), spin_count=3, max_grasps=5)
+    cfg = EpisodeConfig(pedestals=(3, 10), support_faces=(0, 1, 2, 3, 4, 5), spin_count=3, max_grasps=5)
     e = build_episodes(scene, grasps, cfg, seed=0, role="pick")
     P, O, G = 2, 6 * 3, 5
     assert len(e) == P * O * G

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._fields import integer
 from .episodes import EpisodeConfig
 from .errors import ConfigError
 from .grasps import GraspConfig
@@ -70,10 +71,8 @@ class RunConfig:
     labels: LabelConfig = field(default_factory=LabelConfig)
 
     def __post_init__(self):
-        for name, value, lo, hi in (("seed", self.seed, 0, 2**63 - 1), ("shard_candidates", self.shard_candidates, 1, 10**7)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= int(value) <= hi:
-                raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-            object.__setattr__(self, name, int(value))
+        object.__setattr__(self, "seed", integer("seed", self.seed, 0, 2**63 - 1))
+        object.__setattr__(self, "shard_candidates", integer("shard_candidates", self.shard_candidates, 1, 10**7))
         for name, cls in _SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")

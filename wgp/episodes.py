@@ -33,6 +33,7 @@ from enum import Enum
 
 import numpy as np
 
+from ._fields import integer, integers, member, number
 from .errors import ConfigError
 from .grasps import GraspSet
 from .scene import Scene
@@ -68,33 +69,6 @@ def seeded_rng(seed: int, *stream: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(entropy=int(seed), spawn_key=keys))
 
 
-def _int(name: str, value, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= int(value) <= hi:
-        raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-    return int(value)
-
-
-def _float(name: str, value, lo: float, hi: float, text: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a number in {text}, got {value!r}") from None
-    if not (math.isfinite(v) and lo <= v <= hi):
-        raise ConfigError(f"{name} must be in {text}, got {value!r}")
-    return v
-
-
-def _int_tuple(name: str, value, lo: int, hi: int) -> tuple[int, ...]:
-    try:
-        vals = tuple(value)
-    except TypeError:
-        raise ConfigError(f"{name} must be a list of integers in [{lo}, {hi}], got {value!r}") from None
-    out = tuple(_int(f"{name}[{k}]", v, lo, hi) for k, v in enumerate(vals))
-    if len(set(out)) != len(out):
-        raise ConfigError(f"{name} must not repeat entries, got {value!r}")
-    return out
-
-
 @dataclass(kw_only=True, frozen=True)
 class EpisodeConfig:
     """Which positions, orientations and grasps make the pick and place sets, and the basic checks."""
@@ -124,29 +98,18 @@ class EpisodeConfig:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("pedestals", _int_tuple("pedestals", self.pedestals, 0, 999))
-        faces = _int_tuple("support_faces", self.support_faces, 0, 5)
+        set_("pedestals", integers("pedestals", self.pedestals, 0, 999))
+        faces = integers("support_faces", self.support_faces, 0, 5)
         if not faces:
             raise ConfigError("support_faces must list at least one face in 0..5 (+X, -X, +Y, -Y, +Z, -Z)")
         set_("support_faces", faces)
-        set_("spin_count", _int("spin_count", self.spin_count, 1, 360))
-        try:
-            set_("spin_mode", SpinMode(self.spin_mode))
-        except ValueError:
-            raise ConfigError(f"spin_mode must be one of {[m.value for m in SpinMode]}, got {self.spin_mode!r}") from None
-        offset = _float("spin_offset", self.spin_offset, 0.0, 2 * math.pi, "[0, 2π) rad")
-        if offset >= 2 * math.pi:
-            raise ConfigError(f"spin_offset must be in [0, 2π) rad, got {self.spin_offset!r}")
-        set_("spin_offset", offset)
-        set_("max_grasps", _int("max_grasps", self.max_grasps, 0, 10**6))
-        mo = _float("max_opening", self.max_opening, 0.0, 0.3, "(0, 0.3] m")
-        if mo <= 0.0:
-            raise ConfigError(f"max_opening must be in (0, 0.3] m, got {self.max_opening!r}")
-        set_("max_opening", mo)
-        set_("width_margin", _float("width_margin", self.width_margin, 0.0, 0.1, "[0, 0.1] m"))
-        cone = _float("support_cone_angle", self.support_cone_angle, 0.0, math.pi / 2, "(0, π/2) rad")
-        if not 0.0 < cone < math.pi / 2:
-            raise ConfigError(f"support_cone_angle must be in (0, π/2) rad, got {self.support_cone_angle!r}")
+        set_("spin_count", integer("spin_count", self.spin_count, 1, 360))
+        set_("spin_mode", member("spin_mode", self.spin_mode, SpinMode))
+        set_("spin_offset", number("spin_offset", self.spin_offset, 0.0, 2 * math.pi, open_hi=True, text="[0, 2π) rad"))
+        set_("max_grasps", integer("max_grasps", self.max_grasps, 0, 10**6))
+        set_("max_opening", number("max_opening", self.max_opening, 0.0, 0.3, "m", open_lo=True))
+        set_("width_margin", number("width_margin", self.width_margin, 0.0, 0.1, "m"))
+        cone = number("support_cone_angle", self.support_cone_angle, 0.0, math.pi / 2, open_lo=True, open_hi=True, text="(0, π/2) rad")
         set_("support_cone_angle", cone)
 
 

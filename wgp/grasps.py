@@ -33,42 +33,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._fields import number, numbers
 from .errors import ConfigError, InputError
 from .robot import PANDA_MAX_OPENING, PANDA_TCP_OFFSET
 from .scene import FACE_NORMALS, SceneConfig
 from .transforms import matrix_to_quat, pose_mul, quat_from_axis_angle, quat_mul
 
 __all__ = ["GraspConfig", "GraspSet", "face_frames", "tool_rotations", "generate_grasps"]
-
-
-def _fractions(name: str, value) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a sequence of fractions in [0, 1], got {value!r}") from None
-    if not vals or not all(0.0 <= v <= 1.0 for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
-        raise ConfigError(f"{name} must be a non-empty, strictly increasing sequence of fractions in [0, 1], got {value!r}")
-    return vals
-
-
-def _angles(name: str, value, limit: float, limit_text: str) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a sequence of angles in rad, got {value!r}") from None
-    if not vals or not all(math.isfinite(v) and abs(v) <= limit for v in vals) or len(set(vals)) != len(vals):
-        raise ConfigError(f"{name} must be a non-empty sequence of distinct angles in [-{limit_text}, {limit_text}] rad, got {value!r}")
-    return vals
-
-
-def _scalar(name: str, value, lo: float, hi: float, text: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a number in {text}, got {value!r}") from None
-    if not (math.isfinite(v) and lo <= v <= hi):
-        raise ConfigError(f"{name} must be in {text}, got {value!r}")
-    return v
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -94,20 +65,17 @@ class GraspConfig:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("u_fracs", _fractions("u_fracs", self.u_fracs))
-        set_("v_fracs", _fractions("v_fracs", self.v_fracs))
-        set_("rolls", _angles("rolls", self.rolls, 2 * math.pi + 1e-12, "2π"))
-        set_("tilts", _angles("tilts", self.tilts, math.pi / 4 + 1e-12, "π/4"))
-        set_("grasp_depth", _scalar("grasp_depth", self.grasp_depth, -0.05, 0.05, "[-0.05, 0.05] m"))
-        mo = _scalar("max_opening", self.max_opening, 0.0, 0.3, "(0, 0.3] m")
-        if mo <= 0.0:
-            raise ConfigError(f"max_opening must be in (0, 0.3] m, got {self.max_opening!r}")
+        set_("u_fracs", numbers("u_fracs", self.u_fracs, 0.0, 1.0, nonempty=True, order="increasing"))
+        set_("v_fracs", numbers("v_fracs", self.v_fracs, 0.0, 1.0, nonempty=True, order="increasing"))
+        turn, eighth = 2 * math.pi + 1e-12, math.pi / 4 + 1e-12
+        set_("rolls", numbers("rolls", self.rolls, -turn, turn, text="[-2π, 2π] rad", nonempty=True, order="distinct"))
+        set_("tilts", numbers("tilts", self.tilts, -eighth, eighth, text="[-π/4, π/4] rad", nonempty=True, order="distinct"))
+        set_("grasp_depth", number("grasp_depth", self.grasp_depth, -0.05, 0.05, "m"))
+        mo = number("max_opening", self.max_opening, 0.0, 0.3, "m", open_lo=True)
         set_("max_opening", mo)
-        cl = _scalar("clearance", self.clearance, 0.0, mo, f"[0, max_opening / 2 = {mo / 2}) m")
-        if cl >= mo / 2:
-            raise ConfigError(f"clearance must be in [0, max_opening / 2 = {mo / 2}) m, got {self.clearance!r}")
-        set_("clearance", cl)
-        set_("tcp_offset", _scalar("tcp_offset", self.tcp_offset, 0.0, 0.3, "[0, 0.3] m"))
+        text = f"[0, max_opening / 2 = {mo / 2}) m"
+        set_("clearance", number("clearance", self.clearance, 0.0, mo / 2, open_hi=True, text=text))
+        set_("tcp_offset", number("tcp_offset", self.tcp_offset, 0.0, 0.3, "m"))
 
 
 @dataclass(frozen=True, eq=False)

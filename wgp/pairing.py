@@ -40,6 +40,7 @@ from enum import Enum
 import numpy as np
 
 from .episodes import EpisodeSet, seeded_rng
+from ._fields import integer, member, number, numbers
 from .errors import ConfigError
 from .transforms import quat_angle
 
@@ -55,32 +56,6 @@ class BinOrder(str, Enum):
     """Ascending bin key (near before far, small before large): the paper's Ordered(buckets)."""
     SHUFFLED = "shuffled"
     """A seeded permutation per pick, the same in every pass of that pick."""
-
-
-def _edges(name: str, value, lo: float, hi: float, unit: str) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a list of thresholds in ({lo}, {hi}) {unit}, got {value!r}") from None
-    if not all(math.isfinite(v) and lo < v < hi for v in vals) or any(b <= a for a, b in zip(vals, vals[1:])):
-        raise ConfigError(f"{name} must be strictly increasing thresholds in ({lo}, {hi}) {unit}, got {value!r}")
-    return vals
-
-
-def _count(name: str, value, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= int(value) <= hi:
-        raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-    return int(value)
-
-
-def _length(name: str, value, hi: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a distance in [0, {hi}] m, got {value!r}") from None
-    if not (math.isfinite(v) and 0.0 <= v <= hi):
-        raise ConfigError(f"{name} must be a distance in [0, {hi}] m, got {value!r}")
-    return v
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -113,19 +88,16 @@ class PairingConfig:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("pairs_per_pick", _count("pairs_per_pick", self.pairs_per_pick, 1, 10000))
-        set_("reuse_cap", _count("reuse_cap", self.reuse_cap, 1, 10**6))
-        set_("distance_edges", _edges("distance_edges", self.distance_edges, 0.0, 10.0, "m"))
-        set_("angle_edges", _edges("angle_edges", self.angle_edges, 0.0, math.pi, "rad"))
-        try:
-            set_("bin_order", BinOrder(self.bin_order))
-        except ValueError:
-            raise ConfigError(f"bin_order must be one of {[m.value for m in BinOrder]}, got {self.bin_order!r}") from None
+        set_("pairs_per_pick", integer("pairs_per_pick", self.pairs_per_pick, 1, 10000))
+        set_("reuse_cap", integer("reuse_cap", self.reuse_cap, 1, 10**6))
+        set_("distance_edges", numbers("distance_edges", self.distance_edges, 0.0, 10.0, "m", open_lo=True, open_hi=True, order="increasing"))
+        set_("angle_edges", numbers("angle_edges", self.angle_edges, 0.0, math.pi, open_lo=True, open_hi=True, text="(0, π) rad", order="increasing"))
+        set_("bin_order", member("bin_order", self.bin_order, BinOrder))
         if not isinstance(self.same_pedestal, (bool, np.bool_)):
             raise ConfigError(f"same_pedestal must be true or false, got {self.same_pedestal!r}")
         set_("same_pedestal", bool(self.same_pedestal))
-        lo = _length("route_min_distance", self.route_min_distance, 10.0)
-        hi = _length("route_max_distance", self.route_max_distance, 10.0)
+        lo = number("route_min_distance", self.route_min_distance, 0.0, 10.0, "m")
+        hi = number("route_max_distance", self.route_max_distance, 0.0, 10.0, "m")
         if hi < lo:
             raise ConfigError(f"route_max_distance must be in [route_min_distance = {lo}, 10] m, got {hi}")
         set_("route_min_distance", lo)

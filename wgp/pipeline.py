@@ -46,6 +46,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
+from ._fields import integer
 from .config import RunConfig, config_hash, config_to_dict
 from .dataset import (
     LABEL_COLUMNS,
@@ -133,6 +134,15 @@ def plan_run(config: RunConfig) -> RunPlan:
     return RunPlan(config=config, scene=scene, grasps=grasps, picks=picks, places=places, pairs=pairs, shard_bounds=bounds)
 
 
+_POSE_COLUMNS = ("pedestal", "support_face", "spin")  # an episode's object pose, as the dataset stores it
+_PAIR_COLUMNS = ("distance", "angle", "dist_bin", "ang_bin", "route_id")  # PairSet fields copied per candidate
+
+
+def _pose_columns(episodes: EpisodeSet, rows: np.ndarray, suffix: str = "") -> dict:
+    """The _POSE_COLUMNS of `episodes` at `rows`, each name followed by `suffix`."""
+    return {f"{k}{suffix}": getattr(episodes, k)[rows] for k in _POSE_COLUMNS}
+
+
 def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
     """(picks, pairs, base columns) of shard `index`: the labeller inputs and the non-label dataset columns."""
     lo, hi = int(plan.shard_bounds[index]), int(plan.shard_bounds[index + 1])
@@ -147,23 +157,14 @@ def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
         "T_O_G": G.T_O_G[g],
         "grasp": g.astype(np.int64),
         "grasp_id": E.grasp_id[shard_picks],
-        "pedestal": E.pedestal[shard_picks],
-        "support_face": E.support_face[shard_picks],
-        "spin": E.spin[shard_picks],
+        **_pose_columns(E, shard_picks),
     }
-    L = plan.places
     pairs = {
         "pick_row": pick_row.astype(np.int64),
         "place_id": place_id,
-        "T_W_Of": L.T_W_O[place_id],
-        "pedestal": L.pedestal[place_id],
-        "support_face": L.support_face[place_id],
-        "spin": L.spin[place_id],
-        "distance": P.distance[lo:hi],
-        "angle": P.angle[lo:hi],
-        "dist_bin": P.dist_bin[lo:hi],
-        "ang_bin": P.ang_bin[lo:hi],
-        "route_id": P.route_id[lo:hi],
+        "T_W_Of": plan.places.T_W_O[place_id],
+        **_pose_columns(plan.places, place_id),
+        **{k: getattr(P, k)[lo:hi] for k in _PAIR_COLUMNS},
     }
     gp = g[pick_row]
     base = {
@@ -171,23 +172,15 @@ def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
         "pick_id": pick_id,
         "place_id": place_id,
         "grasp_id": E.grasp_id[pick_id],
-        "pedestal_i": E.pedestal[pick_id],
-        "support_face_i": E.support_face[pick_id],
-        "spin_i": E.spin[pick_id],
-        "pedestal_f": pairs["pedestal"],
-        "support_face_f": pairs["support_face"],
-        "spin_f": pairs["spin"],
+        **_pose_columns(E, pick_id, "_i"),
+        **{f"{k}_f": pairs[k] for k in _POSE_COLUMNS},
         "T_W_Oi": E.T_W_O[pick_id],
         "T_Oi_G": G.T_O_G[gp],
         "T_W_Of": pairs["T_W_Of"],
         "meta": G.meta[gp],
         "grasp_face": G.face[gp],
         "closing_width": G.closing_width[gp],
-        "distance": pairs["distance"],
-        "angle": pairs["angle"],
-        "dist_bin": pairs["dist_bin"],
-        "ang_bin": pairs["ang_bin"],
-        "route_id": pairs["route_id"],
+        **{k: pairs[k] for k in _PAIR_COLUMNS},
     }
     return picks, pairs, base
 
@@ -460,8 +453,7 @@ def run_label(
         preset: the preset name, recorded in the manifest.
     """
     t_start = time.perf_counter()
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 256:
-        raise ConfigError(f"workers must be an integer in [1, 256], got {workers!r}")
+    workers = integer("workers", workers, 1, 256)
     module = _load_labeller(labeller)
     plan = plan_run(config)
     t_plan = time.perf_counter() - t_start

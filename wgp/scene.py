@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._fields import number, numbers
 from .errors import ConfigError, InputError
 from .transforms import quat_from_axis_angle, quat_mul, pose_apply
 
@@ -79,26 +80,6 @@ _SUPPORT_BASE_QUAT.flags.writeable = False
 _EPS = 1e-9
 
 
-def _interval(name: str, value, *, lo=-math.inf, hi=math.inf) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a pair (min, max) in m, got {value!r}") from None
-    if not (math.isfinite(a) and math.isfinite(b) and lo <= a < b <= hi):
-        raise ConfigError(f"{name} must satisfy {lo} <= min < max <= {hi} (m), got {value!r}")
-    return a, b
-
-
-def _positive(name: str, value, n: int, *, hi=math.inf) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be {n} lengths in m, got {value!r}") from None
-    if len(vals) != n or not all(math.isfinite(v) and 0.0 < v <= hi for v in vals):
-        raise ConfigError(f"{name} must be {n} lengths in (0, {hi}] m, got {value!r}")
-    return vals
-
-
 @dataclass(kw_only=True, frozen=True)
 class SceneConfig:
     """Geometry of the workspace, pedestals, table and cuboid. All lengths in m, world frame W.
@@ -125,26 +106,22 @@ class SceneConfig:
     """Cuboid edge lengths along its X, Y, Z axes (m), each in (0, 0.5]."""
 
     def __post_init__(self):
-        wx = _interval("workspace_x", self.workspace_x, hi=5.0, lo=-5.0)
-        wy = _interval("workspace_y", self.workspace_y, hi=5.0, lo=-5.0)
+        wx = numbers("workspace_x", self.workspace_x, -5.0, 5.0, "m", size=2, order="increasing")
+        wy = numbers("workspace_y", self.workspace_y, -5.0, 5.0, "m", size=2, order="increasing")
         if not (wx[0] < 0.0 < wx[1] and wy[0] < 0.0 < wy[1]):
             raise ConfigError(
                 f"workspace_x {wx} and workspace_y {wy} must contain the robot base at 0 (min < 0 < max)"
             )
-        fp = self.base_footprint
-        try:
-            fp = tuple(float(v) for v in fp)
-        except (TypeError, ValueError):
-            raise ConfigError(f"base_footprint must be (x_min, x_max, y_min, y_max) in m, got {fp!r}") from None
-        if len(fp) != 4 or not (fp[0] <= 0.0 < fp[1] and fp[2] <= 0.0 < fp[3] and all(map(math.isfinite, fp))):
+        fp = numbers("base_footprint", self.base_footprint, -5.0, 5.0, "m", size=4)
+        if not (fp[0] <= 0.0 < fp[1] and fp[2] <= 0.0 < fp[3]):
             raise ConfigError(
                 f"base_footprint must be (x_min, x_max, y_min, y_max) m with x_min <= 0 < x_max and "
                 f"y_min <= 0 < y_max (the base origin inside), got {self.base_footprint!r}"
             )
-        ps = _positive("pedestal_size", self.pedestal_size, 2, hi=2.0)
-        ph = _positive("pedestal_height", (self.pedestal_height,), 1, hi=1.0)[0]
-        tt = _positive("table_thickness", (self.table_thickness,), 1, hi=1.0)[0]
-        cs = _positive("cuboid_size", self.cuboid_size, 3, hi=0.5)
+        ps = numbers("pedestal_size", self.pedestal_size, 0.0, 2.0, "m", open_lo=True, size=2)
+        ph = number("pedestal_height", self.pedestal_height, 0.0, 1.0, "m", open_lo=True)
+        tt = number("table_thickness", self.table_thickness, 0.0, 1.0, "m", open_lo=True)
+        cs = numbers("cuboid_size", self.cuboid_size, 0.0, 0.5, "m", open_lo=True, size=3)
         if ps[0] > wx[1] - wx[0] + _EPS or ps[1] > wy[1] - wy[0] + _EPS:
             raise ConfigError(f"pedestal_size {ps} must fit in the workspace span {wx} × {wy} m")
         for name, v in (("workspace_x", wx), ("workspace_y", wy), ("base_footprint", fp), ("pedestal_size", ps),

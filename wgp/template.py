@@ -24,7 +24,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import ConfigError, InputError
+from ._fields import number
+from .errors import InputError
 from .transforms import check_poses, pose_mul, quat_angle, quat_rotate
 
 __all__ = [
@@ -56,20 +57,13 @@ class TemplateConfig:
     """Largest rotation between consecutive samples (rad), in (0, π]."""
 
     def __post_init__(self):
-        for name, hi, unit in (
-            ("approach_distance", 1.0, "1] m"),
-            ("lift_height", 1.0, "1] m"),
-            ("step_position", 0.5, "0.5] m"),
-            ("step_angle", math.pi, "π] rad"),
+        for name, hi, text in (
+            ("approach_distance", 1.0, "(0, 1] m"),
+            ("lift_height", 1.0, "(0, 1] m"),
+            ("step_position", 0.5, "(0, 0.5] m"),
+            ("step_angle", math.pi + 1e-12, "(0, π] rad"),
         ):
-            value = getattr(self, name)
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{name} must be a number in (0, {unit}, got {value!r}") from None
-            if not (math.isfinite(v) and 0.0 < v <= hi + 1e-12):
-                raise ConfigError(f"{name} must be in (0, {unit}, got {value!r}")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, number(name, getattr(self, name), 0.0, hi, open_lo=True, text=text))
 
 
 class Segment(NamedTuple):
@@ -153,39 +147,51 @@ def interpolate_waypoints(W, config: TemplateConfig) -> Path:
     lead, K = W.shape[:-2], W.shape[-2]
     W = W.reshape(-1, K, 7)
     nb = W.shape[0]
-    A, B = W[:, :-1], W[:, 1:]  # (nb, K-1, 7)
-    n = _step_counts(A, B, config)  # (nb, K-1)
-    start = np.cumsum(n, axis=1) - n  # first sample index of each segment
+    n = _step_counts(W[:, :-1], W[:, 1:], config)  # (nb, K-1)
     counts = n.sum(axis=1) + 1  # (nb,)
     S = int(counts.max()) if nb else 1
-    j = np.arange(S)
-    seg = np.zeros((nb, S), dtype=np.int64)  # segment of each sample (padding: the last)
-    for k in range(1, K - 1):
-        seg += j[None, :] >= start[:, k : k + 1]
-    rows = np.arange(nb)[:, None]
-    # Per-segment constants in one table, gathered once per sample.
-    qa, qb = A[..., 3:], B[..., 3:]
-    dot = np.sum(qa * qb, axis=-1, keepdims=True)
-    qb = np.where(dot < 0, -qb, qb)  # shorter arc
+    # Per-segment constants, once per segment (the nb * (K-1) segments in row-major order).
+    A, B = W[:, :-1].reshape(-1, 7), W[:, 1:].reshape(-1, 7)
+    qa, qb = A[:, 3:], B[:, 3:]
+    dot = np.sum(qa * qb, axis=-1)
+    qb = np.where(dot[:, None] < 0, -qb, qb)  # shorter arc
     theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
     sin_theta = np.sin(theta)
-    lerp = sin_theta < 1e-6  # (nearly) no rotation: normalised lerp
-    table = np.concatenate(
-        [A[..., :3], B[..., :3] - A[..., :3], qa, qb, np.where(lerp, 0.0, theta), np.where(lerp, 1.0, sin_theta),
-         start[..., None], n[..., None]], axis=-1)  # (nb, K-1, 18)
-    g = table[rows, seg]  # (nb, S, 18)
-    t = np.minimum((j[None, :] - g[..., 16]) / g[..., 17], 1.0)[..., None]  # (nb, S, 1), >= 0 by construction
-    th, st = g[..., 14:15], g[..., 15:16]
-    lp = th == 0.0
-    wa = np.where(lp, 1.0 - t, np.sin((1.0 - t) * th) / st)
-    wb = np.where(lp, t, np.sin(t * th) / st)
-    out = np.empty((nb, S, 7))
-    out[..., :3] = g[..., 0:3] + t * g[..., 3:6]
-    q = wa * g[..., 6:10] + wb * g[..., 10:14]
-    out[..., 3:] = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    # Waypoints exactly: each segment's first sample, and the last waypoint from the row's end on.
-    out[rows, start] = A
-    out[j[None, :] >= (counts - 1)[:, None]] = np.repeat(W[:, -1], S - counts + 1, axis=0)
+    slerp = sin_theta >= 1e-6  # else (nearly) no rotation: normalised lerp
+    const = np.concatenate([A[:, :3], B[:, :3] - A[:, :3], qa, qb], axis=1).T  # (14, nb * (K-1))
+    # Flat samples: every row's samples before its last waypoint, row-major, so segment s owns the
+    # ns[s] samples from first[s], at t = i / ns[s], i = 0 .. ns[s] - 1. Each quantity is one long
+    # 1-D array (repeated per segment), not a narrow gathered table.
+    ns = n.reshape(-1)
+    first = np.cumsum(ns) - ns
+    total = int(ns.sum())
+    per = lambda x: np.repeat(x, ns)  # noqa: E731  per-segment (nb * (K-1),) -> per-sample (total,)
+    t = (np.arange(total) - per(first)) / per(ns.astype(np.float64))
+    th, st = per(np.where(slerp, theta, 0.0)), per(np.where(slerp, sin_theta, 1.0))
+    wa = np.sin((1.0 - t) * th) / st
+    wb = np.sin(t * th) / st
+    lerp = per(~slerp)
+    if lerp.any():
+        wa[lerp] = 1.0 - t[lerp]
+        wb[lerp] = t[lerp]
+    src = np.empty((total + nb, 7))  # the flat samples, then each row's last waypoint
+    for c in range(3):
+        src[:total, c] = per(const[c]) + t * per(const[3 + c])
+    q = [wa * per(const[6 + c]) + wb * per(const[10 + c]) for c in range(4)]
+    norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    for c in range(4):
+        src[:total, 3 + c] = q[c] / norm
+    src[first] = A  # waypoints exactly: each segment's first sample
+    src[total:] = W[:, -1]
+    # Padded (nb, S) layout in one gather of whole poses: row r takes its counts[r] - 1 flat
+    # samples, then its last waypoint for the rest.
+    j = np.arange(S)
+    idx = np.where(j < (counts - 1)[:, None], first[:: K - 1, None] + j, total + np.arange(nb)[:, None])
+    out = src.view(np.dtype((np.void, src.itemsize * 7)))[idx].view(np.float64).reshape(nb, S, 7)
+    start = np.cumsum(n, axis=1) - n  # (nb, K-1) first sample index of each segment in its row
+    seg = np.zeros((nb, S), dtype=np.int64)  # segment of each sample (padding: the last)
+    for k in range(1, K - 1):
+        seg += j >= start[:, k : k + 1]
     return Path(out.reshape(lead + (S, 7)), counts.reshape(lead), seg.reshape(lead + (S,)))
 
 
