@@ -45,6 +45,7 @@ from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik_path
 from warp_kernels.sweep import HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD
 
 from .collision import DEFAULT_MARGIN, DEFAULT_SUPPORT_TOL, CollisionChecker
+from ._fields import integer, number
 from .errors import ConfigError, InputError
 from .robot import Robot, load_robot
 from .template import SEGMENTS, TemplateConfig, template_path
@@ -79,21 +80,20 @@ class LabelConfig:
     """Distances saturate here (m), in (clearance, 0.2]: `min_clearance` reads at most this; smaller is faster."""
 
     def __post_init__(self):
-        for name, lo, hi, unit in (
-            ("margin", 0.0, 0.05, "m"),
-            ("clearance", 0.0, 0.1, "m"),
-            ("support_tol", 0.0, 0.01, "m"),
-            ("finger_opening", 1e-9, 0.08, "m"),
-            ("max_joint_jump", 1e-9, math.pi, "rad"),
-            ("clearance_cutoff", 1e-3, 0.2, "m"),
+        for name, lo, hi, open_lo in (
+            ("margin", 0.0, 0.05, False),
+            ("clearance", 0.0, 0.1, False),
+            ("support_tol", 0.0, 0.01, False),
+            ("finger_opening", 0.0, 0.08, True),
+            ("clearance_cutoff", 1e-3, 0.2, False),
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"labels.{name} must be in [{lo:g}, {hi:g}] {unit}, got {v!r}")
+            object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), lo, hi, "m", open_lo=open_lo))
+        jump = number("labels.max_joint_jump", self.max_joint_jump, 0.0, math.pi + 1e-12, open_lo=True, text="(0, π] rad")
+        object.__setattr__(self, "max_joint_jump", jump)
         for name, lo, hi in (("ik_seeds", 1, 1024), ("ik_rng_seed", 0, 2**31 - 1)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and lo <= v <= hi):
-                raise ConfigError(f"labels.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+            object.__setattr__(self, name, integer(f"labels.{name}", getattr(self, name), lo, hi))
+        if self.clearance_cutoff <= self.clearance:
+            raise ConfigError(f"labels.clearance_cutoff must be > labels.clearance ({self.clearance} m), got {self.clearance_cutoff}")
 
 
 @dataclass
