@@ -108,3 +108,28 @@ def test_bad_inputs_raise():
         check_collisions(model, env, np.zeros((2, 2)), object_mode=[0, 5])
     with pytest.raises(InputError, match="non-unit"):
         check_collisions(model, env, np.zeros((2, 2)), object_mode=1, T_G_O=[0, 0, 0, 0, 0, 0, 2.0])
+
+
+def test_boolean_check_equals_sweep_with_objects(device):
+    """Random configurations, held and resting object: check_collisions (early exit) agrees with the sweep's hits."""
+    model = _model(device)
+    env = BoxEnvironment.from_boxes([[0.6, 0.0, 0.3], [-0.6, 0.0, 0.2]], [[0.1, 0.1, 0.3], [0.1, 0.1, 0.2]], plane_z=0.0, device=device)
+    obj = ObjectGeometry.cuboid([0.1, 0.08, 0.06], device=device)
+    rng = np.random.default_rng(1)
+    n = 512
+    q = rng.uniform(-3.1, 3.1, (n, 1, 2))
+    mode = rng.integers(0, 3, (n, 1)).astype(np.int32)
+    T_G_O = [0, 0, -0.1, 0, 0, 0, 1.0]
+    T_W_O = [0.3, 0.3, 0.5, 0, 0, 0, 1.0]
+    res = sweep_collisions(model, env, q, object=obj, object_mode=mode, T_G_O=T_G_O, T_W_O=T_W_O)
+    hits = check_collisions(model, env, q[:, 0], object=obj, object_mode=mode[:, 0], T_G_O=T_G_O, T_W_O=T_W_O).numpy()
+    assert np.array_equal(hits != 0, res.hit_kind[:, 0] != 0), "boolean check == sweep"
+    assert 0 < np.mean(hits != 0) < 1, "the sample must hold free and colliding configurations"
+    assert {HIT_ROBOT_ENV, HIT_OBJECT_ENV, HIT_ROBOT_OBJECT} <= set(res.hit_kind[:, 0].tolist())
+
+
+def test_device_copies_are_cached(device):
+    model = _model("cpu")
+    env = BoxEnvironment.from_boxes([[0, 0, 0]], [[0.1, 0.1, 0.1]])
+    assert model.on("cpu") is model and env.on("cpu") is env
+    assert model.on(device) is model.on(device) and env.on(device) is env.on(device)

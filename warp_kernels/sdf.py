@@ -16,8 +16,11 @@ pass `cutoff = r` and the query touches only the primitives within r (grid cells
 when p is more than r above the grid top). Each environment has a default saturation
 `max_cutoff` (0.2 m) at which the sweeps report distances.
 
+`env_distance` also takes an `ObjectData` (the cuboid, with `p` in its frame), so sphere loops
+run against either.
+
 Building blocks (`@wp.func`): `box_sdf`, `obb_box_separation`, `env_distance`,
-`env_object_distance`. Launchers: `eval_sdf`. Helpers: `box_mesh`.
+`env_object_distance`. Launchers: `eval_sdf`. Helpers: `box_mesh`, `cached_copy`.
 """
 
 from dataclasses import dataclass, field
@@ -41,6 +44,7 @@ __all__ = [
     "env_object_distance",
     "eval_sdf",
     "box_mesh",
+    "cached_copy",
 ]
 
 _BIG = 1.0e6
@@ -178,6 +182,12 @@ def env_distance(env: MeshEnvData, p: wp.vec3, cutoff: float) -> float:
 
 
 @wp.func
+def env_distance(env: ObjectData, p: wp.vec3, cutoff: float) -> float:
+    """min(signed distance from `p` to the cuboid, `cutoff`), m, with `p` in the object frame."""
+    return wp.min(box_sdf(wp.vec3(0.0), env.half, p), cutoff)
+
+
+@wp.func
 def env_object_distance(env: BoxEnvData, obj: ObjectData, X_W_O: wp.transform, cutoff: float) -> float:
     """min(signed separation of the cuboid at `X_W_O` from the box environment, `cutoff`), m.
 
@@ -228,6 +238,16 @@ def env_object_distance(env: MeshEnvData, obj: ObjectData, X_W_O: wp.transform, 
 
 # ---------------------------------------------------------------------------------------------
 # host-side environments
+
+
+def cached_copy(obj, device, build):
+    """`obj` itself if it lives on `device`, else its copy there, built once by `build(device)` and cached in `obj._copies`."""
+    device = resolve_device(device)
+    if device == obj.device:
+        return obj
+    if device.alias not in obj._copies:
+        obj._copies[device.alias] = build(device)
+    return obj._copies[device.alias]
 
 
 def _as_boxes(centers, half_extents) -> tuple[np.ndarray, np.ndarray]:
@@ -335,14 +355,9 @@ class BoxEnvironment:
 
     def on(self, device) -> "BoxEnvironment":
         """This environment on `device`; copies are cached."""
-        device = resolve_device(device)
-        if device == self.device:
-            return self
-        if device.alias not in self._copies:
-            self._copies[device.alias] = BoxEnvironment.from_boxes(
-                self.centers, self.half_extents, plane_z=self.plane_z, use_grid=self.grid_box_count > 0, max_cutoff=self.max_cutoff, device=device
-            )
-        return self._copies[device.alias]
+        return cached_copy(self, device, lambda d: BoxEnvironment.from_boxes(
+            self.centers, self.half_extents, plane_z=self.plane_z, use_grid=self.grid_box_count > 0, max_cutoff=self.max_cutoff, device=d
+        ))
 
 
 def box_mesh(centers, half_extents) -> tuple[np.ndarray, np.ndarray]:
@@ -427,12 +442,8 @@ class MeshEnvironment:
         return float(self.max_dist)
 
     def on(self, device) -> "MeshEnvironment":
-        device = resolve_device(device)
-        if device == self.device:
-            return self
-        if device.alias not in self._copies:
-            self._copies[device.alias] = MeshEnvironment.from_mesh(self.vertices, self.faces, max_dist=self.max_dist, device=device)
-        return self._copies[device.alias]
+        """This environment on `device`; copies are cached."""
+        return cached_copy(self, device, lambda d: MeshEnvironment.from_mesh(self.vertices, self.faces, max_dist=self.max_dist, device=d))
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,12 @@ not apply.
 
 Building blocks (`@wp.func`): `links_env_distance`, `self_distance`, `robot_object_distance`,
 `sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
-`check_collisions` (one boolean per configuration, early exit).
+`check_collisions` (one boolean per configuration, early exit). The launch kernels are built per
+chain with its FK unrolled in (`_kernels`); the building blocks stay data-driven.
+
+Culling: a link's spheres are visited only when its bounding sphere can beat the current best
+(environment and object), a self pair only when the two bounding spheres can, and a sphere of the
+first link only when it can beat the best against the second link's bounding sphere.
 """
 
 from dataclasses import dataclass, field
@@ -39,9 +44,9 @@ import warp as wp
 
 from ._launch import launch_batched
 from ._validate import InputError, resolve_device
-from .chain import ChainData, KinematicChain
-from .fk import chain_fk
-from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, box_sdf, env_distance, env_object_distance
+from .chain import KinematicChain
+from .fk import _chain_digest, _fk_func
+from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, cached_copy, env_distance, env_object_distance
 
 __all__ = [
     "OBJECT_NONE",
@@ -97,11 +102,41 @@ class SphereModelData:
 
 
 @wp.func
+def _link_spheres_distance(
+    model: SphereModelData,
+    geom: Any,
+    l: int,
+    X: wp.transform,  # link l's frame in the frame of `geom`
+    best: float,
+    stop_below: float,
+):
+    """Smallest signed distance (m) of link l's spheres, posed by `X`, to `geom` (environment or cuboid), started at `best`.
+
+    Returns (distance, 1 if it came below `best` else 0). Skips the spheres when the link's bounding
+    sphere cannot beat `best`; stops as soon as the distance is below `stop_below`.
+    """
+    rb = model.link_bound_radius[l]
+    if env_distance(geom, wp.transform_point(X, model.link_bound_center[l]), best + rb) - rb >= best:
+        return best, 0
+    R = wp.quat_to_matrix(wp.transform_get_rotation(X))
+    t = wp.transform_get_translation(X)
+    hit = int(0)
+    for k in range(model.link_sphere_start[l], model.link_sphere_start[l + 1]):
+        r = model.sphere_radius[k]
+        d = env_distance(geom, R * model.sphere_center[k] + t, best + r) - r
+        if d < best:
+            best = d
+            hit = 1
+            if best < stop_below:
+                return best, hit
+    return best, hit
+
+
+@wp.func
 def links_env_distance(
     model: SphereModelData,
     env: Any,
     body_q: wp.array[wp.transform],  # (link_count,) world link poses
-    cutoff: float,
     best: float,
     stop_below: float,
 ):
@@ -115,19 +150,11 @@ def links_env_distance(
     for l in range(model.link_count):
         if model.link_env[l] == 0:
             continue
-        X = body_q[l]
-        rb = model.link_bound_radius[l]
-        db = env_distance(env, wp.transform_point(X, model.link_bound_center[l]), best + rb) - rb
-        if db >= best:
-            continue
-        for k in range(model.link_sphere_start[l], model.link_sphere_start[l + 1]):
-            r = model.sphere_radius[k]
-            d = env_distance(env, wp.transform_point(X, model.sphere_center[k]), best + r) - r
-            if d < best:
-                best = d
-                link = l
-                if best < stop_below:
-                    return best, link
+        best, hit = _link_spheres_distance(model, env, l, body_q[l], best, stop_below)
+        if hit != 0:
+            link = l
+            if best < stop_below:
+                return best, link
     return best, link
 
 
@@ -153,16 +180,28 @@ def self_distance(
         if wp.length(ca - cb) - model.link_bound_radius[la] - model.link_bound_radius[lb] >= best:
             continue
         X_b_a = wp.transform_inverse(Xb) * Xa
+        R = wp.quat_to_matrix(wp.transform_get_rotation(X_b_a))
+        t = wp.transform_get_translation(X_b_a)
+        cb_b = model.link_bound_center[lb]
+        rb_b = model.link_bound_radius[lb]
         for i in range(model.link_sphere_start[la], model.link_sphere_start[la + 1]):
-            p = wp.transform_point(X_b_a, model.sphere_center[i])
+            p = R * model.sphere_center[i] + t
             ri = model.sphere_radius[i]
+            if wp.length(p - cb_b) - ri - rb_b >= best:  # sphere i clear of link b's bounding sphere
+                continue
             for j in range(model.link_sphere_start[lb], model.link_sphere_start[lb + 1]):
-                d = wp.length(p - model.sphere_center[j]) - ri - model.sphere_radius[j]
-                if d < best:
-                    best = d
-                    pair = k
-                    if best < stop_below:
-                        return best, pair
+                rij = ri + model.sphere_radius[j]
+                reach = best + rij  # centre distance below which the pair beats `best`
+                if reach > 0.0:
+                    e = p - model.sphere_center[j]
+                    e2 = wp.dot(e, e)
+                    if e2 < reach * reach:
+                        d = wp.sqrt(e2) - rij
+                        if d < best:
+                            best = d
+                            pair = k
+                            if best < stop_below:
+                                return best, pair
     return best, pair
 
 
@@ -172,7 +211,6 @@ def robot_object_distance(
     obj: ObjectData,
     body_q: wp.array[wp.transform],  # (link_count,)
     X_W_O: wp.transform,
-    mode: int,
     best: float,
     stop_below: float,
 ):
@@ -184,26 +222,18 @@ def robot_object_distance(
     link = int(-1)
     X_O_W = wp.transform_inverse(X_W_O)
     c_o = wp.transform_get_translation(X_W_O)
-    zero = wp.vec3(0.0)
     for l in range(model.link_count):
         rb = model.link_bound_radius[l]
-        if rb <= 0.0:
-            continue
-        if model.link_gripper[l] != 0:
+        if rb <= 0.0 or model.link_gripper[l] != 0:
             continue
         cb = wp.transform_point(body_q[l], model.link_bound_center[l])
         if wp.length(cb - c_o) - rb - obj.radius >= best:  # bounding spheres apart
             continue
-        X_O_l = X_O_W * body_q[l]
-        if box_sdf(zero, obj.half, wp.transform_point(X_O_l, model.link_bound_center[l])) - rb >= best:
-            continue
-        for k in range(model.link_sphere_start[l], model.link_sphere_start[l + 1]):
-            d = box_sdf(zero, obj.half, wp.transform_point(X_O_l, model.sphere_center[k])) - model.sphere_radius[k]
-            if d < best:
-                best = d
-                link = l
-                if best < stop_below:
-                    return best, link
+        best, hit = _link_spheres_distance(model, obj, l, X_O_W * body_q[l], best, stop_below)
+        if hit != 0:
+            link = l
+            if best < stop_below:
+                return best, link
     return best, link
 
 
@@ -219,7 +249,7 @@ def sample_collision(
     model: SphereModelData,
     env: Any,
     obj: ObjectData,
-    body_q: wp.array[wp.transform],  # (link_count,) from chain_fk
+    body_q: wp.array[wp.transform],  # (link_count,) world link poses (FK)
     mode: int,
     T_G_O: wp.transform,
     T_W_O: wp.transform,
@@ -229,7 +259,7 @@ def sample_collision(
     self_clearance: float,
 ) -> int:
     """First collision kind found for one configuration (HIT_*; HIT_NONE = free), with early exit."""
-    d, l = links_env_distance(model, env, body_q, cutoff, clearance, clearance)
+    d, l = links_env_distance(model, env, body_q, clearance, clearance)
     if d < clearance:
         return HIT_ROBOT_ENV
     d, l = self_distance(model, body_q, self_clearance, self_clearance)
@@ -241,7 +271,7 @@ def sample_collision(
             t = clearance - object_tol
             if env_object_distance(env, obj, X_W_O, wp.min(t, cutoff)) < t:
                 return HIT_OBJECT_ENV
-        d, l = robot_object_distance(model, obj, body_q, X_W_O, mode, clearance, clearance)
+        d, l = robot_object_distance(model, obj, body_q, X_W_O, clearance, clearance)
         if d < clearance:
             return HIT_ROBOT_OBJECT
     return HIT_NONE
@@ -251,103 +281,117 @@ def sample_collision(
 # kernels
 
 
-@wp.kernel
-def check_collisions_kernel(
-    chain: ChainData,
-    model: SphereModelData,
-    env: Any,
-    obj: ObjectData,
-    cutoff: float,
-    clearance: float,
-    self_clearance: float,
-    q_in: wp.array2d[float],  # (n, dof)
-    object_mode_in: wp.array[wp.int32],  # (n,)
-    T_G_O_in: wp.array[wp.transform],  # (n,)
-    T_W_O_in: wp.array[wp.transform],  # (n,)
-    object_tol_in: wp.array[float],  # (n,) m
-    # outputs
-    body_q_out: wp.array2d[wp.transform],  # (n, link_count) scratch
-    hit_out: wp.array[wp.int32],  # (n,) HIT_* kind, 0 = free
-):
-    b = wp.tid()
-    chain_fk(chain, q_in, b, body_q_out)
-    hit_out[b] = sample_collision(
-        model, env, obj, body_q_out[b], object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
-        cutoff, clearance, self_clearance,
-    )
+_KERNELS: dict = {}
 
 
-@wp.kernel
-def sweep_samples_kernel(
-    chain: ChainData,
-    model: SphereModelData,
-    env: Any,
-    obj: ObjectData,
-    cutoff: float,
-    clearance: float,
-    self_clearance: float,
-    q_in: wp.array3d[float],  # (batch, samples, dof)
-    object_mode_in: wp.array2d[wp.int32],  # (batch, samples)
-    T_G_O_in: wp.array[wp.transform],  # (batch,)
-    T_W_O_in: wp.array[wp.transform],  # (batch,)
-    object_tol_in: wp.array2d[float],  # (batch, samples) m
-    sample_count_in: wp.array[wp.int32],  # (batch,) samples checked per path; later ones are skipped
-    # outputs
-    body_q_out: wp.array3d[wp.transform],  # (batch, samples, link_count) link poses
-    d_env_out: wp.array2d[float],  # (batch, samples) m
-    d_object_env_out: wp.array2d[float],  # (batch, samples) m
-    d_self_out: wp.array2d[float],  # (batch, samples) m
-    d_robot_object_out: wp.array2d[float],  # (batch, samples) m
-    hit_kind_out: wp.array2d[wp.int32],  # (batch, samples) HIT_*
-    hit_link_out: wp.array2d[wp.int32],  # (batch, samples) robot link of the hit, -1 for the object
-    hit_other_out: wp.array2d[wp.int32],  # (batch, samples) other link of a self hit, else -1
-):
-    b, s = wp.tid()
-    if s >= sample_count_in[b]:
-        d_env_out[b, s] = wp.inf
-        d_object_env_out[b, s] = wp.inf
-        d_robot_object_out[b, s] = wp.inf
-        d_self_out[b, s] = wp.inf
-        hit_kind_out[b, s] = HIT_NONE
-        hit_link_out[b, s] = -1
-        hit_other_out[b, s] = -1
-        return
-    body_q_b = body_q_out[b]
-    chain_fk(chain, q_in[b], s, body_q_b)
-    body_q = body_q_b[s]
-    mode = object_mode_in[b, s]
-    stop = float(-wp.inf)
-    kind = int(HIT_NONE)
-    link = int(-1)
-    other = int(-1)
-    d_env, l_env = links_env_distance(model, env, body_q, cutoff, cutoff, stop)
-    d_env_out[b, s] = d_env
-    if d_env < clearance:
-        kind = HIT_ROBOT_ENV
-        link = l_env
-    d_obj = float(wp.inf)
-    d_ro = float(wp.inf)
-    if mode != OBJECT_NONE:
-        X_W_O = _object_pose(model, body_q, mode, T_G_O_in[b], T_W_O_in[b])
-        if mode == OBJECT_HELD:
-            d_obj = env_object_distance(env, obj, X_W_O, cutoff)
-            if kind == HIT_NONE and d_obj < clearance - object_tol_in[b, s]:
-                kind = HIT_OBJECT_ENV
-        d_ro, l_ro = robot_object_distance(model, obj, body_q, X_W_O, mode, cutoff, stop)
-        if kind == HIT_NONE and d_ro < clearance:
-            kind = HIT_ROBOT_OBJECT
-            link = l_ro
-    d_self, pair = self_distance(model, body_q, cutoff, stop)
-    if kind == HIT_NONE and d_self < self_clearance:
-        kind = HIT_SELF
-        link = model.pair_link[pair][0]
-        other = model.pair_link[pair][1]
-    d_object_env_out[b, s] = d_obj
-    d_robot_object_out[b, s] = d_ro
-    d_self_out[b, s] = d_self
-    hit_kind_out[b, s] = kind
-    hit_link_out[b, s] = link
-    hit_other_out[b, s] = other
+def _kernels(chain: KinematicChain):
+    """(check kernel, sweep kernel) with the chain's FK unrolled in (`fk._fk_func`, ~1.7x the FK speed of `chain_fk`).
+
+    Cached per chain structure, so device copies share them. Warp does not hash `wp.static` closure
+    values, so every chain gets its own module name.
+    """
+    module = f"warp_kernels.sweep_{_chain_digest(chain)}"
+    if module in _KERNELS:
+        return _KERNELS[module]
+    fk = _fk_func(chain, module)
+
+    @wp.kernel(module=module)
+    def check_kernel(
+        model: SphereModelData,
+        env: Any,
+        obj: ObjectData,
+        cutoff: float,
+        clearance: float,
+        self_clearance: float,
+        q_in: wp.array2d[float],  # (n, dof)
+        object_mode_in: wp.array[wp.int32],  # (n,)
+        T_G_O_in: wp.array[wp.transform],  # (n,)
+        T_W_O_in: wp.array[wp.transform],  # (n,)
+        object_tol_in: wp.array[float],  # (n,) m
+        # outputs
+        body_q_out: wp.array2d[wp.transform],  # (n, link_count) scratch
+        hit_out: wp.array[wp.int32],  # (n,) HIT_* kind, 0 = free
+    ):
+        b = wp.tid()
+        fk(q_in, b, body_q_out)
+        hit_out[b] = sample_collision(
+            model, env, obj, body_q_out[b], object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
+            cutoff, clearance, self_clearance,
+        )
+
+    @wp.kernel(module=module)
+    def sweep_kernel(
+        model: SphereModelData,
+        env: Any,
+        obj: ObjectData,
+        cutoff: float,
+        clearance: float,
+        self_clearance: float,
+        q_in: wp.array3d[float],  # (batch, samples, dof)
+        object_mode_in: wp.array2d[wp.int32],  # (batch, samples)
+        T_G_O_in: wp.array[wp.transform],  # (batch,)
+        T_W_O_in: wp.array[wp.transform],  # (batch,)
+        object_tol_in: wp.array2d[float],  # (batch, samples) m
+        sample_count_in: wp.array[wp.int32],  # (batch,) samples checked per path; later ones are skipped
+        # outputs
+        body_q_out: wp.array3d[wp.transform],  # (batch, samples, link_count) link poses
+        d_env_out: wp.array2d[float],  # (batch, samples) m
+        d_object_env_out: wp.array2d[float],  # (batch, samples) m
+        d_self_out: wp.array2d[float],  # (batch, samples) m
+        d_robot_object_out: wp.array2d[float],  # (batch, samples) m
+        hit_kind_out: wp.array2d[wp.int32],  # (batch, samples) HIT_*
+        hit_link_out: wp.array2d[wp.int32],  # (batch, samples) robot link of the hit, -1 for the object
+        hit_other_out: wp.array2d[wp.int32],  # (batch, samples) other link of a self hit, else -1
+    ):
+        b, s = wp.tid()
+        if s >= sample_count_in[b]:
+            d_env_out[b, s] = wp.inf
+            d_object_env_out[b, s] = wp.inf
+            d_robot_object_out[b, s] = wp.inf
+            d_self_out[b, s] = wp.inf
+            hit_kind_out[b, s] = HIT_NONE
+            hit_link_out[b, s] = -1
+            hit_other_out[b, s] = -1
+            return
+        body_q_b = body_q_out[b]
+        fk(q_in[b], s, body_q_b)
+        body_q = body_q_b[s]
+        mode = object_mode_in[b, s]
+        stop = float(-wp.inf)
+        kind = int(HIT_NONE)
+        link = int(-1)
+        other = int(-1)
+        d_env, l_env = links_env_distance(model, env, body_q, cutoff, stop)
+        d_env_out[b, s] = d_env
+        if d_env < clearance:
+            kind = HIT_ROBOT_ENV
+            link = l_env
+        d_obj = float(wp.inf)
+        d_ro = float(wp.inf)
+        if mode != OBJECT_NONE:
+            X_W_O = _object_pose(model, body_q, mode, T_G_O_in[b], T_W_O_in[b])
+            if mode == OBJECT_HELD:
+                d_obj = env_object_distance(env, obj, X_W_O, cutoff)
+                if kind == HIT_NONE and d_obj < clearance - object_tol_in[b, s]:
+                    kind = HIT_OBJECT_ENV
+            d_ro, l_ro = robot_object_distance(model, obj, body_q, X_W_O, cutoff, stop)
+            if kind == HIT_NONE and d_ro < clearance:
+                kind = HIT_ROBOT_OBJECT
+                link = l_ro
+        d_self, pair = self_distance(model, body_q, cutoff, stop)
+        if kind == HIT_NONE and d_self < self_clearance:
+            kind = HIT_SELF
+            link = model.pair_link[pair][0]
+            other = model.pair_link[pair][1]
+        d_object_env_out[b, s] = d_obj
+        d_robot_object_out[b, s] = d_ro
+        d_self_out[b, s] = d_self
+        hit_kind_out[b, s] = kind
+        hit_link_out[b, s] = link
+        hit_other_out[b, s] = other
+
+    _KERNELS[module] = (check_kernel, sweep_kernel)
+    return _KERNELS[module]
 
 
 @wp.kernel
@@ -497,16 +541,11 @@ class SphereModel:
 
     def on(self, device) -> "SphereModel":
         """This model on `device`; copies are cached."""
-        device = resolve_device(device)
-        if device == self.device:
-            return self
-        if device.alias not in self._copies:
-            self._copies[device.alias] = SphereModel.from_arrays(
-                self.chain.on(device), sphere_link=self.sphere_link, sphere_center=self.sphere_center,
-                sphere_radius=self.sphere_radius, self_pairs=self.self_pairs, env_links=np.flatnonzero(self.link_env),
-                gripper_links=np.flatnonzero(self.link_gripper), tool_link=self.tool_link, tool_offset=self.tool_offset,
-            )
-        return self._copies[device.alias]
+        return cached_copy(self, device, lambda d: SphereModel.from_arrays(
+            self.chain.on(d), sphere_link=self.sphere_link, sphere_center=self.sphere_center,
+            sphere_radius=self.sphere_radius, self_pairs=self.self_pairs, env_links=np.flatnonzero(self.link_env),
+            gripper_links=np.flatnonzero(self.link_gripper), tool_link=self.tool_link, tool_offset=self.tool_offset,
+        ))
 
 
 @dataclass(frozen=True)
@@ -654,9 +693,9 @@ def check_collisions(
         body_q = wp.empty((n, chain.link_count), dtype=wp.transform, device=device)
     hit = wp.empty(n, dtype=wp.int32, device=device)
     launch_batched(
-        check_collisions_kernel,
+        _kernels(chain)[0],
         n,
-        params=[chain.data, model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
+        params=[model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
         batched=[qa, mode, tgo, two, tol, body_q, hit],
         device=device,
         threads=threads,
@@ -731,9 +770,9 @@ def sweep_collisions(
     outs_f = [wp.full((B, S), np.nan, dtype=float, device=device) for _ in range(4)]
     outs_i = [wp.full((B, S), -7, dtype=wp.int32, device=device) for _ in range(3)]
     launch_batched(
-        sweep_samples_kernel,
+        _kernels(chain)[1],
         B,
-        params=[chain.data, model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
+        params=[model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
         batched=[qa, mode, tgo, two, tol, count, body_q, *outs_f, *outs_i],
         extra_dim=(S,),
         device=device,

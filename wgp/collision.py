@@ -23,11 +23,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from warp_kernels.sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry
-from warp_kernels.sweep import (
+from warp_kernels import (
     OBJECT_FIXED,
     OBJECT_HELD,
     OBJECT_NONE,
+    BoxEnvironment,
+    MeshEnvironment,
+    ObjectGeometry,
     SphereModel,
     SweepResult,
     check_collisions,
