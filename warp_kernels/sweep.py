@@ -325,6 +325,7 @@ def _kernels(chain: KinematicChain):
         env: Any,
         obj: ObjectData,
         cutoff: float,
+        contact_cutoff: float,
         clearance: float,
         self_clearance: float,
         q_in: wp.array3d[float],  # (batch, samples, dof)
@@ -374,11 +375,11 @@ def _kernels(chain: KinematicChain):
                 d_obj = env_object_distance(env, obj, X_W_O, cutoff)
                 if kind == HIT_NONE and d_obj < clearance - object_tol_in[b, s]:
                     kind = HIT_OBJECT_ENV
-            d_ro, l_ro = robot_object_distance(model, obj, body_q, X_W_O, cutoff, stop)
+            d_ro, l_ro = robot_object_distance(model, obj, body_q, X_W_O, contact_cutoff, stop)
             if kind == HIT_NONE and d_ro < clearance:
                 kind = HIT_ROBOT_OBJECT
                 link = l_ro
-        d_self, pair = self_distance(model, body_q, cutoff, stop)
+        d_self, pair = self_distance(model, body_q, contact_cutoff, stop)
         if kind == HIT_NONE and d_self < self_clearance:
             kind = HIT_SELF
             link = model.pair_link[pair][0]
@@ -717,6 +718,7 @@ def sweep_collisions(
     clearance: float = 0.0,
     self_clearance: float = 0.0,
     cutoff: float | None = None,
+    contact_cutoff: float | None = None,
     sample_count=None,
     device=None,
     threads: int | None = None,
@@ -737,6 +739,10 @@ def sweep_collisions(
         clearance, self_clearance: collision thresholds, m.
         cutoff: distances saturate here, m, in (max(clearance, self_clearance), env.max_cutoff];
             default env.max_cutoff. A small cutoff culls more and runs faster.
+        contact_cutoff: the same for the self and robot ↔ object distances, m, in
+            (max(clearance, self_clearance), cutoff]; default `cutoff`. Just above the clearances,
+            those two tests only find hits (their distances then read `contact_cutoff` when free),
+            which is much cheaper.
         sample_count: (batch,) int samples to check per path (e.g. up to its first IK failure);
             later samples are skipped (distances +inf, no hit). Default: all.
         device: Warp device (default: the model's).
@@ -765,6 +771,9 @@ def sweep_collisions(
     if np.any(tol.numpy() < 0):
         raise InputError("object_tol must be >= 0 (m)")
     cutoff = _cut(env, clearance, self_clearance, cutoff)
+    contact_cutoff = cutoff if contact_cutoff is None else _cut(env, clearance, self_clearance, contact_cutoff)
+    if contact_cutoff > cutoff:
+        raise InputError(f"contact_cutoff must be <= cutoff ({cutoff:g} m), got {contact_cutoff}")
     count = _array("sample_count", S if sample_count is None else sample_count, (B,), wp.int32, device)
     body_q = wp.empty((B, S, chain.link_count), dtype=wp.transform, device=device)
     outs_f = [wp.full((B, S), np.nan, dtype=float, device=device) for _ in range(4)]
@@ -772,7 +781,7 @@ def sweep_collisions(
     launch_batched(
         _kernels(chain)[1],
         B,
-        params=[model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
+        params=[model.data, env.data, obj.data, cutoff, contact_cutoff, float(clearance), float(self_clearance)],
         batched=[qa, mode, tgo, two, tol, count, body_q, *outs_f, *outs_i],
         extra_dim=(S,),
         device=device,

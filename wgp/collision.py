@@ -291,7 +291,8 @@ class CollisionChecker:
         return hit.numpy() != 0
 
     def sweep(self, q, *, segment=None, T_O_G=None, object_mode=None, T_W_O=None, object_tol=None,
-              cutoff: float | None = None, sample_count=None, use_mesh: bool = False, threads=None) -> SweepResult:
+              cutoff: float | None = None, contact_cutoff: float | None = None, sample_count=None,
+              use_mesh: bool = False, threads=None) -> SweepResult:
         """Per-sample distances and first hits along joint paths (see `warp_kernels.sweep_collisions`).
 
         Args:
@@ -304,6 +305,7 @@ class CollisionChecker:
             object_tol: (batch, samples) allowed object ↔ environment penetration, m; default
                 `support_contact_tol(object_mode)`.
             cutoff: distance saturation, m (default the environment's); smaller is faster.
+            contact_cutoff: saturation of the self and robot ↔ object distances, m (default `cutoff`).
             sample_count: (batch,) samples checked per path; later ones are skipped.
         """
         shape = np.shape(q)[:2]
@@ -315,7 +317,7 @@ class CollisionChecker:
         return sweep_collisions(
             self.model, self._env(use_mesh), q, segment=segment, object=self.object, object_mode=object_mode,
             T_G_O=self._T_G_O(T_O_G), T_W_O=T_W_O, object_tol=object_tol, clearance=self.clearance, cutoff=cutoff,
-            sample_count=sample_count, threads=threads,
+            contact_cutoff=contact_cutoff, sample_count=sample_count, threads=threads,
         )
 
     def is_valid(self, q) -> bool:
