@@ -3,7 +3,7 @@
 import numpy as np
 import warp as wp
 
-__all__ = ["InputError", "as_batch_array", "resolve_device"]
+__all__ = ["InputError", "as_batch_array", "cached_copy", "resolve_device"]
 
 
 class InputError(ValueError):
@@ -17,6 +17,16 @@ def resolve_device(device) -> wp.Device:
     except (RuntimeError, ValueError, KeyError):
         known = ", ".join(str(d) for d in wp.get_devices())
         raise InputError(f"unknown device {device!r}; available: {known}") from None
+
+
+def cached_copy(obj, device, build):
+    """`obj` itself if it lives on `device`, else its copy there, built once by `build(device)` and cached in `obj._copies`."""
+    device = obj.device if device is None else resolve_device(device)
+    if device == obj.device:
+        return obj
+    if device.alias not in obj._copies:
+        obj._copies[device.alias] = build(device)
+    return obj._copies[device.alias]
 
 
 def as_batch_array(name: str, value, width: int, device, *, finite: bool = True) -> wp.array:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ._validate import InputError, as_batch_array, resolve_device
+from ._validate import InputError, as_batch_array, cached_copy, resolve_device
 
 __all__ = ["JOINT_FIXED", "JOINT_REVOLUTE", "JOINT_PRISMATIC", "ChainData", "KinematicChain"]
 
@@ -74,12 +74,7 @@ class KinematicChain:
 
     def on(self, device) -> "KinematicChain":
         """This chain on `device` (None = its own); copies are made once and cached."""
-        device = self.device if device is None else resolve_device(device)
-        if device == self.device:
-            return self
-        if device.alias not in self._copies:
-            self._copies[device.alias] = self._rebuild(device)
-        return self._copies[device.alias]
+        return cached_copy(self, device, self._rebuild)
 
     def _rebuild(self, device) -> "KinematicChain":
         return KinematicChain.from_arrays(

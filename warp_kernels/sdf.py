@@ -20,7 +20,7 @@ when p is more than r above the grid top). Each environment has a default satura
 run against either.
 
 Building blocks (`@wp.func`): `box_sdf`, `obb_box_separation`, `env_distance`,
-`env_object_distance`. Launchers: `eval_sdf`. Helpers: `box_mesh`, `cached_copy`.
+`env_object_distance`. Launchers: `eval_sdf`. Helpers: `box_mesh`.
 """
 
 from dataclasses import dataclass, field
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._validate import InputError, resolve_device
+from ._validate import InputError, cached_copy, resolve_device
 
 __all__ = [
     "BoxEnvData",
@@ -44,7 +44,6 @@ __all__ = [
     "env_object_distance",
     "eval_sdf",
     "box_mesh",
-    "cached_copy",
 ]
 
 _BIG = 1.0e6
@@ -238,16 +237,6 @@ def env_object_distance(env: MeshEnvData, obj: ObjectData, X_W_O: wp.transform, 
 
 # ---------------------------------------------------------------------------------------------
 # host-side environments
-
-
-def cached_copy(obj, device, build):
-    """`obj` itself if it lives on `device`, else its copy there, built once by `build(device)` and cached in `obj._copies`."""
-    device = resolve_device(device)
-    if device == obj.device:
-        return obj
-    if device.alias not in obj._copies:
-        obj._copies[device.alias] = build(device)
-    return obj._copies[device.alias]
 
 
 def _as_boxes(centers, half_extents) -> tuple[np.ndarray, np.ndarray]:

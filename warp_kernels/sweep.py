@@ -26,8 +26,9 @@ d_self < self_clearance or d_robot_object < clearance. Distances are saturated a
 environment's `max_cutoff` (0.2 m for the default pedestal grid) and are +inf where a test does
 not apply.
 
-Building blocks (`@wp.func`): `links_env_distance`, `self_distance`, `robot_object_distance`,
-`sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
+Building blocks (`@wp.func`): `link_bound_centers` (world bounding-sphere centres, computed once per
+configuration and passed to the others), `links_env_distance`, `self_distance`,
+`robot_object_distance`, `sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
 `check_collisions` (one boolean per configuration, early exit). The launch kernels are built per
 chain with its FK unrolled in (`_kernels`); the building blocks stay data-driven.
 
@@ -43,10 +44,10 @@ import numpy as np
 import warp as wp
 
 from ._launch import launch_batched
-from ._validate import InputError, resolve_device
+from ._validate import InputError, cached_copy, resolve_device
 from .chain import KinematicChain
 from .fk import _chain_digest, _fk_func
-from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, cached_copy, env_distance, env_object_distance
+from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, env_distance, env_object_distance
 
 __all__ = [
     "OBJECT_NONE",
@@ -60,6 +61,7 @@ __all__ = [
     "SphereModelData",
     "SphereModel",
     "SweepResult",
+    "link_bound_centers",
     "links_env_distance",
     "self_distance",
     "robot_object_distance",
@@ -107,6 +109,7 @@ def _link_spheres_distance(
     geom: Any,
     l: int,
     X: wp.transform,  # link l's frame in the frame of `geom`
+    c: wp.vec3,  # link l's bounding-sphere centre in the frame of `geom`
     best: float,
     stop_below: float,
 ):
@@ -116,7 +119,7 @@ def _link_spheres_distance(
     sphere cannot beat `best`; stops as soon as the distance is below `stop_below`.
     """
     rb = model.link_bound_radius[l]
-    if env_distance(geom, wp.transform_point(X, model.link_bound_center[l]), best + rb) - rb >= best:
+    if env_distance(geom, c, best + rb) - rb >= best:
         return best, 0
     R = wp.quat_to_matrix(wp.transform_get_rotation(X))
     t = wp.transform_get_translation(X)
@@ -133,10 +136,22 @@ def _link_spheres_distance(
 
 
 @wp.func
+def link_bound_centers(
+    model: SphereModelData,
+    body_q: wp.array[wp.transform],  # (link_count,) world link poses
+    bound_c: wp.array[wp.vec3],  # (link_count,) output: world bounding-sphere centres
+):
+    """World centre of every link's bounding sphere, once per configuration, for the culling of the tests below."""
+    for l in range(model.link_count):
+        bound_c[l] = wp.transform_point(body_q[l], model.link_bound_center[l])
+
+
+@wp.func
 def links_env_distance(
     model: SphereModelData,
     env: Any,
     body_q: wp.array[wp.transform],  # (link_count,) world link poses
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
     best: float,
     stop_below: float,
 ):
@@ -150,7 +165,7 @@ def links_env_distance(
     for l in range(model.link_count):
         if model.link_env[l] == 0:
             continue
-        best, hit = _link_spheres_distance(model, env, l, body_q[l], best, stop_below)
+        best, hit = _link_spheres_distance(model, env, l, body_q[l], bound_c[l], best, stop_below)
         if hit != 0:
             link = l
             if best < stop_below:
@@ -162,6 +177,7 @@ def links_env_distance(
 def self_distance(
     model: SphereModelData,
     body_q: wp.array[wp.transform],  # (link_count,)
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
     best: float,
     stop_below: float,
 ):
@@ -173,13 +189,9 @@ def self_distance(
     for k in range(model.pair_count):
         la = model.pair_link[k][0]
         lb = model.pair_link[k][1]
-        Xa = body_q[la]
-        Xb = body_q[lb]
-        ca = wp.transform_point(Xa, model.link_bound_center[la])
-        cb = wp.transform_point(Xb, model.link_bound_center[lb])
-        if wp.length(ca - cb) - model.link_bound_radius[la] - model.link_bound_radius[lb] >= best:
+        if wp.length(bound_c[la] - bound_c[lb]) - model.link_bound_radius[la] - model.link_bound_radius[lb] >= best:
             continue
-        X_b_a = wp.transform_inverse(Xb) * Xa
+        X_b_a = wp.transform_inverse(body_q[lb]) * body_q[la]
         R = wp.quat_to_matrix(wp.transform_get_rotation(X_b_a))
         t = wp.transform_get_translation(X_b_a)
         cb_b = model.link_bound_center[lb]
@@ -210,6 +222,7 @@ def robot_object_distance(
     model: SphereModelData,
     obj: ObjectData,
     body_q: wp.array[wp.transform],  # (link_count,)
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
     X_W_O: wp.transform,
     best: float,
     stop_below: float,
@@ -226,10 +239,11 @@ def robot_object_distance(
         rb = model.link_bound_radius[l]
         if rb <= 0.0 or model.link_gripper[l] != 0:
             continue
-        cb = wp.transform_point(body_q[l], model.link_bound_center[l])
+        cb = bound_c[l]
         if wp.length(cb - c_o) - rb - obj.radius >= best:  # bounding spheres apart
             continue
-        best, hit = _link_spheres_distance(model, obj, l, X_O_W * body_q[l], best, stop_below)
+        X = X_O_W * body_q[l]
+        best, hit = _link_spheres_distance(model, obj, l, X, wp.transform_point(X, model.link_bound_center[l]), best, stop_below)
         if hit != 0:
             link = l
             if best < stop_below:
@@ -250,6 +264,7 @@ def sample_collision(
     env: Any,
     obj: ObjectData,
     body_q: wp.array[wp.transform],  # (link_count,) world link poses (FK)
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
     mode: int,
     T_G_O: wp.transform,
     T_W_O: wp.transform,
@@ -259,10 +274,10 @@ def sample_collision(
     self_clearance: float,
 ) -> int:
     """First collision kind found for one configuration (HIT_*; HIT_NONE = free), with early exit."""
-    d, l = links_env_distance(model, env, body_q, clearance, clearance)
+    d, l = links_env_distance(model, env, body_q, bound_c, clearance, clearance)
     if d < clearance:
         return HIT_ROBOT_ENV
-    d, l = self_distance(model, body_q, self_clearance, self_clearance)
+    d, l = self_distance(model, body_q, bound_c, self_clearance, self_clearance)
     if d < self_clearance:
         return HIT_SELF
     if mode != OBJECT_NONE:
@@ -271,7 +286,7 @@ def sample_collision(
             t = clearance - object_tol
             if env_object_distance(env, obj, X_W_O, wp.min(t, cutoff)) < t:
                 return HIT_OBJECT_ENV
-        d, l = robot_object_distance(model, obj, body_q, X_W_O, clearance, clearance)
+        d, l = robot_object_distance(model, obj, body_q, bound_c, X_W_O, clearance, clearance)
         if d < clearance:
             return HIT_ROBOT_OBJECT
     return HIT_NONE
@@ -310,12 +325,16 @@ def _kernels(chain: KinematicChain):
         object_tol_in: wp.array[float],  # (n,) m
         # outputs
         body_q_out: wp.array2d[wp.transform],  # (n, link_count) scratch
+        bound_c_out: wp.array2d[wp.vec3],  # (n, link_count) scratch
         hit_out: wp.array[wp.int32],  # (n,) HIT_* kind, 0 = free
     ):
         b = wp.tid()
         fk(q_in, b, body_q_out)
+        body_q = body_q_out[b]
+        bound_c = bound_c_out[b]
+        link_bound_centers(model, body_q, bound_c)
         hit_out[b] = sample_collision(
-            model, env, obj, body_q_out[b], object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
+            model, env, obj, body_q, bound_c, object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
             cutoff, clearance, self_clearance,
         )
 
@@ -336,6 +355,7 @@ def _kernels(chain: KinematicChain):
         sample_count_in: wp.array[wp.int32],  # (batch,) samples checked per path; later ones are skipped
         # outputs
         body_q_out: wp.array3d[wp.transform],  # (batch, samples, link_count) link poses
+        bound_c_out: wp.array3d[wp.vec3],  # (batch, samples, link_count) scratch
         d_env_out: wp.array2d[float],  # (batch, samples) m
         d_object_env_out: wp.array2d[float],  # (batch, samples) m
         d_self_out: wp.array2d[float],  # (batch, samples) m
@@ -357,12 +377,14 @@ def _kernels(chain: KinematicChain):
         body_q_b = body_q_out[b]
         fk(q_in[b], s, body_q_b)
         body_q = body_q_b[s]
+        bound_c = bound_c_out[b, s]
+        link_bound_centers(model, body_q, bound_c)
         mode = object_mode_in[b, s]
         stop = float(-wp.inf)
         kind = int(HIT_NONE)
         link = int(-1)
         other = int(-1)
-        d_env, l_env = links_env_distance(model, env, body_q, cutoff, stop)
+        d_env, l_env = links_env_distance(model, env, body_q, bound_c, cutoff, stop)
         d_env_out[b, s] = d_env
         if d_env < clearance:
             kind = HIT_ROBOT_ENV
@@ -375,11 +397,11 @@ def _kernels(chain: KinematicChain):
                 d_obj = env_object_distance(env, obj, X_W_O, cutoff)
                 if kind == HIT_NONE and d_obj < clearance - object_tol_in[b, s]:
                     kind = HIT_OBJECT_ENV
-            d_ro, l_ro = robot_object_distance(model, obj, body_q, X_W_O, contact_cutoff, stop)
+            d_ro, l_ro = robot_object_distance(model, obj, body_q, bound_c, X_W_O, contact_cutoff, stop)
             if kind == HIT_NONE and d_ro < clearance:
                 kind = HIT_ROBOT_OBJECT
                 link = l_ro
-        d_self, pair = self_distance(model, body_q, contact_cutoff, stop)
+        d_self, pair = self_distance(model, body_q, bound_c, contact_cutoff, stop)
         if kind == HIT_NONE and d_self < self_clearance:
             kind = HIT_SELF
             link = model.pair_link[pair][0]
@@ -692,12 +714,13 @@ def check_collisions(
     cutoff = _cut(env, clearance, self_clearance)
     if body_q is None or body_q.shape != (n, chain.link_count):
         body_q = wp.empty((n, chain.link_count), dtype=wp.transform, device=device)
+    bound_c = wp.empty((n, chain.link_count), dtype=wp.vec3, device=device)
     hit = wp.empty(n, dtype=wp.int32, device=device)
     launch_batched(
         _kernels(chain)[0],
         n,
         params=[model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
-        batched=[qa, mode, tgo, two, tol, body_q, hit],
+        batched=[qa, mode, tgo, two, tol, body_q, bound_c, hit],
         device=device,
         threads=threads,
     )
@@ -776,13 +799,14 @@ def sweep_collisions(
         raise InputError(f"contact_cutoff must be <= cutoff ({cutoff:g} m), got {contact_cutoff}")
     count = _array("sample_count", S if sample_count is None else sample_count, (B,), wp.int32, device)
     body_q = wp.empty((B, S, chain.link_count), dtype=wp.transform, device=device)
+    bound_c = wp.empty((B, S, chain.link_count), dtype=wp.vec3, device=device)
     outs_f = [wp.full((B, S), np.nan, dtype=float, device=device) for _ in range(4)]
     outs_i = [wp.full((B, S), -7, dtype=wp.int32, device=device) for _ in range(3)]
     launch_batched(
         _kernels(chain)[1],
         B,
         params=[model.data, env.data, obj.data, cutoff, contact_cutoff, float(clearance), float(self_clearance)],
-        batched=[qa, mode, tgo, two, tol, count, body_q, *outs_f, *outs_i],
+        batched=[qa, mode, tgo, two, tol, count, body_q, bound_c, *outs_f, *outs_i],
         extra_dim=(S,),
         device=device,
         threads=threads,
