@@ -7,6 +7,7 @@ import warp as wp
 
 from conftest import random_q
 from warp_kernels import InputError, KinematicChain, eval_fk, eval_jacobian
+from warp_kernels._launch import MIN_CHUNK_LIGHT
 from warp_kernels.fk import eval_fk_kernel, eval_jacobian_kernel
 from wgp.transforms import quat_to_matrix
 
@@ -105,7 +106,7 @@ def test_batched_equals_per_sample_loop(device, robot, chain):
 
 
 def test_threaded_launch_equals_single_launch(robot, chain):
-    q = random_q(chain, 5000, seed=5)
+    q = random_q(chain, 3 * MIN_CHUNK_LIGHT + 7, seed=5)  # three chunks
     one = eval_fk(chain, q, threads=1).numpy()
     np.testing.assert_array_equal(eval_fk(chain, q, threads=3).numpy(), one)
     J1, _ = eval_jacobian(chain, q, robot.tool_link, threads=1)

@@ -5,9 +5,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-__all__ = ["launch_batched", "cpu_thread_count"]
+__all__ = ["launch_batched", "cpu_thread_count", "MIN_CHUNK_LIGHT", "MIN_CHUNK_HEAVY"]
 
-_MIN_CHUNK = 256  # rows per thread below which splitting costs more than it saves
+MIN_CHUNK_LIGHT = 4096  # rows per thread for ~1 µs rows (FK, Jacobians): a split launch costs ~0.5 ms here
+MIN_CHUNK_HEAVY = 32  # rows per thread for rows of ~10 µs and more (IK solves, paths, collision checks)
 _pool: ThreadPoolExecutor | None = None
 
 
@@ -26,16 +27,18 @@ def _executor(threads: int) -> ThreadPoolExecutor:
     return _pool
 
 
-def launch_batched(kernel, batch: int, *, params: list, batched: list, extra_dim: tuple = (), device=None, threads=None):
+def launch_batched(kernel, batch: int, *, params: list, batched: list, extra_dim: tuple = (), device=None, threads=None,
+                   min_chunk: int = MIN_CHUNK_LIGHT):
     """Launch `kernel` with dim `(batch, *extra_dim)` and arguments `params + batched`.
 
     `params` are passed as they are (chain data, scalars); every array in `batched` has the batch as its
     first axis. On the CPU the batch is cut into contiguous chunks, one launch per thread, each on views
     of the batched arrays, so the result is identical to one launch; on CUDA it is one launch.
+    A chunk has at least `min_chunk` rows: below that the split costs more than it saves.
     """
     device = wp.get_device(device)
     threads = cpu_thread_count() if threads is None else threads
-    chunks = min(threads, max(1, batch // _MIN_CHUNK)) if device.is_cpu else 1
+    chunks = min(threads, max(1, batch // min_chunk)) if device.is_cpu else 1
     if chunks <= 1:
         wp.launch(kernel, dim=(batch, *extra_dim), inputs=[*params, *batched], device=device)
         return

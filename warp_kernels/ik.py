@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ._launch import launch_batched
+from ._launch import MIN_CHUNK_HEAVY, launch_batched
 from ._validate import InputError
 from .chain import JOINT_FIXED, JOINT_REVOLUTE, KinematicChain
 from .fk import _link_arg
@@ -977,8 +977,7 @@ def solve_ik(
         params=[ik, _settings(config), given, int(conditioning)],
         batched=[targets, seeds, problem, *outs],
         device=dev,
-        threads=threads,
-    )
+        threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     if not conditioning:
         res.cond = None
         res.manipulability = None
@@ -1040,8 +1039,7 @@ def solve_ik_path(
         solve_ik_path_kernel, batch,
         params=[ik, _settings(config), given, int(config.track_iters), int(conditioning), int(stop_on_failure), float(config.max_jump)],
         batched=[paths, seeds, problem, q, success, pos_err, rot_err, iters, jump, cond, manip],
-        device=dev, threads=threads,
-    )
+        device=dev, threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     q_np = q.numpy()
     lo, hi = chain.q_lower, chain.q_upper
     within = np.all((q_np >= lo) & (q_np <= hi), axis=(1, 2))
@@ -1074,5 +1072,6 @@ def eval_conditioning(chain: KinematicChain, q, *, link, offset=(0.0, 0.0, 0.0),
     batch = q.shape[0]
     cond = wp.empty(batch, dtype=float, device=chain.device)
     manip = wp.empty(batch, dtype=float, device=chain.device)
-    launch_batched(eval_conditioning_kernel, batch, params=[ik], batched=[q, cond, manip], device=chain.device, threads=threads)
+    launch_batched(eval_conditioning_kernel, batch, params=[ik], batched=[q, cond, manip], device=chain.device,
+                   threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     return cond.numpy(), manip.numpy()

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._launch import launch_batched
+from ._launch import MIN_CHUNK_HEAVY, launch_batched
 from ._validate import InputError, cached_copy, resolve_device
 from .chain import KinematicChain
 from .fk import _chain_digest, _fk_func
@@ -722,8 +722,7 @@ def check_collisions(
         params=[model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
         batched=[qa, mode, tgo, two, tol, body_q, bound_c, hit],
         device=device,
-        threads=threads,
-    )
+        threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     return hit
 
 
@@ -809,8 +808,7 @@ def sweep_collisions(
         batched=[qa, mode, tgo, two, tol, count, body_q, bound_c, *outs_f, *outs_i],
         extra_dim=(S,),
         device=device,
-        threads=threads,
-    )
+        threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     first = wp.full((B, 4), -7, dtype=wp.int32, device=device)
     wp.launch(first_hit_kernel, dim=B, inputs=[outs_i[0], outs_i[1], seg], outputs=[first], device=device)
     f = first.numpy()
