@@ -10,6 +10,7 @@ __all__ = ["launch_batched", "cpu_thread_count", "MIN_CHUNK_LIGHT", "MIN_CHUNK_H
 MIN_CHUNK_LIGHT = 4096  # rows per thread for ~1 µs rows (FK, Jacobians): a split launch costs ~0.5 ms here
 MIN_CHUNK_HEAVY = 32  # rows per thread for rows of ~10 µs and more (IK solves, paths, collision checks)
 _pool: ThreadPoolExecutor | None = None
+_launched: set = set()  # (kernel, device alias) launched at least once
 
 
 def cpu_thread_count() -> int:
@@ -48,4 +49,11 @@ def launch_batched(kernel, batch: int, *, params: list, batched: list, extra_dim
         lo, hi = bounds[k], bounds[k + 1]
         wp.launch(kernel, dim=(hi - lo, *extra_dim), inputs=[*params, *[a[lo:hi] for a in batched]], device=device)
 
-    list(_executor(chunks).map(run, range(chunks)))
+    first = 0
+    if (kernel, device.alias) not in _launched:
+        # A kernel's first launch compiles/loads its module and sets lazy state, which Warp does not
+        # guard against concurrent launches: do it on this thread, then fan out.
+        run(0)
+        _launched.add((kernel, device.alias))
+        first = 1
+    list(_executor(chunks).map(run, range(first, chunks)))

@@ -89,7 +89,7 @@ PRESETS: dict[str, dict] = {
     # 1,010,880 candidates: all 26 pedestals, 4 support faces (±X, ±Y) × 6 spins, all 72 grasps;
     # 33,696 valid picks × K = 30 (K >= the 15 non-empty bins).
     "paper": {
-        "shard_candidates": 20000,
+        "shard_candidates": 5000,
         "episodes": {"spin_count": 6},
         "pairing": {"pairs_per_pick": 30, "reuse_cap": 60},
     },
