@@ -78,7 +78,7 @@ def test_tool_frames():
     R = quat_to_matrix(g.T_O_G[:, 3:])
     assert_close(np.einsum("gji,gjk->gik", R, R), np.tile(np.eye(3), (len(g), 1, 1)), tol=1e-12)
     assert_close(np.linalg.det(R), 1.0, tol=1e-12)
-    x, y, z = R[..., 0], R[..., 1], R[..., 2]
+    y, z = R[..., 1], R[..., 2]
     n = FACE_NORMALS[g.face]
     # Closing axis ∥ object Z for every survivor, approach into the object, tilted by `tilt` from -n.
     assert_close(np.abs(y @ EZ), 1.0)

@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from wgp.config import PRESETS, config_hash, config_to_dict, load_run_config, run_config_from_dict
+from wgp.config import config_hash, config_to_dict, load_run_config, run_config_from_dict
 from wgp.dataset import LABEL_COLUMNS, MANIFEST_NAME, open_dataset
 from wgp.errors import ConfigError, DatasetError, InputError
 from wgp.pipeline import plan_run, run_label, shard_inputs

@@ -11,7 +11,7 @@ import warp as wp
 
 from ._launch import launch_batched
 from ._validate import InputError
-from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
+from .chain import JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
 
 __all__ = ["joint_transform", "chain_fk", "chain_jacobian", "eval_fk", "eval_jacobian"]
 

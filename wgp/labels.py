@@ -55,7 +55,7 @@ __all__ = ["LabelConfig", "LabelContext", "make_label_context", "label_shard", "
 FAIL_REASONS = ("none", "ik", "jump", "robot_env", "object_env", "self", "robot_object")
 """Values of `fail_reason`: the first failure along the full template."""
 _HIT_REASON = {HIT_ROBOT_ENV: 3, HIT_OBJECT_ENV: 4, HIT_SELF: 5, HIT_ROBOT_OBJECT: 6}
-_APPROACH_I, _LIFT_I, _APPROACH_F = 0, 1, 4  # indices into SEGMENTS
+_APPROACH_I, _APPROACH_F = 0, 4  # indices into SEGMENTS
 _CONTACT_ONLY = 1e-4  # m: self and robot ↔ object distances saturate just above the clearance (hits only)
 
 
