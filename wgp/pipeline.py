@@ -6,7 +6,8 @@
    `shard_candidates` rows. Nothing here depends on the worker count, so the same config and seed
    give the same shards for any `workers`.
 2. **Label**: each shard goes to a worker (a `spawn` process pool of `workers` processes, or the
-   calling process when workers = 1). A worker builds its label context once, then per shard
+   calling process when workers = 1; each worker's kernels get cores // workers CPU threads, so
+   the processes do not oversubscribe the cores). A worker builds its label context once, then per shard
    calls `label_shard(context, picks, pairs)` and writes the shard atomically (`wgp.dataset`).
 3. **Manifest**: only the calling process writes `manifest.json`, atomically, after every finished
    shard; a shard counts as done once it is in the manifest with its sha256.
@@ -35,6 +36,7 @@ calls), the pipeline records each shard's increase.
 
 import importlib
 import multiprocessing
+import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -44,6 +46,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from warp_kernels import cpu_thread_count
 
 from . import __version__
 from ._fields import integer
@@ -230,7 +234,8 @@ def _label_and_write(labeller, context, out_dir: Path, index: int, picks: dict, 
 _WORKER: dict = {}
 
 
-def _worker_init(config: RunConfig, device: str, labeller_name: str) -> None:
+def _worker_init(config: RunConfig, device: str, labeller_name: str, threads: int) -> None:
+    os.environ["WARP_KERNELS_THREADS"] = str(threads)  # the workers share the cores: no oversubscription
     labeller = _load_labeller(labeller_name)
     _WORKER.update(labeller=labeller, context=_make_context(labeller, config, device))
 
@@ -410,7 +415,7 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
             max_workers=min(workers, len(todo)),
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_worker_init,
-            initargs=(plan.config, device, identity["labeller"]),
+            initargs=(plan.config, device, identity["labeller"], max(1, cpu_thread_count() // workers)),
         )
         try:
             queue, running = list(todo), set()
