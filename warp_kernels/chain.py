@@ -7,7 +7,9 @@ has no coordinate. The joint's child frame is `X_p[i] * motion(q)`, so its axis 
 child frame origin and has the same coordinates in parent-origin and child frames.
 """
 
+import hashlib
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import warp as wp
@@ -64,6 +66,14 @@ class KinematicChain:
     @property
     def dof(self) -> int:
         return len(self.joint_names)
+
+    @cached_property
+    def digest(self) -> str:
+        """16 hex digits of the sha1 of the structure and constants (names and limits excluded)."""
+        h = hashlib.sha1()
+        for a in (self.parent, self.joint_type, self.joint_axis, self.joint_X_p, self.joint_q_index):
+            h.update(a.tobytes())
+        return h.hexdigest()[:16]
 
     def link_index(self, name: str) -> int:
         """Index of the link called `name`; raises `InputError` naming the known links."""

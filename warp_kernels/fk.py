@@ -4,8 +4,6 @@ Building blocks (`@wp.func`, usable inside other kernels): `joint_transform`, `c
 `chain_jacobian`. Launchers: `eval_fk`, `eval_jacobian`.
 """
 
-import hashlib
-
 import numpy as np
 import warp as wp
 
@@ -124,13 +122,6 @@ def eval_jacobian_kernel(
 _UNROLLED: dict = {}
 
 
-def _chain_digest(chain: KinematicChain) -> str:
-    h = hashlib.sha1()
-    for a in (chain.parent, chain.joint_type, chain.joint_axis, chain.joint_X_p, chain.joint_q_index):
-        h.update(a.tobytes())
-    return h.hexdigest()[:16]
-
-
 def _fk_func(chain: KinematicChain, module: str):
     """`chain_fk` with this chain's structure and constants compiled in (loops unrolled), in `module`.
 
@@ -163,7 +154,7 @@ def _unrolled_fk(chain: KinematicChain):
 
     Cached per chain structure, so device copies share it.
     """
-    module = f"warp_kernels.fk_{_chain_digest(chain)}"
+    module = f"warp_kernels.fk_{chain.digest}"
     if module in _UNROLLED:
         return _UNROLLED[module]
     fk = _fk_func(chain, module)
@@ -183,7 +174,7 @@ def _unrolled_fk(chain: KinematicChain):
 
 def _unrolled_jacobian(chain: KinematicChain, link: int):
     """Jacobian kernel of `link` with the chain compiled in; computes what `eval_jacobian_kernel` computes."""
-    module = f"warp_kernels.jacobian_{_chain_digest(chain)}_{link}"
+    module = f"warp_kernels.jacobian_{chain.digest}_{link}"
     if module in _UNROLLED:
         return _UNROLLED[module]
     fk = _fk_func(chain, module)

@@ -46,7 +46,7 @@ import warp as wp
 from ._launch import MIN_CHUNK_HEAVY, launch_batched
 from ._validate import InputError, cached_copy, resolve_device
 from .chain import KinematicChain
-from .fk import _chain_digest, _fk_func
+from .fk import _fk_func
 from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, env_distance, env_object_distance
 
 __all__ = [
@@ -305,7 +305,7 @@ def _kernels(chain: KinematicChain):
     Cached per chain structure, so device copies share them. Warp does not hash `wp.static` closure
     values, so every chain gets its own module name.
     """
-    module = f"warp_kernels.sweep_{_chain_digest(chain)}"
+    module = f"warp_kernels.sweep_{chain.digest}"
     if module in _KERNELS:
         return _KERNELS[module]
     fk = _fk_func(chain, module)
