@@ -90,13 +90,13 @@ def test_unreachable_targets_fail(device, robot, chain, pk_chain):
     direction = far[:, :3] / np.linalg.norm(far[:, :3], axis=1, keepdims=True)
     far[:, :3] = 2.0 * direction + np.array([0.0, 0.0, 0.333])  # 2 m from the shoulder: the Panda reaches ~0.86 m
     targets = np.concatenate([reach, far])
-    r = solve(robot, chain, targets, device, config=IKConfig(seed_count=4))
+    r = solve(robot, chain, targets, device, config=IKConfig(seed_count=8))
     assert not r["success"][20:].any(), "an unreachable target was reported solved"
     assert r["success"][:20].all()
     pe, _ = pk_tcp_errors(pk_chain, robot, r["q"], targets)
     assert np.all(pe[20:] > 0.9), "unreachable targets must keep a large residual"
     np.testing.assert_allclose(r["pos_err"], pe, atol=FK_SLACK, err_msg="reported residual vs pk FK")
-    assert np.all(r["seeds_tried"][20:] == 4), "an unsolved problem tries every seed"
+    assert np.all(r["seeds_tried"][20:] == 8), "an unsolved problem tries every seed"
     assert_within_limits(chain, r["q"], "unreachable targets")
 
 
@@ -278,3 +278,65 @@ def test_track_damping_is_validated():
         IKConfig(track_damping=1.0)  # above damping
     with pytest.raises(InputError, match="IKConfig.track_damping"):
         IKConfig(track_damping=0.0)
+
+
+def test_problem_keys_make_results_independent_of_batch_order(device, robot, chain):
+    """Seed streams are keyed by the problem key, not the row: a permuted batch gives the permuted results."""
+    targets = tcp_poses(robot, chain, random_q(chain, 64, seed=21))
+    keys = np.arange(1000, 1064)
+    perm = np.random.default_rng(0).permutation(64)
+    cfg = IKConfig(seed_count=6, max_iters=4)  # few iterations: most solves need several random seeds
+    a = solve(robot, chain, targets, device, config=cfg, problem=keys)
+    b = solve(robot, chain, targets[perm], device, config=cfg, problem=keys[perm])
+    assert (a["seeds_tried"] > 1).sum() > 10, "the case must exercise the random seeds"
+    for k in ("q", "success", "seeds_tried"):
+        np.testing.assert_array_equal(b[k], a[k][perm], err_msg=k)
+    c = solve(robot, chain, targets[perm], device, config=cfg)  # default keys = row index: order matters
+    assert not np.array_equal(c["q"], a["q"][perm])
+
+
+def test_seed_offset_gives_distinct_starts(device, robot, chain):
+    """A block of generated seeds from `seed_offset` = those seeds one at a time: unsolved, it keeps the lowest-error one."""
+    far = tcp_poses(robot, chain, random_q(chain, 32, seed=22))
+    far[:, :3] *= 4.0  # unreachable: every seed is tried
+    one = [solve(robot, chain, far, device, config=IKConfig(seed_count=1, seed_offset=k, max_iters=3)) for k in (4, 5, 6)]
+    block = solve(robot, chain, far, device, config=IKConfig(seed_count=3, seed_offset=4, max_iters=3))
+    cost = np.stack([r["pos_err"] ** 2 + 0.2**2 * r["rot_err"] ** 2 for r in one])
+    best = np.argmin(cost, axis=0)
+    np.testing.assert_array_equal(block["q"], np.stack([one[k]["q"][b] for b, k in enumerate(best)]))
+    for a, b in ((0, 1), (1, 2)):
+        assert np.all(np.abs(one[a]["q"] - one[b]["q"]).max(axis=1) > 1e-3), "offsets must start from distinct seeds"
+
+
+def test_nearest_selection_keeps_the_converged_seed_nearest_to_the_reference(device, robot, chain):
+    """NEAREST = the nearest (max-abs joint change) of the per-seed solutions, each solved on its own (loop reference)."""
+    q_true = random_q(chain, 24, seed=23)
+    targets = tcp_poses(robot, chain, q_true)
+    ref = np.clip(q_true + 1.2, chain.q_lower, chain.q_upper)  # far from the solution: seed 0 rarely converges
+    ref[:4] = q_true[:4]  # these converge from seed 0 and keep it
+    cfg = dict(seed_count=8, max_iters=16)
+    got = solve(robot, chain, targets, device, seeds=ref, config=IKConfig(select="nearest", **cfg), problem=np.arange(24))
+    # reference: seed 0 alone, then each generated seed alone (seed_offset = k, seed_count = 1)
+    alone = [solve(robot, chain, targets, device, seeds=ref, config=IKConfig(seed_count=0, max_iters=16))]
+    alone += [solve(robot, chain, targets, device, config=IKConfig(seed_count=1, seed_offset=k, max_iters=16),
+                    problem=np.arange(24)) for k in range(8)]
+    for b in range(24):
+        if alone[0]["success"][b]:
+            np.testing.assert_array_equal(got["q"][b], alone[0]["q"][b])
+            continue
+        conv = [r["q"][b] for r in alone[1:] if r["success"][b]]
+        assert got["success"][b] == bool(conv)
+        if conv:
+            change = [np.abs(q - ref[b]).max() for q in conv]
+            np.testing.assert_allclose(got["q"][b], conv[int(np.argmin(change))], atol=1e-6)
+    assert not all(alone[0]["success"][4:]), "the case must exercise the nearest search"
+
+
+def test_nan_seed_is_absent(device, robot, chain):
+    q = random_q(chain, 8, seed=24)
+    targets = tcp_poses(robot, chain, q)
+    seeds = np.stack([np.full_like(q, np.nan), q], axis=1)  # seed 0 absent, seed 1 at the solution
+    r = solve(robot, chain, targets, device, seeds=seeds, config=IKConfig(seed_count=0))
+    assert r["success"].all() and np.all(r["seeds_tried"] == 1) and np.all(r["iters"] == 0)
+    with pytest.raises(InputError, match="all NaN"):
+        solve(robot, chain, targets, device, seeds=np.where(np.arange(7) == 2, np.nan, q))

@@ -7,7 +7,7 @@ from ._launch import cpu_thread_count
 from ._validate import InputError
 from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
 from .fk import chain_fk, chain_jacobian, eval_fk, eval_jacobian, joint_transform
-from .ik import IKConfig, IKPathResult, IKResult, IKSeedMode, eval_conditioning, solve_ik, solve_ik_path
+from .ik import IKConfig, IKPathResult, IKResult, IKSeedMode, IKSelect, eval_conditioning, solve_ik, solve_ik_path
 from .sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry, box_sdf, env_distance, env_object_distance, eval_sdf
 from .sweep import (
     HIT_NONE,
@@ -55,6 +55,7 @@ __all__ = [
     "IKPathResult",
     "IKResult",
     "IKSeedMode",
+    "IKSelect",
     "KinematicChain",
     "chain_fk",
     "chain_jacobian",

@@ -45,6 +45,7 @@ __all__ = [
     "IKChainData",
     "IKConfig",
     "IKSeedMode",
+    "IKSelect",
     "IKResult",
     "IKPathResult",
     "ik_tip_fk",
@@ -72,12 +73,20 @@ _EPS = 1.0e-9
 class IKSeedMode(str, enum.Enum):
     """How generated seeds are drawn (after any given seeds, and after the mid-range configuration).
 
-    RANDOM: uniform within the joint limits, from `rng_seed` and the problem's index (reproducible).
+    RANDOM: uniform within the joint limits, a stream keyed by (`rng_seed`, the problem's key, the seed's
+        index): reproducible, and independent of the problem's position in the batch.
     DETERMINISTIC: a fixed low-discrepancy (Roberts) sequence within the limits, the same for every problem.
     """
 
     RANDOM = "random"
     DETERMINISTIC = "deterministic"
+
+
+class IKSelect(str, enum.Enum):
+    """Which converged seed a multi-seed solve keeps (see `IKConfig.select`)."""
+
+    FIRST = "first"
+    NEAREST = "nearest"
 
 
 @dataclass(kw_only=True)
@@ -88,8 +97,13 @@ class IKConfig:
         pos_tol: position tolerance, m; a problem is solved when both tolerances hold.
         rot_tol: orientation tolerance, rad.
         max_iters: LM iterations per seed (and per warm-started path sample).
-        seed_count: seeds generated per problem, tried after any given seeds while unsolved; the first
-            is the mid-range configuration. 0 uses only the given seeds.
+        seed_count: seeds generated per problem, tried after any given seeds while unsolved; generated
+            seed 0 is the mid-range configuration. 0 uses only the given seeds.
+        seed_offset: index of the first generated seed, >= 0: a call with `seed_offset = k * seed_count`
+            tries the k-th block of distinct starts (0 starts with the mid-range configuration).
+        select: `IKSelect` (or its string): FIRST keeps the first seed that converges; NEAREST keeps, when
+            given seed 0 does not converge, the converged solution of all seeds nearest (max-abs joint
+            change) to given seed 0, the previous configuration of a chain.
         seed_mode: `IKSeedMode` (or its string) for the generated seeds after the first.
         rng_seed: seed of the random seed generator.
         rot_weight: weight of the rotation error against the position error, m/rad.
@@ -114,6 +128,8 @@ class IKConfig:
     rot_tol: float = math.radians(1.0)
     max_iters: int = 16
     seed_count: int = 32
+    seed_offset: int = 0
+    select: "IKSelect | str" = "first"
     seed_mode: IKSeedMode | str = IKSeedMode.RANDOM
     rng_seed: int = 0
     rot_weight: float = 0.2
@@ -129,17 +145,18 @@ class IKConfig:
     seed_spread: float = 0.8
 
     def __post_init__(self):
-        try:
-            self.seed_mode = IKSeedMode(self.seed_mode)
-        except ValueError:
-            raise InputError(
-                f"seed_mode must be one of {', '.join(m.value for m in IKSeedMode)}, got {self.seed_mode!r}"
-            ) from None
+        for name, cls in (("seed_mode", IKSeedMode), ("select", IKSelect)):
+            try:
+                setattr(self, name, cls(getattr(self, name)))
+            except ValueError:
+                raise InputError(
+                    f"IKConfig.{name} must be one of {', '.join(m.value for m in cls)}, got {getattr(self, name)!r}"
+                ) from None
         for name in ("pos_tol", "rot_tol", "rot_weight", "damping", "damping_min", "damping_max", "max_jump", "track_damping"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"IKConfig.{name} must be a finite number > 0, got {v!r}")
-        for name, lo in (("max_iters", 1), ("seed_count", 0), ("track_iters", 1)):
+        for name, lo in (("max_iters", 1), ("seed_count", 0), ("seed_offset", 0), ("track_iters", 1)):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < lo:
                 raise InputError(f"IKConfig.{name} must be an integer >= {lo}, got {v!r}")
@@ -186,6 +203,8 @@ class IKSettings:
     damping_down: float
     max_iters: int
     seed_count: int
+    seed_offset: int
+    select_nearest: int
     seed_mode: int  # 0 random, 1 deterministic
     rng_seed: int
     active_set: int
@@ -412,14 +431,15 @@ def ik_lm_solve(ik: IKChainData, s: IKSettings, p_target: wp.vec3, r_target: wp.
 
 @wp.func
 def _generated_seed(ik: IKChainData, s: IKSettings, problem: int, index: int) -> vec_q:
-    """Generated seed `index` (0 = mid-range) of problem `problem`, within the limits."""
+    """Generated seed `index` (0 = mid-range) of the problem keyed `problem`, within the limits."""
     q = vec_q()
     if index == 0:
         for j in range(ik.dof):
             q[j] = 0.5 * (ik.q_lower[j] + ik.q_upper[j])
         return q
     if s.seed_mode == 0:
-        state = wp.rand_init(s.rng_seed, problem * 4099 + index)
+        state = wp.rand_init(s.rng_seed, problem)  # one stream per problem key, then per seed index
+        state = wp.rand_init(wp.randi(state), index)
         for j in range(ik.dof):
             u = 0.5 + s.seed_spread * (wp.randf(state) - 0.5)
             q[j] = ik.q_lower[j] + u * (ik.q_upper[j] - ik.q_lower[j])
@@ -449,40 +469,68 @@ def _load_q(ik: IKChainData, src: wp.array3d[float], b: int, i: int) -> vec_q:
 
 
 @wp.func
+def _max_abs_change(ik: IKChainData, a: vec_q, b: vec_q) -> float:
+    d = float(0.0)
+    for j in range(ik.dof):
+        d = wp.max(d, wp.abs(a[j] - b[j]))
+    return d
+
+
+@wp.func
 def _multi_seed(
     ik: IKChainData,
     s: IKSettings,
     p_target: wp.vec3,
     r_target: wp.quat,
-    seeds: wp.array3d[float],  # (batch, >= given, dof)
+    seeds: wp.array3d[float],  # (batch, >= given, dof); a seed holding NaN is absent
     given: int,
     b: int,
     problem: int,
 ):
     """`ik_multi_seed_solve`, also returning the tool pose, Jacobian and damping at the returned solution."""
     total = given + s.seed_count
-    best_q = vec_q()
+    best_q = _generated_seed(ik, s, problem, 0)  # mid-range, returned unsolved if no seed is tried
     best_X = wp.transform_identity()
     best_J = mat_J()
     best_lam = s.damping
     best_cost = float(1.0e30)
     best_pe = float(1.0e30)
     best_re = float(1.0e30)
+    best_change = float(1.0e30)  # NEAREST: max-abs joint change of the kept converged solution from given seed 0
+    q_ref = vec_q()
+    nearest = s.select_nearest != 0 and given > 0
+    if nearest:
+        q_ref = _clamp_q(ik, _load_q(ik, seeds, b, 0))
     iters = int(0)
     tried = int(0)
     ok = bool(False)
     for i in range(total):
         q0 = vec_q()
         if i < given:
-            q0 = _clamp_q(ik, _load_q(ik, seeds, b, i))
+            q0 = _load_q(ik, seeds, b, i)
+            if wp.isnan(q0[0]):
+                continue
+            q0 = _clamp_q(ik, q0)
         else:
-            q0 = _clamp_q(ik, _generated_seed(ik, s, problem, i - given))
+            q0 = _clamp_q(ik, _generated_seed(ik, s, problem, s.seed_offset + i - given))
         X0, J0 = ik_tip_fk_jacobian(ik, q0)
         q, X, J, pe, re, it, lam = _lm_iterate(ik, s, p_target, r_target, q0, X0, J0, s.damping, s.max_iters)
         iters += it
         tried += 1
+        converged = pe <= s.pos_tol and re <= s.rot_tol
         cost = pe * pe + s.rot_weight * s.rot_weight * re * re
-        if cost < best_cost or i == 0:
+        keep = False
+        if converged:
+            if nearest:
+                change = _max_abs_change(ik, q, q_ref)
+                keep = not ok or change < best_change
+                if keep:
+                    best_change = change
+            else:
+                keep = True
+        elif not ok:
+            keep = cost < best_cost or tried == 1
+        if keep:
             best_cost = cost
             best_q = q
             best_X = X
@@ -490,15 +538,10 @@ def _multi_seed(
             best_lam = lam
             best_pe = pe
             best_re = re
-        if pe <= s.pos_tol and re <= s.rot_tol:
-            best_q = q
-            best_X = X
-            best_J = J
-            best_lam = lam
-            best_pe = pe
-            best_re = re
+        if converged:
             ok = True
-            break
+            if not nearest or i == 0:  # given seed 0 of a chain converged: it is the nearest solution
+                break
     return best_q, best_X, best_J, best_lam, ok, best_pe, best_re, iters, tried
 
 
@@ -513,9 +556,11 @@ def ik_multi_seed_solve(
     b: int,
     problem: int,
 ):
-    """Try the given seeds of row `b`, then `s.seed_count` generated ones, until one converges.
+    """Try the given seeds of row `b` (skipping any that hold NaN), then `s.seed_count` generated ones
+    (indices from `s.seed_offset`, streams keyed by `problem`), until one converges (`IKSelect.FIRST`), or
+    keep the converged one nearest to given seed 0 (`IKSelect.NEAREST`, when seed 0 itself does not converge).
 
-    Returns the converged solution, or the lowest-error one: q, success, pos_err (m), rot_err (rad),
+    Returns the kept converged solution, or the lowest-error one: q, success, pos_err (m), rot_err (rad),
     total iterations, seeds tried.
     """
     q, X, J, lam, ok, pe, re, iters, tried = _multi_seed(ik, s, p_target, r_target, seeds, given, b, problem)
@@ -793,6 +838,8 @@ def _settings(config: IKConfig) -> IKSettings:
     s.damping_down = config.damping_down
     s.max_iters = int(config.max_iters)
     s.seed_count = int(config.seed_count)
+    s.seed_offset = int(config.seed_offset)
+    s.select_nearest = int(config.select is IKSelect.NEAREST)
     s.seed_mode = 0 if config.seed_mode is IKSeedMode.RANDOM else 1
     s.rng_seed = int(config.rng_seed)
     s.active_set = int(config.active_set)
@@ -826,7 +873,10 @@ def _check_poses(name: str, value, device, samples: bool) -> wp.array:
 
 
 def _check_seeds(chain: KinematicChain, seeds, batch: int) -> wp.array:
-    """Seeds as (batch, given, dof) float32 on the chain's device and `given` (0 if None: a (batch, 1, dof) placeholder)."""
+    """Seeds as (batch, given, dof) float32 on the chain's device and `given` (0 if None: a (batch, 1, dof) placeholder).
+
+    A seed whose values are all NaN is absent (rows may have fewer seeds than others); inf is an error.
+    """
     if seeds is None:
         return wp.empty((batch, 1, chain.dof), dtype=wp.float32, device=chain.device), 0
     if isinstance(seeds, wp.array):
@@ -838,17 +888,30 @@ def _check_seeds(chain: KinematicChain, seeds, batch: int) -> wp.array:
         arr = arr[:, None, :]
     if arr.ndim != 3 or arr.shape[0] != batch or arr.shape[2] != chain.dof:
         raise InputError(f"seeds must have shape ({batch}, seeds, {chain.dof}) or ({batch}, {chain.dof}), got {np.shape(seeds)}")
-    if not np.isfinite(arr).all():
-        raise InputError("seeds contains NaN or inf; all values must be finite")
+    nan = np.isnan(arr)
+    if np.isinf(arr).any() or (nan.any(axis=2) & ~nan.all(axis=2)).any():
+        raise InputError("seeds must be finite, or all NaN for an absent seed")
     return wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=wp.float32, device=chain.device), arr.shape[1]
 
 
-def _prepare(chain: KinematicChain, name: str, poses, link, offset, seeds, config, device):
+def _check_problem(problem, batch: int, device) -> wp.array:
+    """(batch,) int32 problem keys (default 0..batch-1): they key the random seed streams."""
+    if problem is None:
+        return wp.array(np.arange(batch, dtype=np.int32), dtype=wp.int32, device=device)
+    arr = np.asarray(problem)
+    if arr.dtype.kind not in "iu" or arr.shape != (batch,):
+        raise InputError(f"problem must be ({batch},) integers, got dtype {arr.dtype} and shape {arr.shape}")
+    if batch and (arr.min() < 0 or arr.max() >= 2**31):
+        raise InputError(f"problem keys must be in [0, 2**31), got values in [{arr.min()}, {arr.max()}]")
+    return wp.array(arr.astype(np.int32), dtype=wp.int32, device=device)
+
+
+def _prepare(chain: KinematicChain, name: str, poses, link, offset, seeds, config, device, problem):
     """The checked inputs shared by `solve_ik` (`name` "targets", (batch, 7)) and `solve_ik_path` ("paths", (batch, samples, 7)).
 
     Returns:
         config, chain (on `device`), IKChainData, poses and seeds (float32 on the device), given seed count,
-        (batch,) int32 problem indices.
+        (batch,) int32 problem keys.
     """
     config = IKConfig() if config is None else config
     if not isinstance(config, IKConfig):
@@ -860,8 +923,7 @@ def _prepare(chain: KinematicChain, name: str, poses, link, offset, seeds, confi
     seeds, given = _check_seeds(chain, seeds, batch)
     if given + config.seed_count == 0:
         raise InputError("no seeds: give seeds or set IKConfig.seed_count >= 1")
-    problem = wp.array(np.arange(batch, dtype=np.int32), dtype=wp.int32, device=chain.device)
-    return config, chain, ik, poses, seeds, given, problem
+    return config, chain, ik, poses, seeds, given, _check_problem(problem, batch, chain.device)
 
 
 @dataclass
@@ -935,6 +997,7 @@ def solve_ik(
     seeds=None,
     config: IKConfig | None = None,
     conditioning: bool = False,
+    problem=None,
     device=None,
     threads: int | None = None,
 ) -> IKResult:
@@ -948,16 +1011,19 @@ def solve_ik(
         targets: (batch, 7) target poses [x, y, z, qx, qy, qz, qw] in the world frame, m; unit quaternions.
         link: link name or index carrying the point.
         offset: (3,) point in the link frame, m (e.g. the TCP).
-        seeds: optional (batch, seeds, dof) or (batch, dof) initial joint positions, clamped into the limits.
+        seeds: optional (batch, seeds, dof) or (batch, dof) initial joint positions, clamped into the limits;
+            an all-NaN seed is absent.
         config: `IKConfig` (default `IKConfig()`).
         conditioning: also return the Jacobian condition number and manipulability at each solution.
+        problem: optional (batch,) int keys in [0, 2**31) of the generated seed streams (default the row
+            index); give a stable id (e.g. a candidate id) so that results do not depend on batch order.
         device: Warp device (default: the chain's).
         threads: CPU threads (default: all cores).
 
     Returns:
         `IKResult`.
     """
-    config, chain, ik, targets, seeds, given, problem = _prepare(chain, "targets", targets, link, offset, seeds, config, device)
+    config, chain, ik, targets, seeds, given, problem = _prepare(chain, "targets", targets, link, offset, seeds, config, device, problem)
     batch = targets.shape[0]
     dev = chain.device
     res = IKResult(
@@ -994,6 +1060,7 @@ def solve_ik_path(
     config: IKConfig | None = None,
     conditioning: bool = False,
     stop_on_failure: bool = False,
+    problem=None,
     device=None,
     threads: int | None = None,
 ) -> IKPathResult:
@@ -1011,19 +1078,20 @@ def solve_ik_path(
             (pad short paths by repeating the final pose).
         link: link name or index carrying the point.
         offset: (3,) point in the link frame, m.
-        seeds: optional (batch, seeds, dof) or (batch, dof) seeds for sample 0.
+        seeds: optional (batch, seeds, dof) or (batch, dof) seeds for sample 0; an all-NaN seed is absent.
         config: `IKConfig`.
         conditioning: also return the condition number and manipulability per sample.
         stop_on_failure: stop tracking a path at its first failed sample (unsolved or a jump above
             `config.max_jump`); later samples repeat that solution with success False, errors +inf
             and 0 iterations. Much faster when only path success matters.
+        problem: optional (batch,) int keys of the generated seed streams (see `solve_ik`).
         device: Warp device (default: the chain's).
         threads: CPU threads (default: all cores).
 
     Returns:
         `IKPathResult`.
     """
-    config, chain, ik, paths, seeds, given, problem = _prepare(chain, "paths", paths, link, offset, seeds, config, device)
+    config, chain, ik, paths, seeds, given, problem = _prepare(chain, "paths", paths, link, offset, seeds, config, device, problem)
     batch, samples = paths.shape[0], paths.shape[1]
     dev = chain.device
     shape = (batch, samples) if conditioning else (batch, 1)
