@@ -84,6 +84,19 @@ def test_default_grid_drops_the_four_cells_at_the_base():
     assert_close(scene.grid_origin, [-0.2, -0.6])
 
 
+def test_base_on_the_top_edge_leaves_no_pedestal_behind_it():
+    # The paper's layout: x in [0, 0.8] / 0.2 m = 4 cells, y in [-0.6, 0.6] / 0.2 m = 6 cells. The
+    # base footprint x in [-0.16, 0.08], y in [-0.1, 0.1] overlaps only cells (0, 2) (x in [0, 0.2],
+    # y in [-0.2, 0]) and (0, 3) (y in [0, 0.2]): 24 - 2 = 22 pedestals, centres x in {0.1, ..., 0.7}.
+    scene = build_scene(SceneConfig(workspace_x=(0.0, 0.8)))
+    assert scene.grid_shape == (4, 6)
+    assert scene.pedestal_count == 22
+    kept = {tuple(c) for c in scene.pedestal_cells.tolist()}
+    assert {(i, j) for i in range(4) for j in range(6)} - kept == {(0, 2), (0, 3)}
+    assert_close(np.unique(np.round(scene.pedestal_centers[:, 0], 9)), [0.1, 0.3, 0.5, 0.7], tol=1e-9)
+    assert_close(scene.grid_origin, [0.0, -0.6])
+
+
 def test_grid_is_zero_gap_and_largest():
     scene = build_scene()
     c = scene.pedestal_centers
@@ -188,6 +201,7 @@ def test_object_pose_bad_inputs():
     "kwargs, field",
     [
         ({"workspace_x": (0.8, -0.2)}, "workspace_x"),
+        ({"workspace_x": (0.05, 0.8)}, "workspace_x"),  # the base at x = 0 outside the span
         ({"workspace_y": (0.1, 0.6)}, "workspace_y"),
         ({"workspace_x": (-0.2, math.nan)}, "workspace_x"),
         ({"base_footprint": (0.1, 0.2, -0.1, 0.1)}, "base_footprint"),

@@ -85,11 +85,12 @@ class SceneConfig:
     """Geometry of the workspace, pedestals, table and cuboid. All lengths in m, world frame W.
 
     The robot base frame is W: base at (0, 0, 0) on the ground, robot facing +X. The workspace
-    "top" edge is x = workspace_x[0] (behind the base); the base must lie inside the span.
+    "top" edge is x = workspace_x[0], behind the base or, as in the paper, through it (x = 0: no
+    pedestals behind the base); the base must lie inside the span or on that edge.
     """
 
     workspace_x: tuple[float, float] = (-0.2, 0.8)
-    """Safe span along world X (m), (min, max); min < 0 < max."""
+    """Safe span along world X (m), (min, max); min <= 0 < max (min = 0: the base on the top edge)."""
     workspace_y: tuple[float, float] = (-0.6, 0.6)
     """Safe span along world Y (m), (min, max); min < 0 < max."""
     base_footprint: tuple[float, float, float, float] = (-0.16, 0.08, -0.10, 0.10)
@@ -108,9 +109,10 @@ class SceneConfig:
     def __post_init__(self):
         wx = numbers("workspace_x", self.workspace_x, -5.0, 5.0, "m", size=2, order="increasing")
         wy = numbers("workspace_y", self.workspace_y, -5.0, 5.0, "m", size=2, order="increasing")
-        if not (wx[0] < 0.0 < wx[1] and wy[0] < 0.0 < wy[1]):
+        if not (wx[0] <= 0.0 < wx[1] and wy[0] < 0.0 < wy[1]):
             raise ConfigError(
-                f"workspace_x {wx} and workspace_y {wy} must contain the robot base at 0 (min < 0 < max)"
+                f"workspace_x {wx} and workspace_y {wy} must contain the robot base at 0 "
+                f"(workspace_x min <= 0 < max: the base may stand on the top edge; workspace_y min < 0 < max)"
             )
         fp = numbers("base_footprint", self.base_footprint, -5.0, 5.0, "m", size=4)
         if not (fp[0] <= 0.0 < fp[1] and fp[2] <= 0.0 < fp[3]):
