@@ -21,8 +21,11 @@ import pytest
 
 from wgp.config import config_hash, config_to_dict, load_run_config, run_config_from_dict
 from wgp.dataset import LABEL_COLUMNS, MANIFEST_NAME, open_dataset
+from wgp.episodes import build_episodes
 from wgp.errors import ConfigError, DatasetError, InputError
+from wgp.grasps import generate_grasps
 from wgp.pipeline import plan_run, run_label, shard_inputs
+from wgp.scene import build_scene
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -140,10 +143,42 @@ def test_bad_config_names_the_field(tmp_path, text, field_name):
 
 def test_quick_preset_size():
     plan = plan_run(load_run_config(preset="quick"))
-    assert 5_000 <= plan.candidates <= 20_000
+    # 4 pedestals × 4 supports × 3 spins = 48 orientations; of its 12 grasps (3 per face) the 3 on
+    # the support face are rejected: 48 × 9 = 432 valid picks, × K = 16 = 6,912 if each reaches K.
+    assert int(plan.picks.valid.sum()) == 432
+    assert 6_000 <= plan.candidates <= 8_000
+    assert set(plan.pairs.dist_bin.tolist()) == {0, 1, 2, 3}
     assert plan.shard_count >= 2
-    paper = plan_run(load_run_config(preset="paper"))
-    assert paper.candidates >= 1_000_000
+
+
+def test_paper_preset_samples_as_the_paper():
+    cfg = load_run_config(preset="paper")
+    assert cfg.episodes.support_faces == (0, 1, 2, 3, 4, 5)
+    assert cfg.episodes.spin_mode.value == "random"
+    assert cfg.scene.workspace_x[0] == 0.0  # the base (x = 0) on the top edge
+    plan = plan_run(cfg)
+    # [0, 0.8] × [-0.6, 0.6] m in 0.2 m cells = 4 × 6 = 24, less the 2 cells under the base = 22.
+    assert plan.scene.pedestal_count == 22
+    assert plan.scene.pedestal_centers[:, 0].min() > 0.0  # no pedestal behind the base
+    # 22 pedestals × 4 spins × (4 side supports × 54 grasps off the support face + 2 ±Z supports × 72)
+    # = 31,680 valid picks; at K = 32 pairs each, ~1.01e6 candidates.
+    assert int(plan.picks.valid.sum()) == 31_680
+    assert 950_000 <= plan.candidates <= 1_050_000
+    assert plan.config.shard_candidates == 5000
+
+
+def test_paper_preset_spins_are_seeded():
+    def spins(seed):
+        cfg = load_run_config(preset="paper", seed=seed)
+        scene = build_scene(cfg.scene)
+        grasps = generate_grasps(cfg.grasps, scene.cuboid_size)
+        return build_episodes(scene, grasps, cfg.episodes, seed=seed, role="pick").orientation_spin
+
+    a, b, c = spins(0), spins(0), spins(1)
+    assert a.shape == (24,)  # 6 faces × 4 spins
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+    assert np.all((a >= 0) & (a < 2 * np.pi))
 
 
 # ---- plan and shards -----------------------------------------------------------------------------

@@ -79,19 +79,31 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict] = {
-    # 7,680 candidates: 4 pedestals 0.2-0.6 m apart (every distance bin), 2 spins per face, 12 of the
-    # 72 grasps; K = 16 >= the 13 non-empty bins, so the sorted bin order reaches the far bins too.
+    # 6,912 candidates: the library's default layout, 4 pedestals 0.2-0.6 m apart
+    # (every distance bin), ±X/±Y supports × 3 grid spins, 12 of the 72 grasps (3 per grasp face, so
+    # 9 clear the support face): 4 × 12 orientations × 9 = 432 valid picks × K = 16 (K >= the 15
+    # non-empty bins; grid spins coincide for pick and place, so the same-pedestal < 30° bin is empty).
     "quick": {
         "shard_candidates": 2000,
         "episodes": {"pedestals": [9, 11, 12, 16], "spin_count": 3, "max_grasps": 12},
         "pairing": {"pairs_per_pick": 16, "reuse_cap": 32},
     },
-    # 1,010,880 candidates: all 26 pedestals, 4 support faces (±X, ±Y) × 6 spins, all 72 grasps;
-    # 33,696 valid picks × K = 30 (K >= the 15 non-empty bins).
+    # 1,013,760 candidates sampled as the paper's "Object pose and pedestal generation" does: its
+    # layout (workspace x in [0, 0.8] m, the base at (0, 0) on the top edge, no pedestal behind it:
+    # 4 × 6 cells less the 2 under the base = 22 pedestals), all six support faces (training data;
+    # ±X/±Y only is the trials' restriction), 4 spins per face drawn uniformly in [0, 2π) from the
+    # seed, all 72 grasps (54 clear a ±X/±Y support, 72 a ±Z one): 22 × (4 × 54 + 2 × 72) × 4 =
+    # 31,680 valid picks × K = 32. Random pick and place spins differ, so all 16 bins are non-empty
+    # (K >= 16). The default angle edges stay: every bin holds a spread of angles and >= 1.5 % of
+    # the rows for seeds 0-3 (the < 30° bin only same-face spin changes: 2-3 % of the orientation
+    # pairs, 9-13 % of the rows). R_cap = 2K: R_cap = K would leave ~200 picks short of K.
+    # The library default workspace stays x in [-0.2, 0.8] (26 pedestals): pedestal indices (the
+    # quick preset's, users' TOML files) number that grid, and a new default would move them silently.
     "paper": {
         "shard_candidates": 5000,
-        "episodes": {"spin_count": 6},
-        "pairing": {"pairs_per_pick": 30, "reuse_cap": 60},
+        "scene": {"workspace_x": [0.0, 0.8]},
+        "episodes": {"support_faces": [0, 1, 2, 3, 4, 5], "spin_count": 4, "spin_mode": "random"},
+        "pairing": {"pairs_per_pick": 32, "reuse_cap": 64},
     },
 }
 """Preset name -> overrides of the RunConfig defaults, in the TOML layout."""
