@@ -12,7 +12,9 @@ Layout (top view, world frame W = robot base frame, z up, ground/table top at z 
 The pedestals form the largest zero-gap grid of `pedestal_size` cells that fits in the workspace
 span (centred in it); every cell whose footprint overlaps the robot base footprint (positive area)
 is dropped. With the defaults (1.0 × 1.2 m span, 0.2 m cells) the grid is 5 × 6 = 30 cells; the
-base sits on the corner shared by four of them, so 26 pedestals remain.
+base sits on the corner shared by four of them, so 26 pedestals remain. The paper's layout puts the
+base on the top edge (workspace_x = (0, 0.8), the `paper` preset): 4 × 6 cells, the two at the
+base dropped, 22 pedestals, none behind the base.
 
 Cuboid: frame O at its geometric centre, edges along its axes, `size = (sx, sy, sz)`. Faces are
 indexed 0..5 = +X, -X, +Y, -Y, +Z, -Z everywhere (`FACES`). Corners follow the paper's figure
