@@ -116,7 +116,7 @@ def test_config_layers_and_hash(tiny_toml):
     assert cfg.seed == 5 and cfg.shard_candidates == 60
     assert cfg.episodes.pedestals == (9, 11, 16) and cfg.episodes.spin_count == 1
     assert cfg.pairing.pairs_per_pick == 4
-    assert cfg.episodes.max_grasps == 6  # from the file, over the preset's 24
+    assert cfg.episodes.max_grasps == 6  # from the file, over the preset's 12
     again = run_config_from_dict(json.loads(json.dumps(config_to_dict(cfg))))
     assert config_hash(again) == config_hash(cfg)
     assert config_hash(load_run_config(tiny_toml, seed=6)) != config_hash(cfg)
