@@ -12,7 +12,9 @@ Layout (top view, world frame W = robot base frame, z up, ground/table top at z 
 The pedestals form the largest zero-gap grid of `pedestal_size` cells that fits in the workspace
 span (centred in it); every cell whose footprint overlaps the robot base footprint (positive area)
 is dropped. With the defaults (1.0 × 1.2 m span, 0.2 m cells) the grid is 5 × 6 = 30 cells; the
-base sits on the corner shared by four of them, so 26 pedestals remain.
+base sits on the corner shared by four of them, so 26 pedestals remain. The paper's layout puts the
+base on the top edge (workspace_x = (0, 0.8), the `paper` preset): 4 × 6 cells, the two at the
+base dropped, 22 pedestals, none behind the base.
 
 Cuboid: frame O at its geometric centre, edges along its axes, `size = (sx, sy, sz)`. Faces are
 indexed 0..5 = +X, -X, +Y, -Y, +Z, -Z everywhere (`FACES`). Corners follow the paper's figure
@@ -85,11 +87,12 @@ class SceneConfig:
     """Geometry of the workspace, pedestals, table and cuboid. All lengths in m, world frame W.
 
     The robot base frame is W: base at (0, 0, 0) on the ground, robot facing +X. The workspace
-    "top" edge is x = workspace_x[0] (behind the base); the base must lie inside the span.
+    "top" edge is x = workspace_x[0], behind the base or, as in the paper, through it (x = 0: no
+    pedestals behind the base); the base must lie inside the span or on that edge.
     """
 
     workspace_x: tuple[float, float] = (-0.2, 0.8)
-    """Safe span along world X (m), (min, max); min < 0 < max."""
+    """Safe span along world X (m), (min, max); min <= 0 < max (min = 0: the base on the top edge)."""
     workspace_y: tuple[float, float] = (-0.6, 0.6)
     """Safe span along world Y (m), (min, max); min < 0 < max."""
     base_footprint: tuple[float, float, float, float] = (-0.16, 0.08, -0.10, 0.10)
@@ -108,9 +111,10 @@ class SceneConfig:
     def __post_init__(self):
         wx = numbers("workspace_x", self.workspace_x, -5.0, 5.0, "m", size=2, order="increasing")
         wy = numbers("workspace_y", self.workspace_y, -5.0, 5.0, "m", size=2, order="increasing")
-        if not (wx[0] < 0.0 < wx[1] and wy[0] < 0.0 < wy[1]):
+        if not (wx[0] <= 0.0 < wx[1] and wy[0] < 0.0 < wy[1]):
             raise ConfigError(
-                f"workspace_x {wx} and workspace_y {wy} must contain the robot base at 0 (min < 0 < max)"
+                f"workspace_x {wx} and workspace_y {wy} must contain the robot base at 0 "
+                f"(workspace_x min <= 0 < max: the base may stand on the top edge; workspace_y min < 0 < max)"
             )
         fp = numbers("base_footprint", self.base_footprint, -5.0, 5.0, "m", size=4)
         if not (fp[0] <= 0.0 < fp[1] and fp[2] <= 0.0 < fp[3]):
