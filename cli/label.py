@@ -43,18 +43,20 @@ def print_summary(summary, console: Console) -> None:
     )
     if summary.timings:
         console.print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(summary.timings.items())))
-    table = Table(title=f"positive rates: y_ik {summary.rate_ik:.3f}, y_col {summary.rate_col:.3f} (1 = feasible / collision-free)")
-    for col, justify in (("distance", "left"), ("angle change", "left"), ("candidates", "right"), ("y_ik = 1", "right"), ("y_col = 1", "right")):
+    table = Table(title=f"positive rates over known rows (1 = feasible / collision-free); y_col unknown in "
+                        f"{summary.unknown_col:.1%} of rows (no IK at G(f))")
+    heads = ("y_ik", "y_col", "y_ik_gt", "y_col_gt")
+    for col, justify in (("distance", "left"), ("angle change", "left"), ("candidates", "right"), *((h, "right") for h in heads)):
         table.add_column(col, justify=justify)
     for b in summary.bins:
         table.add_row(
             _bin_label(b["dist_bin"], summary.distance_edges, "m"),
             _bin_label(b["ang_bin"], summary.angle_edges, "°", 180.0 / math.pi),
             f"{b['count']:,}",
-            f"{b['rate_ik']:.3f}",
-            f"{b['rate_col']:.3f}",
+            *(f"{b['rate_' + h[2:]]:.3f}" for h in heads),
         )
-    table.add_row("all", "all", f"{summary.candidates:,}", f"{summary.rate_ik:.3f}", f"{summary.rate_col:.3f}", style="bold")
+    table.add_row("all", "all", f"{summary.candidates:,}", *(f"{getattr(summary, 'rate_' + h[2:]):.3f}" for h in heads),
+                  style="bold")
     console.print(table)
 
 

@@ -13,7 +13,9 @@ from wgp.dataset import (
     REQUIRED_LABEL_COLUMNS,
     SCHEMA,
     SCHEMA_VERSION,
+    UNKNOWN,
     build_table,
+    file_sha256,
     open_dataset,
     write_json_atomic,
     write_shard,
@@ -31,7 +33,10 @@ def _columns(n: int, start: int = 0, *, diagnostics: bool = True) -> dict:
         if f.name in LABEL_COLUMNS and f.name not in REQUIRED_LABEL_COLUMNS and not diagnostics:
             continue
         t = f.type
-        if pa.types.is_fixed_size_list(t):
+        if pa.types.is_fixed_size_list(t) and pa.types.is_fixed_size_list(t.value_type):  # q_waypoints
+            cols[f.name] = rng.uniform(-1, 1, (n, t.list_size, t.value_type.list_size)).astype(np.float32)
+            cols[f.name][: n // 3, 3:] = np.nan  # unsolved waypoints: null lists
+        elif pa.types.is_fixed_size_list(t):
             cols[f.name] = pose() if t.list_size == 7 else rng.uniform(0, 1, (n, t.list_size))
         elif pa.types.is_boolean(t):
             cols[f.name] = rng.random(n) < 0.5
@@ -174,3 +179,34 @@ def test_write_is_atomic_on_failure(tmp_path, monkeypatch):
         write_shard(tmp_path, 0, _columns(5, 9))
     assert (tmp_path / "shards" / "shard-00000.parquet").read_bytes() == before
     assert [p.name for p in (tmp_path / "shards").iterdir()] == ["shard-00000.parquet"]
+
+
+def test_unknown_flags_are_null_and_unknown_targets_can_be_left_out(tmp_path):
+    """A null col_collision (no IK at G(f)) reads back as null / NaN; known_only drops y_col = -1 rows."""
+    cols = _columns(12)
+    col = np.array([None if k % 4 == 0 else bool(k % 3) for k in range(12)], dtype=object)
+    cols["col_collision"] = col
+    cols["ik"] = np.zeros(12, bool)
+    cols["pt_collision"] = np.full(12, None, dtype=object)
+    cols["y_ik"] = np.zeros(12, np.int8)
+    cols["y_col"] = np.array([UNKNOWN if c is None else int(not c) for c in col], np.int8)
+    write_shard(tmp_path, 0, cols)
+    write_json_atomic(tmp_path / MANIFEST_NAME, {
+        "format": "wgp-label-dataset", "schema_version": SCHEMA_VERSION, "complete": True, "shards_total": 1,
+        "shards": [{"index": 0, "file": "shards/shard-00000.parquet", "rows": 12,
+                    "sha256": file_sha256(tmp_path / "shards" / "shard-00000.parquet")}],
+        "bins": {"distance_edges": [0.1], "angle_edges": [1.0]}})
+    ds = open_dataset(tmp_path)
+    assert ds.read(["col_collision"]).column(0).to_pylist() == col.tolist()
+    got = ds.to_numpy(["candidate_id", "col_collision", "y_col"])
+    np.testing.assert_array_equal(np.isnan(got["col_collision"]), [c is None for c in col])
+    known = ds.to_numpy(["candidate_id", "y_col"], known_only=("y_col",))
+    np.testing.assert_array_equal(known["candidate_id"], [k for k in range(12) if k % 4])
+    assert set(known) == {"candidate_id", "y_col"} and (known["y_col"] != UNKNOWN).all()
+    batches = list(ds.iter_batches(4, columns=["y_col"], known_only=("y_col",)))
+    assert sum(len(b["y_col"]) for b in batches) == 9
+    q = ds.to_numpy(["q_waypoints"])["q_waypoints"]
+    assert q.shape == (12, 6, 7)
+    np.testing.assert_array_equal(np.isnan(q), np.isnan(cols["q_waypoints"]))
+    with pytest.raises(DatasetError, match="known_only takes target columns"):
+        ds.to_numpy(known_only=("ik",))

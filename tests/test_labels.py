@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from wgp.dataset import UNKNOWN
 from wgp.errors import ConfigError, InputError
 from wgp.grasps import generate_grasps
 from wgp.labels import FAIL_REASONS, LabelConfig, label_shard, make_label_context
@@ -45,10 +46,13 @@ def centre_grasps(grasps, face):
     return np.flatnonzero((grasps.face == face) & np.isclose(grasps.u_frac, 0.5) & np.isclose(grasps.v_frac, 0.5) & (grasps.tilt == 0))
 
 
-def label(ctx, T_W_Oi, T_O_G, T_W_Of):
+def label(ctx, T_W_Oi, T_O_G, T_W_Of, ids=None):
+    """Label candidate k = (T_W_Oi[k], T_O_G[k], T_W_Of[k]) as pick k and candidate `ids[k]` (default k)."""
     T_W_Oi, T_O_G, T_W_Of = (np.atleast_2d(a) for a in (T_W_Oi, T_O_G, T_W_Of))
     n = len(T_W_Of)
-    return label_shard(ctx, {"T_W_Oi": T_W_Oi, "T_O_G": T_O_G}, {"pick_row": np.arange(n), "T_W_Of": T_W_Of})
+    ids = np.arange(n) if ids is None else np.asarray(ids)
+    return label_shard(ctx, {"pick_id": ids, "T_W_Oi": T_W_Oi, "T_O_G": T_O_G},
+                       {"candidate_id": ids, "pick_row": np.arange(n), "T_W_Of": T_W_Of})
 
 
 def test_short_clear_top_down_transfer_is_feasible_and_free(ctx, scene, grasps):
@@ -66,18 +70,22 @@ def test_short_clear_top_down_transfer_is_feasible_and_free(ctx, scene, grasps):
     assert (out["min_clearance"] > 0).all() and np.isfinite(out["cond_max"]).all()
 
 
-def test_target_out_of_reach_is_ik_infeasible(ctx, scene, grasps):
+def test_target_out_of_reach_is_ik_infeasible_and_its_collision_unknown(ctx, scene, grasps):
     """The same grasp, but the target is 1.6 m from the base: no IK anywhere on the place sweep."""
     top = centre_grasps(grasps, PLUS_X)[0]
     T_W_Oi = scene.object_pose(pedestal_at(scene, 0.3, -0.1), MINUS_X, 0.0)
     T_W_Of = scene.object_pose(pedestal_at(scene, 0.3, 0.1), MINUS_X, 0.0)
     T_W_Of[:2] = [1.6, 0.0]
     out = label(ctx, T_W_Oi, grasps.T_O_G[top], T_W_Of)
-    assert out["y_ik"][0] == 0 and not out["ik"][0] and not out["ik_full"][0]
-    assert out["col_collision"][0] and out["y_col"][0] == 0  # no configuration reaches G(f)
+    assert out["y_ik"][0] == 0 and not out["ik"][0] and not out["ik_full"][0] and out["y_ik_gt"][0] == 0
+    # nothing reaches G(f): its collision is unknown, not a collision
+    assert out["col_collision"][0] is None and out["pt_collision"][0] is None
+    assert out["y_col"][0] == UNKNOWN and out["y_col_gt"][0] == UNKNOWN
     assert out["place_pos_err"][0] > 0.5  # the best attempt stays far away
     assert FAIL_REASONS[out["fail_reason"][0]] == "ik" and SEGMENTS[out["fail_segment"][0]].name == "transit"
     assert out["ik_approach_i"][0] and out["ik_lift_i"][0] and not out["ik_approach_f"][0]
+    q_wp = out["q_waypoints"][0]
+    assert np.isfinite(q_wp[:3]).all() and np.isnan(q_wp[3:]).all()  # the chain stops at L(f)
 
 
 def test_finger_through_the_support_collides(ctx, scene, grasps):
@@ -86,39 +94,114 @@ def test_finger_through_the_support_collides(ctx, scene, grasps):
     T_W_Oi = scene.object_pose(pedestal_at(scene, 0.3, -0.1), MINUS_X, 0.0)
     T_W_Of = scene.object_pose(pedestal_at(scene, 0.3, 0.1), MINUS_Z, 0.0)
     out = label(ctx, np.repeat(T_W_Oi[None], len(side), 0), grasps.T_O_G[side], np.repeat(T_W_Of[None], len(side), 0))
-    assert (out["y_col"] == 0).all()
+    assert (out["y_col"] == 0).all() and (out["y_col_gt"] == 0).all()
     assert np.where(out["ik"], out["pt_collision"], out["col_collision"]).all()
 
 
-def test_labels_are_deterministic_and_consistent(ctx, scene, grasps):
+def test_collision_at_G_f_is_read_at_each_paths_own_end(ctx, scene, grasps):
+    """Paths of different lengths in one batch: G(f) is each path's last real sample, not the batch's padding.
+
+    Rows: the longest path, a 0.6 m clear top-down transfer; 0.2 m and 0.4 m transfers whose place lies
+    flat with a side grasp (the lower finger in the pedestal at G(f)); a 0.2 m clear one.
+    """
+    top, side = centre_grasps(grasps, PLUS_X)[0], centre_grasps(grasps, PLUS_Y)[0]
+    a = pedestal_at(scene, 0.3, -0.1)
+    near, mid, far = pedestal_at(scene, 0.3, 0.1), pedestal_at(scene, 0.3, -0.5), pedestal_at(scene, 0.3, 0.5)
+    T_W_Oi = np.repeat(scene.object_pose(a, MINUS_X, 0.0)[None], 4, 0)
+    T_O_G = grasps.T_O_G[[top, side, side, top]]
+    T_W_Of = np.stack([scene.object_pose(far, MINUS_X, 0.0), scene.object_pose(near, MINUS_Z, 0.0),
+                       scene.object_pose(mid, MINUS_Z, 0.0), scene.object_pose(near, MINUS_X, 0.0)])
+    out = label(ctx, T_W_Oi, T_O_G, T_W_Of)
+    assert out["ik"].all(), "every row must reach G(f) for this test"
+    assert out["col_collision"].tolist() == [False, True, True, False]
+    assert out["y_col"].tolist() == [1, 0, 0, 1]
+
+
+def test_labels_do_not_depend_on_batch_order_or_company(ctx, scene, grasps):
+    """A row's labels are a function of the row (its ids key the IK starts): permuted or split batches agree."""
     rng = np.random.default_rng(3)
-    n = 120
+    n = 96
     ped = rng.integers(0, scene.pedestal_count, (2, n))
     faces = rng.integers(0, 4, (2, n))
     spins = rng.uniform(0, 2 * np.pi, (2, n))
     g = rng.integers(0, len(grasps), n)
     args = (scene.object_pose(ped[0], faces[0], spins[0]), grasps.T_O_G[g], scene.object_pose(ped[1], faces[1], spins[1]))
-    out, again = label(ctx, *args), label(ctx, *args)
+    ids = np.arange(5000, 5000 + n)
+    out = label(ctx, *args, ids=ids)
+    perm = rng.permutation(n)
+    shuffled = label(ctx, *(a[perm] for a in args), ids=ids[perm])
+    half = label(ctx, *(a[: n // 2] for a in args), ids=ids[: n // 2])
     for k in out:
-        np.testing.assert_array_equal(out[k], again[k], err_msg=k)
-    ik, pt, col = out["ik"], out["pt_collision"], out["col_collision"]
-    np.testing.assert_array_equal(out["y_ik"], ik.astype(np.int8))
-    np.testing.assert_array_equal(out["y_col"], (~((ik & pt) | (~ik & col))).astype(np.int8))
-    segs = np.stack([out[f"ik_{s.name}"] for s in SEGMENTS], 1)
-    np.testing.assert_array_equal(out["ik_full"], segs.all(1))
-    assert (out["ik"] | ~out["ik_full"]).all()  # a solved full branch solves the place sweep
-    np.testing.assert_array_equal(out["fail_reason"] == 0, out["fail_segment"] == -1)
-    assert 0 < ik.mean() < 1 and 0 < out["y_col"].mean() < 1  # a random mix has both classes
+        np.testing.assert_array_equal(shuffled[k], out[k][perm], err_msg=k)
+        np.testing.assert_array_equal(half[k], out[k][: n // 2], err_msg=k)
+    assert 0 < out["ik"].mean() < 1 and (out["ik_starts"] > 1).any(), "the mix must exercise the branch search"
+
+
+def test_ik_negatives_have_no_branch_and_the_waypoint_chain_is_real(ctx, scene, grasps, pk_chain, robot):
+    """Independent references on a random mix.
+
+    - every y_ik = 0 row whose G(f) is reachable: no branch of the place sweep from 48 further starts
+      (another seed stream, tracked from P(f)), allowing the labeller's stated miss rate;
+    - the stored chain q_waypoints: each solved waypoint's TCP pose by pytorch-kinematics FK is within
+      1 mm / 1° of the template waypoint, within the joint limits; y_ik_gt = 1 iff all six are solved,
+      and a 64-seed fresh solve finds no solution at the first waypoint where a y_ik_gt = 0 chain stops.
+    """
+    import torch
+
+    from warp_kernels.ik import IKConfig, solve_ik, solve_ik_path
+    from wgp.template import template_path, template_waypoints
+
+    rng = np.random.default_rng(8)
+    n = 160
+    ped = rng.integers(0, scene.pedestal_count, (2, n))
+    faces = rng.integers(0, 4, (2, n))
+    spins = rng.uniform(0, 2 * np.pi, (2, n))
+    g = rng.integers(0, len(grasps), n)
+    T_W_Oi, T_O_G, T_W_Of = scene.object_pose(ped[0], faces[0], spins[0]), grasps.T_O_G[g], scene.object_pose(ped[1], faces[1], spins[1])
+    out = label(ctx, T_W_Oi, T_O_G, T_W_Of)
+    tool = dict(link=robot.tool_link, offset=robot.tcp_offset)
+
+    neg = np.flatnonzero(~out["ik"] & (out["y_col"] != UNKNOWN))
+    assert neg.size >= 5
+    place = template_path(None, T_W_Of[neg], T_O_G[neg], TemplateConfig(), "place")
+    found = np.zeros(neg.size, bool)
+    for k in range(48):
+        cfg = IKConfig(seed_count=1, seed_offset=1 + k, rng_seed=777, max_iters=16, track_iters=30, max_jump=0.5)
+        found |= solve_ik_path(ctx.chain, place.samples, config=cfg, stop_on_failure=True, **tool).path_success
+    assert found.sum() <= max(1, 0.1 * neg.size), f"{found.sum()} of {neg.size} y_ik = 0 rows have a branch"
+
+    W = template_waypoints(T_W_Oi, T_W_Of, T_O_G, TemplateConfig(), "full")
+    q_wp = out["q_waypoints"]
+    ok = ~np.isnan(q_wp[..., 0])
+    q = q_wp[ok].astype(np.float64)
+    assert np.all(q >= ctx.chain.q_lower - 1e-6) and np.all(q <= ctx.chain.q_upper + 1e-6)
+    M = pk_chain.forward_kinematics(torch.tensor(q)).get_matrix().numpy()
+    p = M[:, :3, 3] + M[:, :3, :3] @ np.array(robot.tcp_offset)
+    target = W[ok]
+    assert np.linalg.norm(p - target[:, :3], axis=1).max() <= 1e-3 + 2e-5
+    x, y, z, w = target[:, 3:].T
+    R_t = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                    np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                    np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+    cos = np.clip((np.einsum("nij,nij->n", M[:, :3, :3], R_t) - 1) / 2, -1, 1)
+    assert np.arccos(cos).max() <= np.radians(1.0) + 2e-5
+    np.testing.assert_array_equal(out["y_ik_gt"] == 1, ok.all(axis=1))
+    stop = np.flatnonzero(~ok.all(axis=1))
+    first = np.argmin(ok[stop], axis=1)
+    fresh = solve_ik(ctx.chain, W[stop, first], config=IKConfig(seed_count=64, rng_seed=99), **tool).numpy()
+    assert fresh["success"].sum() <= max(1, 0.05 * stop.size), "a chain stopped at a waypoint that has IK solutions"
+    assert 0 < out["y_ik_gt"].mean() < 1
 
 
 def test_bad_inputs_and_config_are_clear_errors(ctx):
     with pytest.raises(InputError, match="needs column 'T_W_Of'"):
-        label_shard(ctx, {"T_W_Oi": np.zeros((1, 7)), "T_O_G": np.zeros((1, 7))}, {"pick_row": np.zeros(1, int)})
+        label_shard(ctx, {"pick_id": [0], "T_W_Oi": np.zeros((1, 7)), "T_O_G": np.zeros((1, 7))},
+                    {"candidate_id": [0], "pick_row": np.zeros(1, int)})
     pose = np.array([[0.3, 0, 0.2, 0, 0, 0, 1.0]])
     with pytest.raises(InputError, match="pick_row must index the 1 picks"):
-        label_shard(ctx, {"T_W_Oi": pose, "T_O_G": pose}, {"pick_row": np.array([3]), "T_W_Of": pose})
+        label_shard(ctx, {"pick_id": [0], "T_W_Oi": pose, "T_O_G": pose}, {"candidate_id": [0], "pick_row": np.array([3]), "T_W_Of": pose})
     with pytest.raises(InputError, match="non-unit quaternion"):
-        label_shard(ctx, {"T_W_Oi": pose, "T_O_G": pose * 2}, {"pick_row": np.array([0]), "T_W_Of": pose})
+        label(ctx, pose, pose * 2, pose)
     with pytest.raises(ConfigError, match=r"labels.support_tol must be in \[0, 0.01\] m"):
         LabelConfig(support_tol=0.5)
     with pytest.raises(ConfigError, match="labels.ik_seeds must be an integer"):

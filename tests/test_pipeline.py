@@ -51,6 +51,14 @@ class StubContext:
     timings: dict = field(default_factory=lambda: {"ik": 0.0, "collision": 0.0})
 
 
+LABELLER_VERSION = 1
+
+
+def label_definition(labels):
+    """Stands for the library defaults a real labeller depends on: WGP_STUB_DEFINITION changes them."""
+    return {"default": os.environ.get("WGP_STUB_DEFINITION", "a"), "margin": labels.margin}
+
+
 def make_label_context(scene, *, template, labels, device="cpu"):
     if device != "cpu":
         raise InputError(f"stub labeller: no device {device!r}")
@@ -72,6 +80,8 @@ def label_shard(ctx, picks, pairs):
         "col_collision": col,
         "y_ik": ik.astype(np.int8),
         "y_col": (~((ik & pt) | (~ik & col))).astype(np.int8),
+        "y_ik_gt": (ik & (pairs["dist_bin"] < 2)).astype(np.int8),
+        "y_col_gt": np.where(ik, ~pt, -1).astype(np.int8),
         "min_clearance": pairs["T_W_Of"][:, 2] - 0.1,
         "fail_segment": np.where(ik, -1, 4).astype(np.int8),
     }
@@ -241,6 +251,18 @@ def test_different_run_is_refused_unless_overwrite(tiny_toml, tmp_path):
     assert s.shards_skipped == 0 and len(open_dataset(out)) == s.candidates
 
 
+def test_changed_label_definition_is_refused_on_resume(tiny_toml, tmp_path, monkeypatch):
+    """A library default the labels depend on changes (same config, same hash): resuming is refused."""
+    out = tmp_path / "o"
+    run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    before = _tree(out)
+    monkeypatch.setenv("WGP_STUB_DEFINITION", "b")
+    with pytest.raises(DatasetError, match=r"label_definition differ.*--overwrite"):
+        run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    assert _tree(out) == before
+    assert json.loads((out / MANIFEST_NAME).read_text())["label_definition"] == {"default": "a", "margin": 0.025}
+
+
 def test_foreign_directory_is_never_touched(tiny_toml, tmp_path):
     out = tmp_path / "o"
     out.mkdir()
@@ -336,8 +358,17 @@ def test_cli_kill_and_resume_equals_uninterrupted(tiny_toml, tmp_path):
     assert not list((killed / "shards").glob(".*.tmp"))
 
 
+REAL_TOML = TINY_TOML.replace("spin_count = 1", "spin_count = 2").replace("max_grasps = 6", "max_grasps = 12")  # 864 candidates
+
+
+def _rows(path) -> dict:
+    """The dataset's columns in candidate order (NaN-safe comparison of float columns via bytes)."""
+    table = open_dataset(path).read()
+    return {name: table.column(name).to_pylist() for name in table.column_names}
+
+
 def test_real_labeller_smoke(tmp_path):
-    """One tiny run through the real wgp.labels (Warp kernels on the CPU): it fills every schema column."""
+    """One small run through the real wgp.labels (Warp kernels on the CPU): it fills every schema column."""
     toml = tmp_path / "t.toml"
     toml.write_text(TINY_TOML.replace("max_grasps = 6", "max_grasps = 2").replace("shard_candidates = 60", "shard_candidates = 1000"))
     s = run_label(load_run_config(toml), tmp_path / "o")
@@ -345,8 +376,25 @@ def test_real_labeller_smoke(tmp_path):
     cols = ds.to_numpy(["y_ik", "y_col", "ik", "pt_collision", "col_collision"])
     assert len(cols["y_ik"]) == s.candidates > 0
     np.testing.assert_array_equal(cols["y_ik"] == 1, cols["ik"])
-    assert pq.read_schema(ds.shard_paths[0]).metadata[b"wgp.schema_version"] == b"1"
+    assert pq.read_schema(ds.shard_paths[0]).metadata[b"wgp.schema_version"] == b"2"
     table = ds.read()
-    empty = [c for c in LABEL_COLUMNS if table.column(c).null_count]
+    nullable = {"pt_collision", "col_collision", "q_waypoints"}  # unknown where no branch / no IK at G(f)
+    empty = [c for c in LABEL_COLUMNS if c not in nullable and table.column(c).null_count]
     assert not empty, f"the real labeller does not return {empty}"
-    shutil.rmtree(tmp_path / "o")
+    manifest = json.loads((tmp_path / "o" / MANIFEST_NAME).read_text())
+    assert manifest["labeller_version"] >= 2 and manifest["label_definition"]["ik"]["fresh"]["pos_tol"] == 1e-3
+
+
+def test_real_labeller_rows_do_not_depend_on_shard_size_or_workers(tmp_path):
+    """The real labeller: shard_candidates 500 vs 2000 and --workers 1 vs 2 give identical rows."""
+    small, big = (tmp_path / f"{k}.toml" for k in ("small", "big"))
+    small.write_text(REAL_TOML.replace("shard_candidates = 60", "shard_candidates = 500"))
+    big.write_text(REAL_TOML.replace("shard_candidates = 60", "shard_candidates = 2000"))
+    a = run_label(load_run_config(small), tmp_path / "a", workers=1)
+    b = run_label(load_run_config(big), tmp_path / "b", workers=2)
+    assert a.shards > 1 and b.shards == 1 and a.candidates == b.candidates >= 600
+    ra, rb = _rows(tmp_path / "a"), _rows(tmp_path / "b")
+    for name in ra:
+        assert ra[name] == rb[name] or np.array_equal(np.array(ra[name], dtype=float), np.array(rb[name], dtype=float),
+                                                     equal_nan=True), name
+    assert 0 < np.mean(ra["y_ik"]) < 1

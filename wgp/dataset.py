@@ -33,15 +33,22 @@ Bins and route (`wgp.pairing`)
     angle float32           θ = geodesic angle between the pick and place orientations (rad)
     dist_bin, ang_bin int8  DistBin(d), AngBin(θ); the edges are in the manifest
     route_id int16          row of the run's route list (position-to-position edge)
-Flags (the paper's raw flags; True = the event happened)
-    ik bool                 path-wise IK over the place sweep P(f)→G(f) succeeds (with joint
-                            interpolation within limits)
-    pt_collision bool       collision along that sweep
-    col_collision bool      collision at G(f)
-Targets (int8 0/1, 1 = feasible, see DESIGN.md "Label polarity")
-    y_ik                    = ik
-    y_col                   = 1 − [(ik ∧ pt_collision) ∨ (¬ik ∧ col_collision)], i.e. 1 = collision-free
+Flags (the paper's "Labels" section, raw flags over the place sweep S = P(f)→G(f); True = the event happened)
+    ik bool                 some in-limit continuous IK branch solves every sample of S
+    pt_collision bool       collision along S on that branch; null where ik is False
+    col_collision bool      collision at G(f); null where G(f) has no IK solution (unknown)
+Targets (int8, 1 = feasible, 0 = infeasible, UNKNOWN = -1 = undetermined; DESIGN.md "Label polarity")
+    y_ik                    = ik                                   (the paper's y_IK := 1{ik = 1})
+    y_col                   = 1 − [(ik ∧ pt_collision) ∨ (¬ik ∧ col_collision)], i.e. 1 = collision-free;
+                            −1 where ik is False and col_collision is null
+    y_ik_gt                 the "Ground Truth Labels" section: IK solutions at all six waypoints
+    y_col_gt                the same section: L(i)→L(f)→P(f)→G(f) collision-free on the fixed branch
+                            `q_waypoints` (joint-space segments); −1 where that branch is incomplete
+    q_waypoints fixed_size_list<fixed_size_list<float32, 7>, 6>
+                            the fixed branch: joint positions (rad) at P(i), G(i), L(i), L(f), P(f), G(f);
+                            a waypoint is null (NaN in `to_numpy`, (n, 6, 7)) where unsolved
 Diagnostics (beyond the paper; null where the labeller does not compute them)
+    ik_starts int8          distinct IK branches tried on S (0 = the full-template branch solved it)
     ik_full bool            path-wise IK along the whole template P(i)→G(i)→L(i)→L(f)→P(f)→G(f) on one
                             fixed branch (smallest joint change)
     ik_approach_i, ik_lift_i, ik_transit, ik_descend_f, ik_approach_f bool
@@ -57,7 +64,9 @@ Diagnostics (beyond the paper; null where the labeller does not compute them)
     cond_G_f float32        Jacobian condition number at G(f)
 
 The labeller (`wgp.labels.label_shard`) returns the flag, target and diagnostic columns
-(`LABEL_COLUMNS`); flags and targets are required, diagnostics optional.
+(`LABEL_COLUMNS`); the raw flags and targets are required, the rest optional. Loaders leave out
+rows whose targets are unknown when asked: ``to_numpy(..., known_only=("y_col",))`` (the same in
+`iter_batches` / `iter_torch_batches`); a training loss masks them.
 """
 
 import hashlib
@@ -79,6 +88,8 @@ __all__ = [
     "BASE_COLUMNS",
     "LABEL_COLUMNS",
     "REQUIRED_LABEL_COLUMNS",
+    "TARGET_COLUMNS",
+    "UNKNOWN",
     "MANIFEST_NAME",
     "SHARD_DIR",
     "shard_name",
@@ -91,7 +102,7 @@ __all__ = [
     "open_dataset",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MANIFEST_NAME = "manifest.json"
 SHARD_DIR = "shards"
 
@@ -132,7 +143,11 @@ _FIELDS = [
     # targets
     ("y_ik", pa.int8()),
     ("y_col", pa.int8()),
+    ("y_ik_gt", pa.int8()),
+    ("y_col_gt", pa.int8()),
+    ("q_waypoints", pa.list_(pa.list_(pa.float32(), 7), 6)),
     # diagnostics
+    ("ik_starts", pa.int8()),
     ("ik_full", pa.bool_()),
     ("ik_approach_i", pa.bool_()),
     ("ik_lift_i", pa.bool_()),
@@ -155,6 +170,9 @@ SCHEMA = pa.schema(_FIELDS, metadata={"wgp.schema_version": str(SCHEMA_VERSION)}
 """The Arrow schema of every shard."""
 
 REQUIRED_LABEL_COLUMNS = ("ik", "pt_collision", "col_collision", "y_ik", "y_col")
+TARGET_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt")
+"""The training targets: 1 = feasible, 0 = infeasible, `UNKNOWN` (-1) = undetermined (masked out of losses)."""
+UNKNOWN = -1
 LABEL_COLUMNS = tuple(name for name, _ in _FIELDS[_FIELDS.index(("ik", pa.bool_())):])
 """Columns the labeller returns (flags, targets, diagnostics)."""
 BASE_COLUMNS = tuple(name for name, _ in _FIELDS if name not in LABEL_COLUMNS)
@@ -166,18 +184,33 @@ def shard_name(index: int) -> str:
     return f"shard-{index:05d}.parquet"
 
 
+def _list_shape(type_: pa.DataType) -> tuple[int, ...]:
+    """(k,) of a fixed-size list, (k, l) of a fixed-size list of fixed-size lists, () of a scalar type."""
+    if not pa.types.is_fixed_size_list(type_):
+        return ()
+    return (type_.list_size, *_list_shape(type_.value_type))
+
+
 def _to_arrow(name: str, values, type_: pa.DataType, n: int) -> pa.Array:
     if values is None:
         return pa.nulls(n, type_)
     arr = np.asarray(values)
-    if pa.types.is_fixed_size_list(type_):
-        k = type_.list_size
-        if arr.shape != (n, k):
-            raise DatasetError(f"column {name} must have shape ({n}, {k}), got {arr.shape}")
+    shape = _list_shape(type_)
+    if shape:
+        if arr.shape != (n, *shape):
+            raise DatasetError(f"column {name} must have shape {(n, *shape)}, got {arr.shape}")
+        if len(shape) == 2:  # inner lists whose values are all NaN are null (e.g. an unsolved waypoint)
+            inner_type = type_.value_type
+            flat = pa.array(arr.reshape(-1).astype(np.float32), type=inner_type.value_type)
+            null = np.isnan(arr.reshape(-1, shape[1])).all(axis=1)
+            inner = pa.FixedSizeListArray.from_arrays(flat, shape[1], mask=pa.array(null))
+            return pa.FixedSizeListArray.from_arrays(inner, shape[0])
         flat = pa.array(arr.reshape(-1).astype(type_.value_type.to_pandas_dtype()), type=type_.value_type)
-        return pa.FixedSizeListArray.from_arrays(flat, k)
+        return pa.FixedSizeListArray.from_arrays(flat, shape[0])
     if arr.shape != (n,):
         raise DatasetError(f"column {name} must have shape ({n},), got {arr.shape}")
+    if arr.dtype == object:  # None marks a null (an unknown flag)
+        return pa.array(arr.tolist(), type=type_)
     if pa.types.is_integer(type_) and arr.dtype.kind in "iub":
         info = np.iinfo(type_.to_pandas_dtype())
         if arr.size and (arr.min() < info.min or arr.max() > info.max):
@@ -263,9 +296,19 @@ def read_manifest(path) -> dict:
 
 
 def _column_numpy(col: pa.ChunkedArray) -> np.ndarray:
-    """A column as numpy: fixed-size lists -> (n, k); nulls -> NaN (the column becomes float32)."""
+    """A column as numpy: fixed-size lists -> (n, k) (lists of lists -> (n, k, l)); nulls -> NaN (the column becomes float32)."""
     arr = col.combine_chunks()
     t = arr.type
+    if len(_list_shape(t)) == 2:
+        k, l = _list_shape(t)
+        inner = pa.chunked_array([arr.flatten()]) if arr.null_count == 0 else None
+        if inner is None:
+            out = np.full((len(arr), k, l), np.nan, np.float32)
+            ok = np.asarray(arr.is_valid())
+            if ok.any():
+                out[ok] = _column_numpy(pa.chunked_array([arr.filter(pa.array(ok))]))
+            return out
+        return _column_numpy(inner).reshape(len(arr), k, l)
     if pa.types.is_fixed_size_list(t):
         k = t.list_size
         if arr.null_count:
@@ -308,18 +351,31 @@ class LabelDataset:
         """All rows as a pandas DataFrame (pose columns hold 7-element arrays)."""
         return self.read(columns).to_pandas()
 
-    def to_numpy(self, columns=None) -> dict[str, np.ndarray]:
-        """All rows as {column: array}; fixed-size lists are (n, k) arrays, null diagnostics NaN."""
-        table = self.read(columns)
-        return {name: _column_numpy(table.column(name)) for name in table.column_names}
+    def to_numpy(self, columns=None, *, known_only=()) -> dict[str, np.ndarray]:
+        """All rows as {column: array}; fixed-size lists are (n, k) arrays, null diagnostics NaN.
+
+        `known_only`: target columns (e.g. ``("y_col",)``) whose `UNKNOWN` (-1) rows are left out.
+        """
+        known_only = tuple(known_only)
+        bad = sorted(set(known_only) - set(TARGET_COLUMNS))
+        if bad:
+            raise DatasetError(f"known_only takes target columns {TARGET_COLUMNS}, got {bad}")
+        names = None if columns is None else list(dict.fromkeys([*columns, *known_only]))
+        table = self.read(names)
+        data = {name: _column_numpy(table.column(name)) for name in table.column_names}
+        if known_only:
+            keep = np.all([data[k] != UNKNOWN for k in known_only], axis=0)
+            data = {k: v[keep] for k, v in data.items() if columns is None or k in columns}
+        return data
 
     def iter_batches(self, batch_size: int, *, columns=None, shuffle: bool = False, seed: int = 0,
-                     drop_last: bool = False) -> Iterator[dict[str, np.ndarray]]:
-        """Yield {column: array} batches of `batch_size` rows, in candidate order or a seeded shuffle."""
+                     drop_last: bool = False, known_only=()) -> Iterator[dict[str, np.ndarray]]:
+        """Yield {column: array} batches of `batch_size` rows, in candidate order or a seeded shuffle
+        (`known_only` as in `to_numpy`)."""
         if batch_size < 1:
             raise DatasetError(f"batch_size must be >= 1, got {batch_size}")
-        data = self.to_numpy(columns)
-        n = len(self)
+        data = self.to_numpy(columns, known_only=known_only)
+        n = len(next(iter(data.values()))) if data else 0
         idx = np.random.default_rng(seed).permutation(n) if shuffle else np.arange(n)
         stop = n - n % batch_size if drop_last else n
         for start in range(0, stop, batch_size):
@@ -327,11 +383,12 @@ class LabelDataset:
             yield {k: v[rows] for k, v in data.items()}
 
     def iter_torch_batches(self, batch_size: int, *, columns=None, shuffle: bool = False, seed: int = 0,
-                           drop_last: bool = False, device="cpu"):
+                           drop_last: bool = False, known_only=(), device="cpu"):
         """Like `iter_batches`, as torch tensors on `device` (torch is imported here only)."""
         import torch
 
-        for batch in self.iter_batches(batch_size, columns=columns, shuffle=shuffle, seed=seed, drop_last=drop_last):
+        for batch in self.iter_batches(batch_size, columns=columns, shuffle=shuffle, seed=seed, drop_last=drop_last,
+                                       known_only=known_only):
             yield {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 

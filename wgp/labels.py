@@ -1,67 +1,77 @@
-"""Path-aware IK and collision labels of grasp–place candidates (paper, "Labels"), plus diagnostics.
+"""Path-aware IK and collision labels of grasp–place candidates, both of the paper's definitions, plus diagnostics.
 
 For each candidate (ᵂT_Oi, ᴼT_G, ᵂT_Of) on the template P(i)→G(i)→L(i)→L(f)→P(f)→G(f):
 
-The paper's flags (place sweep S = P(f)→G(f)):
-    ik             IK solutions exist at every sample of S on one branch (no joint jump above
-                   `max_joint_jump`, every sample within the joint limits, so every joint-space
-                   interpolation between successive samples is too). Taken from the full-template
-                   branch where that solved S, else solved at G(f) from seeds and tracked back to
-                   P(f): a continuous branch exists in one direction iff in the other.
-    pt_collision   a collision somewhere along S on that branch.
-    col_collision  a collision at G(f); True when G(f) has no IK solution at all.
-Targets (DESIGN.md polarity, 1 = feasible):
+The paper's "Labels" section (raw flags, place sweep S = P(f)→G(f) sampled in Cartesian space):
+    ik             some in-limit continuous IK branch solves every sample of S (no joint jump above
+                   `max_joint_jump`; all samples within the limits, so every joint-space interpolation
+                   between successive samples is too). Searched over branches: the full-template branch
+                   where it solved S, else S is tracked back from G(f) from `ik_starts` distinct starts
+                   (the first: the chain's G(f) solution), extra starts only for rows still failing.
+    pt_collision   a collision along S on that branch; null where ik = 0 (no branch to check).
+    col_collision  a collision at G(f) (on that branch, else on the first IK solution found at G(f));
+                   null where G(f) has no IK solution: unknown, not a collision.
     y_ik  = ik
-    y_col = not ((ik and pt_collision) or (not ik and col_collision))   (1 = collision-free)
-Extended diagnostics (beyond the paper, whose failure analysis says the transit has no IK label):
-    ik_full, ik_<segment>   path-wise IK over the full template on one fixed branch (pick side solved
-                            from seeds at P(i), then warm-started sample to sample), per segment.
-    collision_full          a collision along L(i)→L(f)→P(f)→G(f) on that branch (samples before the
-                            first IK failure).
-    fail_segment, fail_reason   the first failing segment along the full template and why.
-    min_clearance           smallest signed distance (m) to the scene along L(i)→L(f)→P(f)→G(f), of
-                            the robot and of the held object (except on P(f)→G(f), where it slides
-                            onto its support), saturated at `clearance_cutoff`; NaN where the branch
-                            never got there. Self and robot ↔ object contacts count as hits only.
-    pos_err, rot_err        largest IK residuals along the full template, up to its first failure (m, rad).
-    max_joint_jump          largest joint change between successive samples (rad).
-    cond_max, cond_G_f      Jacobian condition number: largest at the template waypoints, and at G(f).
+    y_col = not ((ik and pt_collision) or (not ik and col_collision)); -1 where that is unknown.
+The paper's "Ground Truth Labels" section (one fixed branch, chained over the six waypoints):
+    q_waypoints    the chain: P(i) from seeds (the first that converges, in the fixed seed order), each
+                   later waypoint warm-started from the previous solution, falling back to the converged
+                   solution of `ik_seeds` starts nearest (max-abs joint change) to it; NaN where unsolved.
+    y_ik_gt        IK solutions at all six waypoints (joint-space segments between in-limit solutions
+                   are within the (convex, box) limits).
+    y_col_gt       1 = the joint-space segments L(i)→L(f)→P(f)→G(f) of the chain, sampled at
+                   `gt_joint_step`, are free of robot–self, robot–environment and object–environment
+                   collisions; 0 = a collision on the part that exists; -1 = unknown (chain incomplete).
+Extended diagnostics (the full template in Cartesian space on one branch, as before):
+    ik_full, ik_<segment>, collision_full, fail_segment, fail_reason, min_clearance, pos_err, rot_err,
+    max_joint_jump, cond_max, cond_G_f, place_pos_err, place_rot_err, ik_starts: see docs/dataset.md.
 
 Allowed contacts: the hand and fingers touch the held cuboid; the resting object is touched only by
 the gripper at G(i); the held object may sink `support_tol` into its support at G(i) and all along
 the final approach P(f)→G(f), where it slides in at its resting height (on a zero-gap pedestal grid
 its bottom face touches the neighbouring pedestal tops) and is released.
 
+Order independence: every random IK start is keyed by the candidate's `candidate_id` (place side) or
+the pick's `pick_id` (pick side), so a row's labels do not depend on the shard it is in or its position.
 Pick-side work (P(i), G(i), L(i)) is done once per pick and reused by all its pairs.
 """
 
+import dataclasses
+import enum
+import inspect
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik_path
+from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik, solve_ik_path
 from warp_kernels.sweep import HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD
 
-from .collision import DEFAULT_MARGIN, DEFAULT_SUPPORT_TOL, CollisionChecker
+from .dataset import UNKNOWN
+from .collision import DEFAULT_MARGIN, DEFAULT_SUPPORT_TOL, CollisionChecker, fit_link_spheres
 from ._fields import integer, number
 from .errors import ConfigError, InputError
 from .robot import Robot, load_robot
-from .template import SEGMENTS, TemplateConfig, template_path
+from .template import SEGMENTS, TemplateConfig, template_path, template_waypoints
 
-__all__ = ["LabelConfig", "LabelContext", "make_label_context", "label_shard", "FAIL_REASONS"]
+__all__ = ["LABELLER_VERSION", "LabelConfig", "LabelContext", "make_label_context", "label_definition", "label_shard",
+           "FAIL_REASONS"]
 
+LABELLER_VERSION = 2
+"""Bumped whenever the label definition changes in a way no config field expresses; part of a run's identity."""
 FAIL_REASONS = ("none", "ik", "jump", "robot_env", "object_env", "self", "robot_object")
 """Values of `fail_reason`: the first failure along the full template."""
 _HIT_REASON = {HIT_ROBOT_ENV: 3, HIT_OBJECT_ENV: 4, HIT_SELF: 5, HIT_ROBOT_OBJECT: 6}
 _APPROACH_I, _APPROACH_F = 0, 4  # indices into SEGMENTS
 _CONTACT_ONLY = 1e-4  # m: self and robot ↔ object distances saturate just above the clearance (hits only)
+# salts of the IK seed-stream keys: one stream per (id, purpose)
+_SALT_PICK, _SALT_CHAIN, _SALT_PLACE = 0, 1, 16
 
 
 @dataclass(kw_only=True, frozen=True)
 class LabelConfig:
-    """Settings of the geometric labels."""
+    """Settings of the geometric labels: every value that changes a label (part of the run's config hash)."""
 
     margin: float = DEFAULT_MARGIN
     """Outward error of the robot's sphere cover (m), in [0, 0.05]: spheres are that much conservative."""
@@ -71,13 +81,26 @@ class LabelConfig:
     """Allowed object ↔ support penetration (m) where the object rests or slides on it, in [0, 0.01]."""
     finger_opening: float = 0.08
     """Finger distance (m) while approaching and carrying, in (0, 0.08]."""
+    ik_pos_tol: float = 1.0e-3
+    """IK success: position error (m), in (0, 0.01]."""
+    ik_rot_tol: float = math.radians(1.0)
+    """IK success: orientation error (rad), in (0, 0.1]."""
+    ik_max_iters: int = 16
+    """LM iterations per start of a fresh solve, in [1, 1000]."""
+    ik_track_iters: int = 30
+    """LM iterations per warm-started sample (path tracking and chained waypoints), in [1, 1000]."""
     ik_seeds: int = 16
-    """IK seeds per fresh solve (at P(i) and at G(f)), in [1, 1024]. 16 solve 99.9 % of random reachable
-    targets (32: 99.99 %) at half the cost on unreachable ones, which try every seed."""
+    """IK starts per fresh solve (at P(i), at G(f), and a chain's fallback), in [1, 1024]. 16 solve 99.9 %
+    of random reachable targets (32: 99.99 %) at half the cost on unreachable ones, which try every seed."""
+    ik_starts: int = 32
+    """Distinct branches tried on the place sweep before ik = 0, in [1, 64]: each is the first converged
+    of the next `ik_seeds` starts at G(f), tracked to P(f); tried only while the row still fails."""
     ik_rng_seed: int = 0
     """Seed of the IK seed generator, in [0, 2**31)."""
     max_joint_jump: float = 0.5
     """Largest joint change between successive samples on one branch (rad), in (0, π]."""
+    gt_joint_step: float = 0.05
+    """Largest joint change (rad) between collision samples of the ground-truth joint-space segments, in (0, 0.5]."""
     clearance_cutoff: float = 0.05
     """Distances saturate here (m), in (clearance, 0.2]: `min_clearance` reads at most this; smaller is faster."""
 
@@ -87,15 +110,42 @@ class LabelConfig:
             ("clearance", 0.0, 0.1, False),
             ("support_tol", 0.0, 0.01, False),
             ("finger_opening", 0.0, 0.08, True),
+            ("ik_pos_tol", 0.0, 0.01, True),
             ("clearance_cutoff", 1e-3, 0.2, False),
         ):
             object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), lo, hi, "m", open_lo=open_lo))
-        jump = number("labels.max_joint_jump", self.max_joint_jump, 0.0, math.pi + 1e-12, open_lo=True, text="(0, π] rad")
-        object.__setattr__(self, "max_joint_jump", jump)
-        for name, lo, hi in (("ik_seeds", 1, 1024), ("ik_rng_seed", 0, 2**31 - 1)):
+        for name, hi, text in (("max_joint_jump", math.pi + 1e-12, "(0, π] rad"), ("ik_rot_tol", 0.1, "(0, 0.1] rad"),
+                               ("gt_joint_step", 0.5, "(0, 0.5] rad")):
+            object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), 0.0, hi, open_lo=True, text=text))
+        for name, lo, hi in (("ik_seeds", 1, 1024), ("ik_starts", 1, 64), ("ik_max_iters", 1, 1000),
+                             ("ik_track_iters", 1, 1000), ("ik_rng_seed", 0, 2**31 - 1)):
             object.__setattr__(self, name, integer(f"labels.{name}", getattr(self, name), lo, hi))
         if self.clearance_cutoff <= self.clearance:
             raise ConfigError(f"labels.clearance_cutoff must be > labels.clearance ({self.clearance} m), got {self.clearance_cutoff}")
+
+
+def _ik_configs(labels: LabelConfig) -> dict:
+    """The IKConfigs of the labeller: "fresh" (multi-start), "track" (warm start only), "chain" (warm, then nearest)."""
+    common = dict(pos_tol=labels.ik_pos_tol, rot_tol=labels.ik_rot_tol, max_iters=labels.ik_max_iters,
+                  track_iters=labels.ik_track_iters, max_jump=labels.max_joint_jump, rng_seed=labels.ik_rng_seed)
+    return {
+        "fresh": IKConfig(seed_count=labels.ik_seeds, **common),
+        "track": IKConfig(seed_count=0, **common),
+        "chain": IKConfig(seed_count=labels.ik_seeds, select="nearest", **common),
+    }
+
+
+def label_definition(labels: LabelConfig) -> dict:
+    """Everything the labels depend on beyond the config fields (library defaults included), as plain values.
+
+    The pipeline stores it in the run's identity, so a changed default refuses to resume an old run.
+    """
+    def plain(v):
+        return v.value if isinstance(v, enum.Enum) else v
+
+    ik = {k: {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)} for k, v in _ik_configs(labels).items()}
+    fit = {k: v.default for k, v in inspect.signature(fit_link_spheres).parameters.items() if v.default is not v.empty}
+    return {"labeller_version": LABELLER_VERSION, "ik": ik, "sphere_fit": {**fit, "margin": labels.margin}}
 
 
 @dataclass
@@ -109,8 +159,7 @@ class LabelContext:
     checker: CollisionChecker
     template: TemplateConfig
     labels: LabelConfig
-    ik_fresh: IKConfig  # multi-seed solves
-    ik_track: IKConfig  # warm-started continuation from a given seed only
+    ik: dict  # name -> IKConfig, see `_ik_configs`
     timings: dict = field(default_factory=lambda: {"template": 0.0, "ik": 0.0, "collision": 0.0})
 
     @property
@@ -123,31 +172,43 @@ def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, 
     robot = load_robot() if robot is None else robot
     checker = CollisionChecker(robot, scene, margin=labels.margin, finger_opening=labels.finger_opening,
                                clearance=labels.clearance, device=device)
-    common = dict(max_jump=labels.max_joint_jump, rng_seed=labels.ik_rng_seed)
-    return LabelContext(
-        robot=robot,
-        checker=checker,
-        template=template,
-        labels=labels,
-        ik_fresh=IKConfig(seed_count=labels.ik_seeds, **common),
-        ik_track=IKConfig(seed_count=0, **common),
-    )
+    return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels))
 
 
-def _track(ctx: LabelContext, samples: np.ndarray, seeds, config: IKConfig) -> dict:
+def _keys(ids: np.ndarray, salt: int) -> np.ndarray:
+    """(n,) int32 seed-stream keys in [0, 2**31) of (id, salt): a splitmix64 hash, stable across shards and orders."""
+    with np.errstate(over="ignore"):
+        z = np.asarray(ids, dtype=np.uint64) * np.uint64(64) + np.uint64(salt) + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z & np.uint64(0x7FFFFFFF)).astype(np.int32)
+
+
+def _track(ctx: LabelContext, samples: np.ndarray, seeds, config: IKConfig, keys=None) -> dict:
     """Path-track IK along (batch, S, 7) samples, stopping each path at its first failure."""
     t0 = time.perf_counter()
     res = solve_ik_path(ctx.chain, samples, link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset, seeds=seeds,
-                        config=config, stop_on_failure=True)
+                        config=config, stop_on_failure=True, problem=keys)
     out = res.numpy()
     ctx.timings["ik"] += time.perf_counter() - t0
     out["bad"] = ~out["success"] | (out["jump"] > config.max_jump)
     return out
 
 
+def _solve(ctx: LabelContext, targets: np.ndarray, seeds, config: IKConfig, keys) -> dict:
+    """Multi-start IK of (batch, 7) tool targets."""
+    t0 = time.perf_counter()
+    out = solve_ik(ctx.chain, targets, link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset, seeds=seeds,
+                   config=config, problem=keys).numpy()
+    ctx.timings["ik"] += time.perf_counter() - t0
+    return out
+
+
 def _conditioning(ctx: LabelContext, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Condition numbers of the tool Jacobian at configurations q (..., dof); NaN where `ok` is False."""
     t0 = time.perf_counter()
+    q = np.where(ok[..., None], q, 0.0)
     cond, _ = eval_conditioning(ctx.chain, q.reshape(-1, q.shape[-1]), link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset)
     ctx.timings["ik"] += time.perf_counter() - t0
     return np.where(ok, cond.reshape(q.shape[:-1]), np.nan)
@@ -169,6 +230,21 @@ def _sweep(ctx: LabelContext, q, segment, T_O_G, object_mode, T_W_O, object_tol,
     return res
 
 
+def _path_hits(ctx: LabelContext, q: np.ndarray, real: np.ndarray, T_O_G: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """(batch,) True where a held-object path (batch, S, 7) collides at one of its `real` (batch, S) samples.
+
+    One early-exit check per real sample (`CollisionChecker.check`): only whether, not where or how far.
+    """
+    t0 = time.perf_counter()
+    rows, cols = np.nonzero(real)
+    hit = np.zeros(len(q), bool)
+    if rows.size:
+        h = ctx.checker.check(q[rows, cols], T_O_G=T_O_G[rows], object_tol=tol[rows, cols])
+        hit = np.bincount(rows, weights=h, minlength=len(q)) > 0
+    ctx.timings["collision"] += time.perf_counter() - t0
+    return hit
+
+
 def _first_true(mask: np.ndarray) -> np.ndarray:
     """(batch,) index of the first True per row, or the row length where none."""
     return np.where(mask.any(axis=1), np.argmax(mask, axis=1), mask.shape[1])
@@ -186,7 +262,7 @@ def _nanmax(values: np.ndarray) -> np.ndarray:
 
 
 def _check_inputs(picks: dict, pairs: dict):
-    for table, cols in ((picks, ("T_W_Oi", "T_O_G")), (pairs, ("pick_row", "T_W_Of"))):
+    for table, cols in ((picks, ("pick_id", "T_W_Oi", "T_O_G")), (pairs, ("candidate_id", "pick_row", "T_W_Of"))):
         for c in cols:
             if c not in table:
                 raise InputError(f"label_shard needs column {c!r}; got {sorted(table)}")
@@ -196,43 +272,109 @@ def _check_inputs(picks: dict, pairs: dict):
         raise InputError(f"pairs.pick_row must index the {n} picks, got values in [{rows.min()}, {rows.max()}]")
 
 
-def _place_flags(ctx: LabelContext, T_W_Of, T_O_G, coll, ik_c: dict, col_c) -> dict:
-    """ik, pt_collision and col_collision of the place sweep P(f) -> G(f), per pair.
+def _chain(ctx: LabelContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.ndarray, salt: int) -> tuple:
+    """Chain IK through waypoints (batch, K, 7) from q_prev (batch, dof), NaN where a row has no start.
 
-    Where the full branch solved its whole L(i) -> ... -> G(f) path, its P(f) -> G(f) samples (the same
-    samples as the place sweep's) are a valid branch, reused as they are. The other pairs are solved
-    afresh at G(f) from seeds (the first: the full branch's last configuration) and tracked back to
-    P(f): a continuous branch exists in one direction iff it exists in the other.
+    Each waypoint is warm-started from the previous solution; where that does not converge, the converged
+    solution of `ik_seeds` starts nearest to the previous one is kept. A row stops at its first unsolved
+    waypoint. Returns q (batch, K, dof) (NaN where unsolved) and ok (batch, K).
     """
+    b, K = targets.shape[:2]
+    q = np.full((b, K, q_prev.shape[1]), np.nan, np.float32)
+    ok = np.zeros((b, K), bool)
+    for k in range(K):
+        rows = np.flatnonzero(~np.isnan(q_prev[:, 0]))
+        if rows.size == 0:
+            break
+        res = _solve(ctx, targets[rows, k], q_prev[rows], ctx.ik["chain"], _keys(keys[rows], salt + k))
+        ok[rows, k] = res["success"]
+        q[rows[res["success"]], k] = res["q"][res["success"]]
+        q_prev = q[:, k]
+    return q, ok
+
+
+def _joint_segments(q_wp: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint-space linear interpolation through waypoints (batch, K, dof), NaN where unsolved.
+
+    Each segment gets ceil(max-abs joint change / step) samples (>= 1); a row ends at its last solved
+    waypoint (of the leading run of solved ones). Returns q (batch, S, dof), count (batch,) of real
+    samples, and segment (batch, S) index 0..K-2 of each sample (the last waypoint belongs to the last one).
+    """
+    b, K, dof = q_wp.shape
+    solved = np.cumprod(~np.isnan(q_wp[..., 0]), axis=1).astype(bool)  # leading solved run
+    reached = solved.sum(axis=1)  # waypoints on the path
+    d = np.abs(np.diff(np.nan_to_num(q_wp), axis=1)).max(axis=2)  # (b, K-1)
+    n = np.where(solved[:, 1:], np.maximum(np.ceil(d / step), 1), 0).astype(np.int64)
+    count = n.sum(axis=1) + (reached > 0)
+    S = max(int(count.max()), 1)
+    start = np.cumsum(n, axis=1) - n  # first sample of each segment
+    j = np.arange(S)
+    seg = np.clip((j[None, :, None] >= start[:, None, :]).sum(axis=2) - 1, 0, K - 2)  # (b, S)
+    rows = np.arange(b)[:, None]
+    t = (j[None, :] - start[rows, seg]) / np.maximum(n[rows, seg], 1)
+    a, z = q_wp[rows, seg], q_wp[rows, seg + 1]
+    q = np.where((t < 1.0)[..., None], a + t[..., None] * (z - a), z)
+    last = np.clip(reached - 1, 0, K - 1)
+    q = np.where((j[None, :] >= count[:, None] - 1)[..., None], q_wp[np.arange(b), last][:, None, :], q)  # end + padding
+    return np.nan_to_num(q).astype(np.float32), count, seg
+
+
+def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_G_f_chain) -> dict:
+    """The raw flags of the place sweep S = P(f) -> G(f), per pair (see the module docstring)."""
+    lcfg = ctx.labels
     in_place = coll.segment == _APPROACH_F  # padding repeats G(f) and stays in this segment
     hit_c = col_c.hit_kind != 0
+    m = len(ids)
+    reused = ik_c["path_success"].copy()  # the full branch solved all of L(i) -> ... -> G(f), S included
+    last = coll.counts - 1
     out = {
-        "ik": ik_c["path_success"].copy(),
-        "pt_collision": (hit_c & in_place).any(axis=1),
-        "col_collision": hit_c[:, -1].copy(),
-        "pos_err": _nanmax(np.where(in_place, ik_c["pos_err"], np.nan)),
-        "rot_err": _nanmax(np.where(in_place, ik_c["rot_err"], np.nan)),
-        "q_G_f": ik_c["q"][:, -1].copy(),
-        "ok_G_f": ik_c["success"][:, -1].copy(),
+        "ik": reused.copy(),
+        "pt_collision": np.where(reused, (hit_c & in_place).any(axis=1), False),
+        "col_collision": np.where(reused, hit_c[np.arange(m), last], False),
+        "col_known": reused.copy(),
+        "pos_err": np.where(reused, _nanmax(np.where(in_place, ik_c["pos_err"], np.nan)), np.nan),
+        "rot_err": np.where(reused, _nanmax(np.where(in_place, ik_c["rot_err"], np.nan)), np.nan),
+        "q_G_f": ik_c["q"][np.arange(m), last].copy(),
+        "starts": np.zeros(m, np.int8),
     }
-    fresh = np.flatnonzero(~ik_c["path_success"])
-    if fresh.size == 0:
+    todo = np.flatnonzero(~reused)
+    if todo.size == 0:
         return out
     t0 = time.perf_counter()
-    place = template_path(None, T_W_Of[fresh], T_O_G[fresh], ctx.template, "place")
+    place = template_path(None, T_W_Of[todo], T_O_G[todo], ctx.template, "place")
     ctx.timings["template"] += time.perf_counter() - t0
     rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
-    res = _track(ctx, rev, ik_c["q"][fresh, -1], ctx.ik_fresh)
-    sw = _sweep(ctx, res["q"], place.segment[:, ::-1], T_O_G[fresh], OBJECT_HELD, None,
-                np.full(rev.shape[:2], ctx.labels.support_tol, np.float32), np.maximum(_first_true(res["bad"]), 1))
-    hit = sw.hit_kind != 0
-    out["ik"][fresh] = res["path_success"]
-    out["pt_collision"][fresh] = (hit & _before_first(res["bad"])).any(axis=1)
-    out["col_collision"][fresh] = ~res["success"][:, 0] | hit[:, 0]
-    out["pos_err"][fresh] = _nanmax(res["pos_err"])
-    out["rot_err"][fresh] = _nanmax(res["rot_err"])
-    out["q_G_f"][fresh] = res["q"][:, 0]
-    out["ok_G_f"][fresh] = res["success"][:, 0]
+    seeds = q_G_f_chain[todo][:, None, :]  # the chain's G(f) solution first (NaN = absent)
+    tol = np.full(rev.shape[:2], lcfg.support_tol, np.float32)
+    counts = place.counts
+    for start in range(lcfg.ik_starts):
+        cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
+        res = _track(ctx, rev, seeds if start == 0 else None, cfg, _keys(ids[todo], _SALT_PLACE))
+        if start == 0:  # G(f) itself: the first IK solution found there (col_collision where no branch solves S)
+            out["q_G_f"][todo] = res["q"][:, 0]
+            out["col_known"][todo] = res["success"][:, 0]
+            out["pos_err"][todo] = _nanmax(res["pos_err"])
+            out["rot_err"][todo] = _nanmax(res["rot_err"])
+        solved = res["path_success"]
+        rows = todo[solved]
+        out["ik"][rows] = True
+        out["starts"][todo] = start + 1
+        out["q_G_f"][rows] = res["q"][solved, 0]
+        out["pos_err"][rows] = _nanmax(res["pos_err"][solved])
+        out["rot_err"][rows] = _nanmax(res["rot_err"][solved])
+        if solved.any():
+            real = np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[solved][:, None]  # padding leads
+            out["pt_collision"][rows] = _path_hits(ctx, res["q"][solved], real, T_O_G[rows], tol[solved])
+        keep = ~solved & out["col_known"][todo]  # unsolved rows whose G(f) is reachable try the next start
+        todo, rev, tol, counts = todo[keep], rev[keep], tol[keep], counts[keep]
+        if todo.size == 0:
+            break
+    fresh = ~reused & ~out["ik"] & out["col_known"]
+    at_G = np.flatnonzero(fresh | (~reused & out["ik"]))
+    if at_G.size:
+        tol_end = np.full((at_G.size, 1), lcfg.support_tol, np.float32)
+        out["col_collision"][at_G] = _path_hits(ctx, out["q_G_f"][at_G][:, None], np.ones((at_G.size, 1), bool),
+                                                T_O_G[at_G], tol_end)
     return out
 
 
@@ -241,15 +383,19 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
 
     Args:
         ctx: from `make_label_context`.
-        picks: pick episodes: "T_W_Oi" (n, 7) object pose, "T_O_G" (n, 7) grasp in the object frame.
-        pairs: "pick_row" (m,) int index into picks, "T_W_Of" (m, 7) target object pose.
+        picks: pick episodes: "pick_id" (n,) stable id, "T_W_Oi" (n, 7) object pose, "T_O_G" (n, 7) grasp
+            in the object frame.
+        pairs: "candidate_id" (m,) stable id, "pick_row" (m,) int index into picks, "T_W_Of" (m, 7) target
+            object pose.
 
     Returns:
-        dict of (m,) numpy columns: the flags, targets and diagnostics of the module docstring.
+        dict of (m,) numpy columns (`q_waypoints` (m, 6, 7)): the flags, targets and diagnostics of the
+        module docstring; None marks a column's null rows through a NaN / the `*_known` rule of docs/dataset.md.
     """
     _check_inputs(picks, pairs)
     tcfg, lcfg = ctx.template, ctx.labels
     r = np.asarray(pairs["pick_row"], dtype=np.int64)
+    pick_id, cand = np.asarray(picks["pick_id"], np.int64), np.asarray(pairs["candidate_id"], np.int64)
     T_W_Oi, T_O_G = np.asarray(picks["T_W_Oi"]), np.asarray(picks["T_O_G"])
     T_W_Of = np.asarray(pairs["T_W_Of"])
     m = len(r)
@@ -257,28 +403,47 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     # Pick side, once per pick: P(i) -> G(i) -> L(i), seeded at P(i).
     t0 = time.perf_counter()
     pick = template_path(T_W_Oi, None, T_O_G, tcfg, "pick")
+    W_pick = template_waypoints(T_W_Oi, None, T_O_G, tcfg, "pick")  # P(i), G(i), L(i)
+    W_place = template_waypoints(T_W_Oi[r], T_W_Of, T_O_G[r], tcfg, "collision")[:, 1:]  # L(f), P(f), G(f)
     ctx.timings["template"] += time.perf_counter() - t0
-    ik_p = _track(ctx, pick.samples, None, ctx.ik_fresh)
+    ik_p = _track(ctx, pick.samples, None, ctx.ik["fresh"], _keys(pick_id, _SALT_PICK))
     mode_p = np.where(pick.segment == _APPROACH_I, OBJECT_FIXED, OBJECT_HELD).astype(np.int32)
     tol_p = np.zeros(pick.samples.shape[:2], np.float32)
     tol_p[np.arange(len(tol_p)), np.argmax(mode_p == OBJECT_HELD, axis=1)] = lcfg.support_tol  # G(i): still on its support
     first_bad_p = _first_true(ik_p["bad"])
     col_p = _sweep(ctx, ik_p["q"], pick.segment, T_O_G, mode_p, T_W_Oi, tol_p, np.minimum(pick.counts, first_bad_p))
 
-    # Place side on the same branch: L(i) -> L(f) -> P(f) -> G(f), warm-started from q(L(i)).
+    # The ground-truth chain: P(i) = the pick track's first sample (a fresh solve), then G(i), L(i) per pick,
+    # then L(f), P(f), G(f) per pair.
+    q_P_i = np.where(ik_p["success"][:, :1], ik_p["q"][:, 0], np.nan).astype(np.float32)
+    q_pick, _ = _chain(ctx, W_pick[:, 1:], q_P_i, pick_id, _SALT_CHAIN)
+    q_L_i = q_pick[r, -1]
+    q_place, _ = _chain(ctx, W_place, q_L_i, cand, _SALT_CHAIN + 2)
+    q_wp = np.concatenate([np.broadcast_to(q_P_i[r, None], (m, 1, 7)), q_pick[r], q_place], axis=1)  # (m, 6, 7)
+    ok_wp = ~np.isnan(q_wp[..., 0])
+    q_gt, n_gt, seg_gt = _joint_segments(q_wp[:, 2:], lcfg.gt_joint_step)  # L(i) -> L(f) -> P(f) -> G(f)
+    tol_gt = np.where(seg_gt == 2, lcfg.support_tol, 0.0).astype(np.float32)  # P(f) -> G(f): slides onto its support
+    hit_gt = _path_hits(ctx, q_gt, np.arange(q_gt.shape[1])[None, :] < n_gt[:, None], T_O_G[r], tol_gt)
+    y_ik_gt = ok_wp.all(axis=1)
+    y_col_gt = np.where(hit_gt, 0, np.where(ok_wp[:, 2:].all(axis=1), 1, UNKNOWN))
+
+    # The full template in Cartesian space on one branch: L(i) -> L(f) -> P(f) -> G(f), warm-started from
+    # the pick track's L(i) where it got there.
     t0 = time.perf_counter()
     coll = template_path(T_W_Oi[r], T_W_Of, T_O_G[r], tcfg, "collision")
     ctx.timings["template"] += time.perf_counter() - t0
-    ik_c = _track(ctx, coll.samples, ik_p["q"][r, -1], ctx.ik_track)
+    ik_c = _track(ctx, coll.samples, ik_p["q"][r, -1], ctx.ik["track"])
     tol_c = np.where(coll.segment == _APPROACH_F, lcfg.support_tol, 0.0).astype(np.float32)
     # only the samples the branch reached: up to its first IK failure
     col_c = _sweep(ctx, ik_c["q"], coll.segment, T_O_G[r], OBJECT_HELD, None, tol_c,
                    np.minimum(coll.counts, _first_true(ik_c["bad"])))
+    ik_c["path_success"] &= ik_p["path_success"][r]  # the branch is one branch from P(i) only if the pick side held
 
-    # The paper's flags and targets, on the place sweep P(f) -> G(f).
-    place = _place_flags(ctx, T_W_Of, T_O_G[r], coll, ik_c, col_c)
-    ik, pt_collision, col_collision = place["ik"], place["pt_collision"], place["col_collision"]
-    y_col = ~((ik & pt_collision) | (~ik & col_collision))
+    # The paper's raw flags and targets, on the place sweep P(f) -> G(f).
+    place = _place_flags(ctx, cand, T_W_Of, T_O_G[r], coll, ik_c, col_c, q_wp[:, 5])
+    ik, pt_collision, col_collision, col_known = place["ik"], place["pt_collision"], place["col_collision"], place["col_known"]
+    y_col = np.where(ik, ~pt_collision, np.where(col_known, ~col_collision, False)).astype(np.int8)
+    y_col[~ik & ~col_known] = UNKNOWN
 
     # Full template on one branch: the pick samples (gathered per pair), then the place-side samples.
     n_pick = pick.samples.shape[1]
@@ -303,17 +468,21 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
 
     # Jacobian conditioning at the six waypoints of the full branch, where IK solved them.
     wp_p, wp_c = _waypoint_samples(pick.segment), _waypoint_samples(coll.segment)[:, 1:]  # L(i) starts both
-    q_wp = np.concatenate([ik_p["q"][r[:, None], wp_p[r]], ik_c["q"][rows[:, None], wp_c]], axis=1)
-    ok_wp = np.concatenate([ik_p["success"][r[:, None], wp_p[r]], ik_c["success"][rows[:, None], wp_c]], axis=1)
-    cond_wp = _conditioning(ctx, q_wp, ok_wp)
-    cond_G_f = _conditioning(ctx, place["q_G_f"], place["ok_G_f"])
+    q_wpc = np.concatenate([ik_p["q"][r[:, None], wp_p[r]], ik_c["q"][rows[:, None], wp_c]], axis=1)
+    ok_wpc = np.concatenate([ik_p["success"][r[:, None], wp_p[r]], ik_c["success"][rows[:, None], wp_c]], axis=1)
+    cond_wp = _conditioning(ctx, q_wpc, ok_wpc)
+    cond_G_f = _conditioning(ctx, place["q_G_f"], ik | col_known)
 
     out = {
         "ik": ik,
-        "pt_collision": pt_collision,
-        "col_collision": col_collision,
+        "pt_collision": np.where(ik, pt_collision, None),
+        "col_collision": np.where(col_known, col_collision, None),
         "y_ik": ik.astype(np.int8),
-        "y_col": y_col.astype(np.int8),
+        "y_col": y_col,
+        "y_ik_gt": y_ik_gt.astype(np.int8),
+        "y_col_gt": y_col_gt.astype(np.int8),
+        "q_waypoints": q_wp,
+        "ik_starts": place["starts"],
         "ik_full": ~bad.any(axis=1),
         "collision_full": ((col_c.hit_kind != 0) & before_ik[:, n_pick:]).any(axis=1),
         "fail_segment": np.where(failed, segment[rows, at], -1).astype(np.int8),

@@ -25,16 +25,22 @@ stand-in). `label_shard` gets:
 - ``picks``: the shard's n picks: ``pick_id`` (n,), ``T_W_Oi`` (n, 7), ``T_O_G`` (n, 7),
   ``grasp`` (n,) row of the run's GraspSet, ``grasp_id`` (n,), ``pedestal`` (n,),
   ``support_face`` (n,), ``spin`` (n,) rad;
-- ``pairs``: its m candidates: ``pick_row`` (m,) row of ``picks``, ``place_id`` (m,),
+- ``pairs``: its m candidates: ``candidate_id`` (m,) row of the plan, ``pick_row`` (m,) row of
+  ``picks``, ``place_id`` (m,),
   ``T_W_Of`` (m, 7), ``pedestal``, ``support_face``, ``spin``, ``distance`` (m), ``angle``
   (rad), ``dist_bin``, ``ang_bin``, ``route_id`` (each (m,));
 
-and returns the `wgp.dataset.LABEL_COLUMNS` for the m candidates (flags and targets required).
+and returns the `wgp.dataset.LABEL_COLUMNS` for the m candidates (flags and targets required). A
+row's labels must depend only on that row (random streams keyed by ``candidate_id`` / ``pick_id``),
+so shard size and order change nothing. A labeller may expose ``label_definition(labels) -> dict``
+(everything its labels depend on beyond the config: its version, library defaults) and
+``LABELLER_VERSION``; both are part of the run's identity.
 If the context has a ``timings`` dict (seconds by stage, e.g. "ik", "collision", accumulated over
 calls), the pipeline records each shard's increase.
 """
 
 import importlib
+import json
 import multiprocessing
 import os
 import time
@@ -58,6 +64,8 @@ from .dataset import (
     REQUIRED_LABEL_COLUMNS,
     SCHEMA_VERSION,
     SHARD_DIR,
+    TARGET_COLUMNS,
+    UNKNOWN,
     file_sha256,
     open_dataset,
     read_manifest,
@@ -164,6 +172,7 @@ def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
         **_pose_columns(E, shard_picks),
     }
     pairs = {
+        "candidate_id": np.arange(lo, hi, dtype=np.int64),
         "pick_row": pick_row.astype(np.int64),
         "place_id": place_id,
         "T_W_Of": plan.places.T_W_O[place_id],
@@ -206,10 +215,11 @@ def _check_labels(labels: dict, m: int) -> dict:
     missing = sorted(set(REQUIRED_LABEL_COLUMNS) - set(labels))
     if unknown or missing:
         raise DatasetError(f"the labeller's columns do not fit the dataset schema: unknown {unknown}, missing {missing}")
-    ik, pt, col = (np.asarray(labels[k], dtype=bool) for k in ("ik", "pt_collision", "col_collision"))
-    y_col = ~((ik & pt) | (~ik & col))
-    if len(ik) != m or not (np.array_equal(np.asarray(labels["y_ik"]) == 1, ik) and np.array_equal(np.asarray(labels["y_col"]) == 1, y_col)):
-        raise DatasetError("the labeller's y_ik / y_col do not follow the flags (y_ik = ik, y_col = collision-free)")
+    ik = np.asarray(labels["ik"], dtype=bool)
+    pt, col = (np.asarray(labels[k], dtype=object) for k in ("pt_collision", "col_collision"))  # None = unknown
+    y_col = np.where(ik, pt != True, np.where(col == None, UNKNOWN, col != True)).astype(np.int8)  # noqa: E711, E712
+    if len(ik) != m or not (np.array_equal(np.asarray(labels["y_ik"]) == 1, ik) and np.array_equal(np.asarray(labels["y_col"]), y_col)):
+        raise DatasetError("the labeller's y_ik / y_col do not follow the flags (y_ik = ik, y_col = collision-free, -1 = unknown)")
     return labels
 
 
@@ -254,17 +264,25 @@ def _packages() -> dict:
     return out
 
 
-def _identity(plan: RunPlan, labeller: str, device: str) -> dict:
+def _identity(plan: RunPlan, labeller: str, module, device: str) -> dict:
     """Manifest fields that must match for a rerun to continue a run."""
+    definition = getattr(module, "label_definition", None)
     return {
         "schema_version": SCHEMA_VERSION,
         "config_hash": config_hash(plan.config),
         "labeller": labeller,
+        "labeller_version": getattr(module, "LABELLER_VERSION", None),
+        "label_definition": None if definition is None else _plain_json(definition(plan.config.labels)),
         "device": device,
         "candidates_total": plan.candidates,
         "shards_total": plan.shard_count,
         "shard_rows": plan.shard_rows,
     }
+
+
+def _plain_json(value):
+    """`value` as it reads back from the manifest's JSON (tuples -> lists), so identities compare equal."""
+    return json.loads(json.dumps(value))
 
 
 def _remove_dataset_files(out: Path) -> None:
@@ -333,8 +351,10 @@ class LabelSummary:
         candidates: rows in the dataset.
         shards, shards_skipped: shards in total, and already on disk before this run.
         seconds: wall time of this call; candidates_per_s: candidates labelled by it per second.
-        rate_ik, rate_col: fraction of y_ik = 1 and y_col = 1 over all rows.
-        bins: one dict per non-empty (dist_bin, ang_bin): count, rate_ik, rate_col.
+        rate_ik, rate_col, rate_ik_gt, rate_col_gt: fraction of 1 of each target over its known rows
+            (NaN where the labeller does not give it).
+        unknown_col: fraction of rows whose y_col is unknown (-1).
+        bins: one dict per non-empty (dist_bin, ang_bin): count and the four rates.
         distance_edges, angle_edges: the bin thresholds (m, rad).
         timings: seconds by stage summed over the shards labelled by this call (plan, label, io,
             and the labeller's own stages such as ik / collision).
@@ -348,34 +368,43 @@ class LabelSummary:
     candidates_per_s: float
     rate_ik: float
     rate_col: float
+    rate_ik_gt: float
+    rate_col_gt: float
+    unknown_col: float
     bins: list
     distance_edges: tuple
     angle_edges: tuple
     timings: dict = field(default_factory=dict)
 
 
+def _rate(y: np.ndarray) -> float:
+    """Fraction of 1 among the known (0/1) entries of a target; NaN where none is known or the column is absent."""
+    known = (y == 0) | (y == 1)
+    return float(y[known].mean()) if known.any() else float("nan")
+
+
 def summarize(path, **run_info) -> LabelSummary:
-    """Positive rates per head overall and per (distance, angle) bin of the complete dataset at `path`."""
+    """Positive rates per target (over its known rows) overall and per (distance, angle) bin of the dataset at `path`."""
     ds = open_dataset(path, verify=False)
-    cols = ds.to_numpy(["y_ik", "y_col", "dist_bin", "ang_bin"])
+    cols = ds.to_numpy([*TARGET_COLUMNS, "dist_bin", "ang_bin"])
     n = len(cols["y_ik"])
     bins = []
     if n:
         keys = np.stack([cols["dist_bin"], cols["ang_bin"]], axis=1).astype(np.int64)
         uniq, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
         inv = inv.reshape(-1)
-        s_ik = np.bincount(inv, weights=cols["y_ik"].astype(np.float64))
-        s_col = np.bincount(inv, weights=cols["y_col"].astype(np.float64))
+        order = np.argsort(inv, kind="stable")
+        groups = np.split(order, np.cumsum(counts)[:-1])
         for k, (d, a) in enumerate(uniq):
             bins.append({"dist_bin": int(d), "ang_bin": int(a), "count": int(counts[k]),
-                         "rate_ik": s_ik[k] / counts[k], "rate_col": s_col[k] / counts[k]})
+                         **{f"rate_{t[2:]}": _rate(cols[t][groups[k]]) for t in TARGET_COLUMNS}})
     edges = ds.manifest["bins"]
     return LabelSummary(
         path=Path(path),
         candidates=n,
         shards=int(ds.manifest["shards_total"]),
-        rate_ik=float(cols["y_ik"].mean()) if n else 0.0,
-        rate_col=float(cols["y_col"].mean()) if n else 0.0,
+        **{f"rate_{t[2:]}": _rate(cols[t]) for t in TARGET_COLUMNS},
+        unknown_col=float((cols["y_col"] == UNKNOWN).mean()) if n else 0.0,
         bins=bins,
         distance_edges=tuple(edges["distance_edges"]),
         angle_edges=tuple(edges["angle_edges"]),
@@ -463,7 +492,7 @@ def run_label(
     plan = plan_run(config)
     t_plan = time.perf_counter() - t_start
     out = Path(out_dir)
-    identity = _identity(plan, labeller, device)
+    identity = _identity(plan, labeller, module, device)
     created = not out.exists()
     done = _prepare_output(out, identity, overwrite)
     skipped = len(done)
