@@ -14,7 +14,9 @@ from wgp.transforms import matrix_to_quat, pose_inv, pose_mul, quat_to_matrix
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 HIGH = np.array([0.0, -0.3, 0.0, -1.2, 0.0, 1.0, 0.785])  # TCP at z ≈ 0.76 m
 DOWN = np.array([0.0, 1.2, 0.0, -0.8, 0.0, 1.5, 0.785])  # hand folded down into a pedestal (TCP z ≈ 0.06 m)
-FOLDED = np.array([0.0, -0.6, 0.0, -3.0, 0.0, 0.5, 0.785])  # right finger inside panda_link2 (meshes intersect)
+FOLDED = np.array([0.0, -0.6, 0.0, -3.0, 0.0, 0.5, 0.785])  # hand and fingers inside panda_link1/2 (meshes intersect)
+FOLDED_PAIRS = [{"panda_link1", "panda_hand"}, {"panda_link1", "panda_leftfinger"}, {"panda_link2", "panda_hand"},
+                {"panda_link2", "panda_rightfinger"}]  # the pairs python-fcl finds intersecting at FOLDED
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +57,7 @@ def test_folded_self_collision_is_detected(checker):
     res = checker.sweep(FOLDED[None, None])
     assert res.first_kind[0] == HIT_SELF
     names = {checker.chain.link_names[res.first_link[0]], checker.chain.link_names[res.hit_other[0, 0]]}
-    assert names == {"panda_link2", "panda_rightfinger"}
+    assert names in FOLDED_PAIRS, names
 
 
 def _tcp_pose(checker, q):
@@ -98,10 +100,12 @@ def test_finger_under_object_resting_on_z_face_collides(robot):
     T_W_G = pose_mul(bq[k, base.chain.link_index("panda_hand")], np.array([0, 0, 0.1034, 0, 0, 0, 1.0]))
     T_O_G = pose_mul(pose_inv(T_W_O), T_W_G)
     kinds = []
-    for drop in (0.0, 0.15):  # pedestal top at the object bottom, then 15 cm lower (below the hand body too)
+    # pedestal top at the object bottom, then 15 cm lower (below the hand body too); its 14 cm footprint
+    # under the object holds the finger (53.5 mm from the centre along the approach), not the hand (>= 127 mm)
+    for drop in (0.0, 0.15):
         top = c[2] - 0.5 * size[2] - drop
         scene = SimpleNamespace(
-            environment_boxes=lambda top=top: (np.array([[c[0], c[1], 0.5 * top]]), np.array([[0.1, 0.1, 0.5 * top]])),
+            environment_boxes=lambda top=top: (np.array([[c[0], c[1], 0.5 * top]]), np.array([[0.07, 0.07, 0.5 * top]])),
             ground_z=0.0, cuboid_size=size,
         )
         chk = CollisionChecker(robot, scene)

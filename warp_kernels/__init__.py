@@ -8,6 +8,7 @@ from ._validate import InputError
 from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
 from .fk import chain_fk, chain_jacobian, eval_fk, eval_jacobian, joint_transform
 from .ik import IKConfig, IKPathResult, IKResult, IKSeedMode, eval_conditioning, solve_ik, solve_ik_path
+from .narrow import DEFAULT_NARROW_TOL, LinkHulls
 from .sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry, box_sdf, env_distance, env_object_distance, eval_sdf
 from .sweep import (
     HIT_NONE,
@@ -25,6 +26,8 @@ from .sweep import (
 )
 
 __all__ = [
+    "DEFAULT_NARROW_TOL",
+    "LinkHulls",
     "HIT_NONE",
     "HIT_OBJECT_ENV",
     "HIT_ROBOT_ENV",

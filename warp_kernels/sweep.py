@@ -47,6 +47,7 @@ from ._launch import MIN_CHUNK_HEAVY, launch_batched
 from ._validate import InputError, cached_copy, resolve_device
 from .chain import KinematicChain
 from .fk import _fk_func
+from .narrow import DEFAULT_NARROW_TOL, HullData, LinkHulls, hull_box_within, hull_env_within, hulls_within, link_has_hulls
 from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, env_distance, env_object_distance
 
 __all__ = [
@@ -65,6 +66,9 @@ __all__ = [
     "links_env_distance",
     "self_distance",
     "robot_object_distance",
+    "links_env_hit",
+    "self_hit",
+    "robot_object_hit",
     "sample_collision",
     "sweep_collisions",
     "check_collisions",
@@ -174,6 +178,47 @@ def links_env_distance(
 
 
 @wp.func
+def _pair_spheres_distance(
+    model: SphereModelData,
+    body_q: wp.array[wp.transform],  # (link_count,)
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
+    k: int,
+    best: float,
+    stop_below: float,
+):
+    """Smallest sphere–sphere signed distance (m) of self pair k, started at `best`: (distance, 1 if below `best` else 0)."""
+    la = model.pair_link[k][0]
+    lb = model.pair_link[k][1]
+    hit = int(0)
+    if wp.length(bound_c[la] - bound_c[lb]) - model.link_bound_radius[la] - model.link_bound_radius[lb] >= best:
+        return best, hit
+    X_b_a = wp.transform_inverse(body_q[lb]) * body_q[la]
+    R = wp.quat_to_matrix(wp.transform_get_rotation(X_b_a))
+    t = wp.transform_get_translation(X_b_a)
+    cb_b = model.link_bound_center[lb]
+    rb_b = model.link_bound_radius[lb]
+    for i in range(model.link_sphere_start[la], model.link_sphere_start[la + 1]):
+        p = R * model.sphere_center[i] + t
+        ri = model.sphere_radius[i]
+        if wp.length(p - cb_b) - ri - rb_b >= best:  # sphere i clear of link b's bounding sphere
+            continue
+        for j in range(model.link_sphere_start[lb], model.link_sphere_start[lb + 1]):
+            rij = ri + model.sphere_radius[j]
+            reach = best + rij  # centre distance below which the pair beats `best`
+            if reach > 0.0:
+                e = p - model.sphere_center[j]
+                e2 = wp.dot(e, e)
+                if e2 < reach * reach:
+                    d = wp.sqrt(e2) - rij
+                    if d < best:
+                        best = d
+                        hit = 1
+                        if best < stop_below:
+                            return best, hit
+    return best, hit
+
+
+@wp.func
 def self_distance(
     model: SphereModelData,
     body_q: wp.array[wp.transform],  # (link_count,)
@@ -187,33 +232,11 @@ def self_distance(
     """
     pair = int(-1)
     for k in range(model.pair_count):
-        la = model.pair_link[k][0]
-        lb = model.pair_link[k][1]
-        if wp.length(bound_c[la] - bound_c[lb]) - model.link_bound_radius[la] - model.link_bound_radius[lb] >= best:
-            continue
-        X_b_a = wp.transform_inverse(body_q[lb]) * body_q[la]
-        R = wp.quat_to_matrix(wp.transform_get_rotation(X_b_a))
-        t = wp.transform_get_translation(X_b_a)
-        cb_b = model.link_bound_center[lb]
-        rb_b = model.link_bound_radius[lb]
-        for i in range(model.link_sphere_start[la], model.link_sphere_start[la + 1]):
-            p = R * model.sphere_center[i] + t
-            ri = model.sphere_radius[i]
-            if wp.length(p - cb_b) - ri - rb_b >= best:  # sphere i clear of link b's bounding sphere
-                continue
-            for j in range(model.link_sphere_start[lb], model.link_sphere_start[lb + 1]):
-                rij = ri + model.sphere_radius[j]
-                reach = best + rij  # centre distance below which the pair beats `best`
-                if reach > 0.0:
-                    e = p - model.sphere_center[j]
-                    e2 = wp.dot(e, e)
-                    if e2 < reach * reach:
-                        d = wp.sqrt(e2) - rij
-                        if d < best:
-                            best = d
-                            pair = k
-                            if best < stop_below:
-                                return best, pair
+        best, hit = _pair_spheres_distance(model, body_q, bound_c, k, best, stop_below)
+        if hit != 0:
+            pair = k
+            if best < stop_below:
+                return best, pair
     return best, pair
 
 
@@ -252,6 +275,81 @@ def robot_object_distance(
 
 
 @wp.func
+def links_env_hit(
+    model: SphereModelData,
+    hulls: HullData,
+    env: Any,
+    body_q: wp.array[wp.transform],  # (link_count,) world link poses
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
+    clearance: float,
+    tol: float,
+) -> int:
+    """First environment-flagged link within `clearance` (m) of the environment, -1 if none.
+
+    Broad phase: the link's spheres; narrow phase: its convex parts (`narrow.hull_env_within`, band
+    `tol`), where it has them (else the sphere hit stands).
+    """
+    for l in range(model.link_count):
+        if model.link_env[l] == 0:
+            continue
+        d, hit = _link_spheres_distance(model, env, l, body_q[l], bound_c[l], clearance, clearance)
+        if hit != 0:
+            if link_has_hulls(hulls, l) == 0 or hull_env_within(hulls, env, l, body_q[l], clearance, tol) != 0:
+                return l
+    return -1
+
+
+@wp.func
+def self_hit(
+    model: SphereModelData,
+    hulls: HullData,
+    body_q: wp.array[wp.transform],  # (link_count,)
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
+    clearance: float,
+    tol: float,
+) -> int:
+    """First self pair whose links are within `clearance` (m), -1 if none: spheres, then the convex parts (`narrow.hulls_within`)."""
+    for k in range(model.pair_count):
+        d, hit = _pair_spheres_distance(model, body_q, bound_c, k, clearance, clearance)
+        if hit != 0:
+            la = model.pair_link[k][0]
+            lb = model.pair_link[k][1]
+            if link_has_hulls(hulls, la) == 0 or link_has_hulls(hulls, lb) == 0:
+                return k
+            if hulls_within(hulls, la, lb, wp.transform_inverse(body_q[lb]) * body_q[la], clearance, tol) != 0:
+                return k
+    return -1
+
+
+@wp.func
+def robot_object_hit(
+    model: SphereModelData,
+    hulls: HullData,
+    obj: ObjectData,
+    body_q: wp.array[wp.transform],  # (link_count,)
+    bound_c: wp.array[wp.vec3],  # (link_count,) world bounding-sphere centres (`link_bound_centers`)
+    X_W_O: wp.transform,
+    clearance: float,
+    tol: float,
+) -> int:
+    """First non-gripper link within `clearance` (m) of the cuboid at `X_W_O`, -1 if none: spheres, then the convex parts."""
+    X_O_W = wp.transform_inverse(X_W_O)
+    c_o = wp.transform_get_translation(X_W_O)
+    for l in range(model.link_count):
+        rb = model.link_bound_radius[l]
+        if rb <= 0.0 or model.link_gripper[l] != 0:
+            continue
+        if wp.length(bound_c[l] - c_o) - rb - obj.radius >= clearance:
+            continue
+        X = X_O_W * body_q[l]
+        d, hit = _link_spheres_distance(model, obj, l, X, wp.transform_point(X, model.link_bound_center[l]), clearance, clearance)
+        if hit != 0:
+            if link_has_hulls(hulls, l) == 0 or hull_box_within(hulls, l, X, wp.vec3(0.0), obj.half, clearance, tol) != 0:
+                return l
+    return -1
+
+
+@wp.func
 def _object_pose(model: SphereModelData, body_q: wp.array[wp.transform], mode: int, T_G_O: wp.transform, T_W_O: wp.transform):
     if mode == OBJECT_HELD:
         return body_q[model.tool_link] * model.X_tool_G * T_G_O
@@ -261,6 +359,7 @@ def _object_pose(model: SphereModelData, body_q: wp.array[wp.transform], mode: i
 @wp.func
 def sample_collision(
     model: SphereModelData,
+    hulls: HullData,
     env: Any,
     obj: ObjectData,
     body_q: wp.array[wp.transform],  # (link_count,) world link poses (FK)
@@ -272,13 +371,12 @@ def sample_collision(
     cutoff: float,
     clearance: float,
     self_clearance: float,
+    narrow_tol: float,
 ) -> int:
     """First collision kind found for one configuration (HIT_*; HIT_NONE = free), with early exit."""
-    d, l = links_env_distance(model, env, body_q, bound_c, clearance, clearance)
-    if d < clearance:
+    if links_env_hit(model, hulls, env, body_q, bound_c, clearance, narrow_tol) >= 0:
         return HIT_ROBOT_ENV
-    d, l = self_distance(model, body_q, bound_c, self_clearance, self_clearance)
-    if d < self_clearance:
+    if self_hit(model, hulls, body_q, bound_c, self_clearance, narrow_tol) >= 0:
         return HIT_SELF
     if mode != OBJECT_NONE:
         X_W_O = _object_pose(model, body_q, mode, T_G_O, T_W_O)
@@ -286,8 +384,7 @@ def sample_collision(
             t = clearance - object_tol
             if env_object_distance(env, obj, X_W_O, wp.min(t, cutoff)) < t:
                 return HIT_OBJECT_ENV
-        d, l = robot_object_distance(model, obj, body_q, bound_c, X_W_O, clearance, clearance)
-        if d < clearance:
+        if robot_object_hit(model, hulls, obj, body_q, bound_c, X_W_O, clearance, narrow_tol) >= 0:
             return HIT_ROBOT_OBJECT
     return HIT_NONE
 
@@ -313,11 +410,13 @@ def _kernels(chain: KinematicChain):
     @wp.kernel(module=module)
     def check_kernel(
         model: SphereModelData,
+        hulls: HullData,
         env: Any,
         obj: ObjectData,
         cutoff: float,
         clearance: float,
         self_clearance: float,
+        narrow_tol: float,
         q_in: wp.array2d[float],  # (n, dof)
         object_mode_in: wp.array[wp.int32],  # (n,)
         T_G_O_in: wp.array[wp.transform],  # (n,)
@@ -334,19 +433,21 @@ def _kernels(chain: KinematicChain):
         bound_c = bound_c_out[b]
         link_bound_centers(model, body_q, bound_c)
         hit_out[b] = sample_collision(
-            model, env, obj, body_q, bound_c, object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
-            cutoff, clearance, self_clearance,
+            model, hulls, env, obj, body_q, bound_c, object_mode_in[b], T_G_O_in[b], T_W_O_in[b], object_tol_in[b],
+            cutoff, clearance, self_clearance, narrow_tol,
         )
 
     @wp.kernel(module=module)
     def sweep_kernel(
         model: SphereModelData,
+        hulls: HullData,
         env: Any,
         obj: ObjectData,
         cutoff: float,
         contact_cutoff: float,
         clearance: float,
         self_clearance: float,
+        narrow_tol: float,
         q_in: wp.array3d[float],  # (batch, samples, dof)
         object_mode_in: wp.array2d[wp.int32],  # (batch, samples)
         T_G_O_in: wp.array[wp.transform],  # (batch,)
@@ -384,11 +485,12 @@ def _kernels(chain: KinematicChain):
         kind = int(HIT_NONE)
         link = int(-1)
         other = int(-1)
-        d_env, l_env = links_env_distance(model, env, body_q, bound_c, cutoff, stop)
+        d_env, _env_link = links_env_distance(model, env, body_q, bound_c, cutoff, stop)
         d_env_out[b, s] = d_env
         if d_env < clearance:
-            kind = HIT_ROBOT_ENV
-            link = l_env
+            link = links_env_hit(model, hulls, env, body_q, bound_c, clearance, narrow_tol)
+            if link >= 0:
+                kind = HIT_ROBOT_ENV
         d_obj = float(wp.inf)
         d_ro = float(wp.inf)
         if mode != OBJECT_NONE:
@@ -397,15 +499,18 @@ def _kernels(chain: KinematicChain):
                 d_obj = env_object_distance(env, obj, X_W_O, cutoff)
                 if kind == HIT_NONE and d_obj < clearance - object_tol_in[b, s]:
                     kind = HIT_OBJECT_ENV
-            d_ro, l_ro = robot_object_distance(model, obj, body_q, bound_c, X_W_O, contact_cutoff, stop)
+            d_ro, _ro_link = robot_object_distance(model, obj, body_q, bound_c, X_W_O, contact_cutoff, stop)
             if kind == HIT_NONE and d_ro < clearance:
-                kind = HIT_ROBOT_OBJECT
-                link = l_ro
+                link = robot_object_hit(model, hulls, obj, body_q, bound_c, X_W_O, clearance, narrow_tol)
+                if link >= 0:
+                    kind = HIT_ROBOT_OBJECT
         d_self, pair = self_distance(model, body_q, bound_c, contact_cutoff, stop)
         if kind == HIT_NONE and d_self < self_clearance:
-            kind = HIT_SELF
-            link = model.pair_link[pair][0]
-            other = model.pair_link[pair][1]
+            pair = self_hit(model, hulls, body_q, bound_c, self_clearance, narrow_tol)
+            if pair >= 0:
+                kind = HIT_SELF
+                link = model.pair_link[pair][0]
+                other = model.pair_link[pair][1]
         d_object_env_out[b, s] = d_obj
         d_robot_object_out[b, s] = d_ro
         d_self_out[b, s] = d_self
@@ -663,6 +768,28 @@ def _object(obj, device):
     return obj.on(device)
 
 
+_NO_HULLS: dict = {}  # (link_count, device alias) -> LinkHulls.empty
+
+
+def _hulls(hulls, model) -> HullData:
+    """The narrow-phase data for a launch: `hulls` on the model's device, or no parts (spheres only) for None."""
+    L, device = model.chain.link_count, model.device
+    if hulls is None:
+        key = (L, device.alias)
+        if key not in _NO_HULLS:
+            _NO_HULLS[key] = LinkHulls.empty(L, device=device)
+        return _NO_HULLS[key].data
+    if not isinstance(hulls, LinkHulls) or hulls.link_count != L:
+        raise InputError(f"hulls must be LinkHulls for the chain's {L} links")
+    return hulls.on(device).data
+
+
+def _narrow_tol(tol) -> float:
+    if not (np.isfinite(tol) and tol >= 0):
+        raise InputError(f"narrow_tol must be >= 0 (m), got {tol}")
+    return float(tol)
+
+
 def check_collisions(
     model: SphereModel,
     env,
@@ -675,6 +802,8 @@ def check_collisions(
     object_tol=0.0,
     clearance: float = 0.0,
     self_clearance: float = 0.0,
+    hulls: LinkHulls | None = None,
+    narrow_tol: float = DEFAULT_NARROW_TOL,
     device=None,
     threads: int | None = None,
     body_q: wp.array | None = None,
@@ -692,6 +821,8 @@ def check_collisions(
         object_tol: (n,) or scalar allowed object ↔ environment penetration, m.
         clearance: distance below which robot/object ↔ environment counts as a collision, m.
         self_clearance: the same for self-collision, m.
+        hulls: the links' convex parts (`LinkHulls`) for the exact narrow phase; None: spheres only.
+        narrow_tol: m, >= 0, band above a clearance in which the narrow phase may report a hit.
         device: Warp device (default: the model's).
         threads: CPU threads (default: all cores).
         body_q: optional (n, link_count) `wp.transform` scratch array to reuse.
@@ -719,7 +850,8 @@ def check_collisions(
     launch_batched(
         _kernels(chain)[0],
         n,
-        params=[model.data, env.data, obj.data, cutoff, float(clearance), float(self_clearance)],
+        params=[model.data, _hulls(hulls, model), env.data, obj.data, cutoff, float(clearance), float(self_clearance),
+                _narrow_tol(narrow_tol)],
         batched=[qa, mode, tgo, two, tol, body_q, bound_c, hit],
         device=device,
         threads=threads, min_chunk=MIN_CHUNK_HEAVY)
@@ -739,6 +871,8 @@ def sweep_collisions(
     object_tol=0.0,
     clearance: float = 0.0,
     self_clearance: float = 0.0,
+    hulls: LinkHulls | None = None,
+    narrow_tol: float = DEFAULT_NARROW_TOL,
     cutoff: float | None = None,
     contact_cutoff: float | None = None,
     sample_count=None,
@@ -759,6 +893,8 @@ def sweep_collisions(
         object_tol: (batch, samples) or broadcastable, allowed object ↔ environment penetration, m
             (small at the pick-grasp and place-release samples where the object rests on its support).
         clearance, self_clearance: collision thresholds, m.
+        hulls: the links' convex parts (`LinkHulls`) for the exact narrow phase; None: spheres only.
+        narrow_tol: m, >= 0, band above a clearance in which the narrow phase may report a hit.
         cutoff: distances saturate here, m, in (max(clearance, self_clearance), env.max_cutoff];
             default env.max_cutoff. A small cutoff culls more and runs faster.
         contact_cutoff: the same for the self and robot ↔ object distances, m, in
@@ -804,7 +940,8 @@ def sweep_collisions(
     launch_batched(
         _kernels(chain)[1],
         B,
-        params=[model.data, env.data, obj.data, cutoff, contact_cutoff, float(clearance), float(self_clearance)],
+        params=[model.data, _hulls(hulls, model), env.data, obj.data, cutoff, contact_cutoff, float(clearance),
+                float(self_clearance), _narrow_tol(narrow_tol)],
         batched=[qa, mode, tgo, two, tol, count, body_q, bound_c, *outs_f, *outs_i],
         extra_dim=(S,),
         device=device,

@@ -24,10 +24,12 @@ from functools import lru_cache
 import numpy as np
 
 from warp_kernels import (
+    DEFAULT_NARROW_TOL,
     OBJECT_FIXED,
     OBJECT_HELD,
     OBJECT_NONE,
     BoxEnvironment,
+    LinkHulls,
     MeshEnvironment,
     ObjectGeometry,
     SphereModel,
@@ -42,9 +44,11 @@ from .transforms import check_poses, pose_inv
 __all__ = [
     "DEFAULT_MARGIN",
     "DEFAULT_SUPPORT_TOL",
+    "DEFAULT_NARROW_TOL",
     "LinkSpheres",
     "fit_link_spheres",
     "robot_spheres",
+    "robot_hulls",
     "self_collision_pairs",
     "scene_environment",
     "support_contact_tol",
@@ -142,6 +146,16 @@ def robot_spheres(robot, *, margin: float = DEFAULT_MARGIN) -> dict:
     return _robot_spheres_cached(robot, float(margin))
 
 
+def robot_hulls(robot, chain) -> LinkHulls:
+    """The convex parts of every link's collision mesh (hull vertices, link frame) on `chain`'s links and device."""
+    links, verts = [], []
+    for name, mesh in robot.collision_meshes.items():
+        for hull in _convex_parts(mesh):
+            links.append(chain.link_index(name))
+            verts.append(np.asarray(hull.vertices))
+    return LinkHulls.from_parts(chain.link_count, links, verts, device=chain.device)
+
+
 def self_collision_pairs(robot, chain, links) -> list[tuple[str, str]]:
     """Link pairs (among `links`, the links with geometry) that the SRDF allows to collide and that are not adjacent.
 
@@ -208,7 +222,12 @@ def support_contact_tol(object_mode, *, tol: float = DEFAULT_SUPPORT_TOL) -> np.
 
 
 class CollisionChecker:
-    """Robot (spheres) + held cuboid vs the scene, on the primitive or the mesh-SDF environment.
+    """Robot + held cuboid vs the scene, on the primitive or the mesh-SDF environment.
+
+    The robot's spheres are the broad phase; with `narrow_phase` every sphere hit is confirmed on the
+    links' convex parts (exact against the primitive environment, the cuboid and the other links, up
+    to `narrow_tol`; see `warp_kernels.narrow`). Against the mesh-SDF environment the sphere hits
+    stand (conservative).
 
     Args:
         robot: `wgp.robot.Robot`.
@@ -216,15 +235,22 @@ class CollisionChecker:
         margin: sphere-cover outward error, m.
         finger_opening: finger distance, m (default fully open).
         clearance: robot/object ↔ environment distance that still counts as a collision, m.
+        narrow_phase: confirm sphere hits on the real convex geometry (False: spheres only).
+        narrow_tol: m, >= 0: the narrow phase may report a hit where the true distance is below
+            clearance + narrow_tol (it reports every one below clearance). Changes labels.
         device: Warp device.
     """
 
     def __init__(self, robot, scene, *, margin: float = DEFAULT_MARGIN, finger_opening: float | None = None,
-                 clearance: float = 0.0, device=None):
+                 clearance: float = 0.0, narrow_phase: bool = True, narrow_tol: float = DEFAULT_NARROW_TOL, device=None):
+        if not (np.isfinite(narrow_tol) and narrow_tol >= 0):
+            raise ConfigError(f"narrow_tol must be >= 0 (m), got {narrow_tol}")
         self.robot = robot
         self.margin = float(margin)
         self.clearance = float(clearance)
+        self.narrow_tol = float(narrow_tol)
         chain = robot.chain(finger_opening=finger_opening, device=device)
+        self.hulls = robot_hulls(robot, chain) if narrow_phase else None
         spheres = robot_spheres(robot, margin=margin)
         links, centers, radii = [], [], []
         for name, s in spheres.items():
@@ -286,7 +312,8 @@ class CollisionChecker:
         mode = OBJECT_NONE if T_O_G is None else (OBJECT_HELD if held is None else np.where(np.asarray(held), OBJECT_HELD, OBJECT_NONE))
         hit = check_collisions(
             self.model, self._env(use_mesh), q, object=self.object, object_mode=np.broadcast_to(np.int32(mode), (n,)),
-            T_G_O=self._T_G_O(T_O_G), object_tol=object_tol, clearance=self.clearance, threads=threads,
+            T_G_O=self._T_G_O(T_O_G), object_tol=object_tol, clearance=self.clearance, hulls=self.hulls,
+            narrow_tol=self.narrow_tol, threads=threads,
         )
         return hit.numpy() != 0
 
@@ -316,7 +343,8 @@ class CollisionChecker:
             object_tol = support_contact_tol(object_mode)
         return sweep_collisions(
             self.model, self._env(use_mesh), q, segment=segment, object=self.object, object_mode=object_mode,
-            T_G_O=self._T_G_O(T_O_G), T_W_O=T_W_O, object_tol=object_tol, clearance=self.clearance, cutoff=cutoff,
+            T_G_O=self._T_G_O(T_O_G), T_W_O=T_W_O, object_tol=object_tol, clearance=self.clearance, hulls=self.hulls,
+            narrow_tol=self.narrow_tol, cutoff=cutoff,
             contact_cutoff=contact_cutoff, sample_count=sample_count, threads=threads,
         )
 
