@@ -5,9 +5,10 @@ FK; the scene's pedestals and table as FCL boxes; the held cuboid as an FCL box;
 z = ground_z as a half-space (exact in numpy: the lowest mesh vertex). The same rules as
 `wgp.collision.CollisionChecker`: the base link is not checked against the environment (it is
 bolted to the ground); self-collision only on `wgp.collision.self_collision_pairs`; the hand and
-fingers may touch the held cuboid. FCL tests the triangles of a mesh, so a link counts as
-colliding with a box when a triangle meets the solid box, and with another link when their
-surfaces intersect.
+fingers may touch the held cuboid. FCL tests the triangles of a mesh: a link collides with a box
+when a triangle meets the solid box; two links (or a link and the cuboid) whose surfaces do not
+meet still collide when one lies inside the other, which the winding number of one vertex in the
+other closed mesh decides.
 
 `FclReference.query(q, T_O_G)` gives, per configuration, whether it collides and its clearance:
 the smallest exact distance over all checked pairs (0 where it collides), saturated at `cap`.
@@ -31,6 +32,15 @@ def _bvh(mesh):
     return m
 
 
+def _inside(vertices, faces, p) -> bool:
+    """Whether point p (3,) is inside the closed triangle mesh: generalized winding number > 1/2 (van Oosterom–Strackee)."""
+    a, b, c = (vertices[faces[:, i]] - p for i in range(3))
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    den = la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la + np.einsum("ij,ij->i", c, a) * lb
+    return abs(np.sum(np.arctan2(det, den))) / (2 * np.pi) > 0.5
+
+
 def _transform(pose):
     return fcl.Transform(quat_to_matrix(pose[3:]), pose[:3])
 
@@ -52,6 +62,7 @@ class FclReference:
         self.index = {n: self.chain.link_index(n) for n in self.links}
         self.bvh = {n: _bvh(m) for n, m in meshes.items()}
         self.vertices = {n: np.asarray(m.vertices, np.float64) for n, m in meshes.items()}
+        self.faces = {n: np.asarray(m.faces) for n, m in meshes.items()}
         centre = {n: 0.5 * (v.min(0) + v.max(0)) for n, v in self.vertices.items()}
         self.centre = centre
         self.radius = {n: float(np.linalg.norm(v - centre[n], axis=1).max()) for n, v in self.vertices.items()}
@@ -106,16 +117,25 @@ class FclReference:
                 gap = np.linalg.norm(np.maximum(np.abs(ctr[l] - self.box_center) - self.box_half, 0), axis=1) - self.radius[l]
                 for k in np.flatnonzero(gap < cap):
                     note("env", *self._pair(obj[l], self.boxes[k], cap))
+            def world(l):
+                return self.vertices[l] @ quat_to_matrix(X[l][3:]).T + X[l][:3]
+
             for a, c in self.pairs:
                 if np.linalg.norm(ctr[a] - ctr[c]) - self.radius[a] - self.radius[c] < cap:
-                    note("self", *self._pair(obj[a], obj[c], cap))
+                    hit, d = self._pair(obj[a], obj[c], cap)
+                    if not hit and (_inside(world(a), self.faces[a], world(c)[0]) or _inside(world(c), self.faces[c], world(a)[0])):
+                        hit, d = True, 0.0
+                    note("self", hit, d)
             if tgo is not None:
                 T_W_O = pose_mul(pose_mul(X[self.robot.tool_link], self.tcp), tgo[b])
                 box = fcl.CollisionObject(self.cuboid, _transform(T_W_O))
                 r_o = float(np.linalg.norm(self.cuboid_half))
                 for l in self.links:
                     if l not in _GRIPPER and np.linalg.norm(ctr[l] - T_W_O[:3]) - self.radius[l] - r_o < cap:
-                        note("object", *self._pair(obj[l], box, cap))
+                        hit, d = self._pair(obj[l], box, cap)
+                        if not hit and _inside(world(l), self.faces[l], T_W_O[:3]):  # the cuboid inside the link
+                            hit, d = True, 0.0
+                        note("object", hit, d)
                 gap = np.linalg.norm(np.maximum(np.abs(T_W_O[:3] - self.box_center) - self.box_half, 0), axis=1) - r_o
                 for k in np.flatnonzero(gap < cap):
                     note("object", *self._pair(box, self.boxes[k], cap))
@@ -125,3 +145,29 @@ class FclReference:
         out["collides"] = out["env"] | out["self"] | out["object"]
         out["clearance"] = clear
         return out
+
+
+def near_contact_configs(robot, scene, n: int, *, seed: int = 0, height: float = 0.06, tilt: float = 0.8, chain=None):
+    """Arm configurations with the TCP 0–`height` m above a pedestal top, from `warp_kernels.solve_ik`.
+
+    Targets: a random pedestal, a point uniform over its top, z = top + U(0, height); the tool
+    approach axis within `tilt` rad of straight down, random spin. Unsolved targets are dropped.
+
+    Returns:
+        (m <= n, dof) float64 joint positions, rad.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from warp_kernels import solve_ik
+
+    chain = robot.chain() if chain is None else chain
+    rng = np.random.default_rng(seed)
+    k = rng.integers(0, len(scene.pedestal_centers), n)
+    half = np.asarray(scene.pedestal_half_extents).reshape(-1, 3)[0]
+    p = np.asarray(scene.pedestal_centers)[k] + np.column_stack([rng.uniform(-1, 1, (n, 2)) * half[:2], rng.uniform(0, height, n)])
+    axis = rng.normal(size=(n, 3)) * [1, 1, 0]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    R = (Rotation.from_rotvec(axis * rng.uniform(0, tilt, (n, 1))) * Rotation.from_euler("x", np.pi)
+         * Rotation.from_euler("z", rng.uniform(-np.pi, np.pi, (n, 1))))
+    res = solve_ik(chain, np.hstack([p, R.as_quat()]), link=robot.tool_link, offset=robot.tcp_offset).numpy()
+    return res["q"][res["success"]].astype(np.float64)

@@ -10,7 +10,7 @@ __all__ = ["launch_batched", "cpu_thread_count", "MIN_CHUNK_LIGHT", "MIN_CHUNK_H
 MIN_CHUNK_LIGHT = 4096  # rows per thread for ~1 µs rows (FK, Jacobians): a split launch costs ~0.5 ms here
 MIN_CHUNK_HEAVY = 32  # rows per thread for rows of ~10 µs and more (IK solves, paths, collision checks)
 _pool: ThreadPoolExecutor | None = None
-_launched: set = set()  # (kernel, device alias) launched at least once
+_launched: set = set()  # (kernel, device alias, param types) launched at least once
 
 
 def cpu_thread_count() -> int:
@@ -50,10 +50,12 @@ def launch_batched(kernel, batch: int, *, params: list, batched: list, extra_dim
         wp.launch(kernel, dim=(hi - lo, *extra_dim), inputs=[*params, *[a[lo:hi] for a in batched]], device=device)
 
     first = 0
-    if (kernel, device.alias) not in _launched:
-        # A kernel's first launch compiles/loads its module and sets lazy state, which Warp does not
-        # guard against concurrent launches: do it on this thread, then fan out.
+    key = (kernel, device.alias, tuple(type(p) for p in params))
+    if key not in _launched:
+        # A kernel's first launch (and a generic kernel's first launch with new struct types: a new
+        # overload) compiles/loads its module and sets lazy state, which Warp does not guard against
+        # concurrent launches: do it on this thread, then fan out.
         run(0)
-        _launched.add((kernel, device.alias))
+        _launched.add(key)
         first = 1
     list(_executor(chunks).map(run, range(first, chunks)))

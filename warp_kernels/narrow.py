@@ -56,6 +56,7 @@ __all__ = [
 GJK_MAX_ITER = wp.constant(64)
 DEFAULT_NARROW_TOL = 1.0e-4  # m, band above the clearance in which the narrow phase may report a hit
 _BIG = 1.0e6
+_FLAT = wp.constant(1.0e-5)  # m: a tetrahedron vertex this close to the opposite face's plane counts as flat
 
 
 @wp.struct
@@ -168,9 +169,14 @@ def _closest_triangle(a: wp.vec3, b: wp.vec3, c: wp.vec3):
 
 @wp.func
 def _beyond(a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3) -> int:
-    """1 if the origin is not on d's side of the plane abc (or the tetrahedron is flat there)."""
+    """1 if the origin is not on d's side of the plane abc, or d lies within `_FLAT` of that plane.
+
+    A flat tetrahedron gives face normals whose side tests are float noise; its closest point is
+    then found over all its faces instead of declaring the origin inside.
+    """
     n = wp.cross(b - a, c - a)
-    if wp.dot(-a, n) * wp.dot(d - a, n) <= 0.0:
+    sd = wp.dot(d - a, n)
+    if sd * sd <= _FLAT * _FLAT * wp.dot(n, n) or wp.dot(-a, n) * sd <= 0.0:
         return 1
     return 0
 
