@@ -1,7 +1,9 @@
-"""Collision sweeps of a sphere-model robot (and the cuboid it holds) against a static environment.
+"""Collision sweeps of a robot (and the cuboid it holds) against a static environment.
 
 Model: each link is a set of spheres in its frame (`SphereModel`), with one bounding sphere per
-link for culling. The held object is a cuboid (`sdf.ObjectGeometry`) whose pose follows the tool:
+link for culling: the broad phase. Optionally each link also has its real geometry as convex
+parts (`narrow.LinkHulls`, passed as `hulls`): the narrow phase, which confirms every sphere hit
+(see below). The held object is a cuboid (`sdf.ObjectGeometry`) whose pose follows the tool:
 T_W_O = T_W_G(q) * T_G_O, with G the tool frame (tool link * tool offset).
 
 Per sample the sweeps compute four signed distances (m; negative = penetration):
@@ -21,14 +23,24 @@ into the environment that still passes. Set it to a small value (e.g. 2 mm, the 
 tolerance) at the samples where the held object rests on its support — the grasp sample of the
 pick and the release sample of the place — and 0 everywhere else.
 
-A sample collides when d_env < clearance, d_object_env < clearance - object_tol,
-d_self < self_clearance or d_robot_object < clearance. Distances are saturated at the
+The robot distances (1, 3, 4) are those of the spheres: a sphere lies within the cover's margin
+of its link's mesh and the spheres cover the mesh, so each reads at most the true distance and at
+least the true distance minus the margin (25 mm for the Panda). d_object_env is the exact
+separation (`sdf.env_object_distance`).
+
+A sample collides when d_object_env < clearance - object_tol, or when d_env < clearance,
+d_self < self_clearance or d_robot_object < clearance (the sphere broad phase) and the narrow
+phase confirms it on a link's convex parts (`links_env_hit`, `self_hit`, `robot_object_hit`):
+the real geometry is within the clearance, up to `narrow_tol` (`narrow.convex_within`). Links
+without convex parts (and every link with `hulls=None`) keep the sphere answer; against a
+`MeshEnvironment` the robot ↔ environment sphere answer stands. Distances are saturated at the
 environment's `max_cutoff` (0.2 m for the default pedestal grid) and are +inf where a test does
 not apply.
 
 Building blocks (`@wp.func`): `link_bound_centers` (world bounding-sphere centres, computed once per
 configuration and passed to the others), `links_env_distance`, `self_distance`,
-`robot_object_distance`, `sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
+`robot_object_distance` (sphere distances), `links_env_hit`, `self_hit`, `robot_object_hit`
+(sphere hits confirmed by the narrow phase), `sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
 `check_collisions` (one boolean per configuration, early exit). The launch kernels are built per
 chain with its FK unrolled in (`_kernels`); the building blocks stay data-driven.
 
@@ -678,13 +690,17 @@ class SphereModel:
 
 @dataclass(frozen=True)
 class SweepResult:
-    """Per-sample distances (m, +inf where a test does not apply, saturated at the cutoff) and per-path first hits."""
+    """Per-sample distances (m, +inf where a test does not apply, saturated at the cutoff) and per-path first hits.
 
-    d_env: np.ndarray  # (batch, samples) robot ↔ environment
-    d_object_env: np.ndarray  # (batch, samples) held object ↔ environment
-    d_self: np.ndarray  # (batch, samples) self, over the checked pairs
-    d_robot_object: np.ndarray  # (batch, samples) robot ↔ object
-    hit_kind: np.ndarray  # (batch, samples) int32 HIT_* (0 = free)
+    The robot distances are the spheres': <= the true mesh distance, >= it minus the sphere margin.
+    `hit_kind` is the narrow phase's answer (exact up to `narrow_tol`) where hulls were given.
+    """
+
+    d_env: np.ndarray  # (batch, samples) robot ↔ environment, spheres (lower bound)
+    d_object_env: np.ndarray  # (batch, samples) held object ↔ environment, exact separation
+    d_self: np.ndarray  # (batch, samples) self, over the checked pairs, spheres (lower bound)
+    d_robot_object: np.ndarray  # (batch, samples) robot ↔ object, spheres (lower bound)
+    hit_kind: np.ndarray  # (batch, samples) int32 HIT_* (0 = free), the first kind found in the order env, object–env, robot–object, self
     hit_link: np.ndarray  # (batch, samples) int32 robot link of the hit, -1 if none / the object
     hit_other: np.ndarray  # (batch, samples) int32 second link of a self hit, else -1
     first_sample: np.ndarray  # (batch,) int32 first colliding sample, -1 if the path is free

@@ -6,10 +6,15 @@ spheres whose centres lie inside it: a sphere centred at a point c with inscribe
 spheres until every mesh vertex, a dense surface sample (`surface_spacing`) and an interior
 lattice are covered. Every sphere lies within `margin` of the mesh (the max outward error is at
 most `margin`, 25 mm by default: 80 spheres), and every mesh vertex is inside some sphere of its link.
+The spheres are the broad phase. The narrow phase confirms each sphere hit on the convex parts
+themselves (`robot_hulls`: hull vertices in the link frame, `warp_kernels.narrow`): exact against
+the boxes, the ground, the cuboid and the other links, up to `narrow_tol` (0.1 mm by default: a
+hit may be reported where the meshes are up to that much clear, never missed). The reported robot
+distances stay the spheres' lower bounds.
 
 Environment: the scene's pedestals and table as analytic boxes (the pedestal grid gets the O(1)
 fast path) plus the ground plane z = `ground_z`; the same geometry as one `wp.Mesh` for the
-mesh-SDF path. The base link (bolted to the ground) is not checked against the environment.
+mesh-SDF path (there robot ↔ environment keeps the conservative sphere answer). The base link (bolted to the ground) is not checked against the environment.
 
 Allowed contacts: the hand and fingers touch the cuboid on purpose (ignored, whether it rests or is held);
 self-collision is checked on the link pairs that the SRDF does not disable and that are not
