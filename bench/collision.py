@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 _FALSE_BAND = 0.005  # m: a "collision" with the exact meshes further apart than this is false
+_CAP = 0.01  # m: the reference's clearances saturate here
 
 def _median_rate(fn, n, repeats):
     fn()
@@ -112,7 +113,7 @@ def main():
     goals = []
     for name, (qs, grasp, goal) in sets.items():
         t0 = time.perf_counter()
-        exact = ref.query(qs, grasp)
+        exact = ref.query(qs, grasp, cap=_CAP)
         rate_ref = len(qs) / (time.perf_counter() - t0)
         truth, clear = exact["collides"], exact["clearance"]
         print(f"{name}: n {len(qs)}, exact collisions {truth.mean():.1%}; python-fcl reference {rate_ref:,.0f} configs/s")
@@ -121,8 +122,10 @@ def main():
             ours = c.check(qs, T_O_G=grasp)
             rate = len(qs) / (time.perf_counter() - t0)
             false = ours & (clear > _FALSE_BAND)
+            worst = float(clear[ours & ~truth].max(initial=0.0))
+            worst_s = f">= {_CAP * 1000:.0f}" if worst >= _CAP else f"{worst * 1000:.3f}"
             print(f"  {label}: false collisions {false.mean():6.2%} (exact > {_FALSE_BAND * 1000:.0f} mm clear; "
-                  f"{np.mean(ours & ~truth):.2%} at any clearance), missed {int(np.sum(truth & ~ours))}; "
+                  f"{np.mean(ours & ~truth):.2%} at any clearance, the clearest {worst_s} mm), missed {int(np.sum(truth & ~ours))}; "
                   f"{rate:,.0f} configs/s incl. upload, {rate / rate_ref:,.0f}x the reference")
         ok = false.mean() <= goal and not np.any(truth & ~ours)
         goals.append(f"goal {name}: false <= {goal:.1%}, none missed: {'met' if ok else 'NOT met'}")
