@@ -23,10 +23,11 @@ into the environment that still passes. Set it to a small value (e.g. 2 mm, the 
 tolerance) at the samples where the held object rests on its support — the grasp sample of the
 pick and the release sample of the place — and 0 everywhere else.
 
-The robot distances (1, 3, 4) are those of the spheres: a sphere lies within the cover's margin
-of its link's mesh and the spheres cover the mesh, so each reads at most the true distance and at
-least the true distance minus the margin (25 mm for the Panda). d_object_env is the exact
-separation (`sdf.env_object_distance`).
+The robot distances (1, 3, 4) are those of the spheres: every sphere lies within the cover's
+margin of its link's mesh (25 mm for the Panda), and the spheres cover the mesh's vertices and a
+dense sample of its surface, so each reads at least the true distance minus the margin and at
+most the true distance (up to the gaps between surface samples: never seen against python-fcl).
+d_object_env is the exact separation (`sdf.env_object_distance`).
 
 A sample collides when d_object_env < clearance - object_tol, or when d_env < clearance,
 d_self < self_clearance or d_robot_object < clearance (the sphere broad phase) and the narrow

@@ -14,7 +14,8 @@ distances stay the spheres' lower bounds.
 
 Environment: the scene's pedestals and table as analytic boxes (the pedestal grid gets the O(1)
 fast path) plus the ground plane z = `ground_z`; the same geometry as one `wp.Mesh` for the
-mesh-SDF path (there robot ↔ environment keeps the conservative sphere answer). The base link (bolted to the ground) is not checked against the environment.
+mesh-SDF path (there robot ↔ environment keeps the conservative sphere answer). The base link
+(bolted to the ground) is not checked against the environment.
 
 Allowed contacts: the hand and fingers touch the cuboid on purpose (ignored, whether it rests or is held);
 self-collision is checked on the link pairs that the SRDF does not disable and that are not
@@ -152,7 +153,11 @@ def robot_spheres(robot, *, margin: float = DEFAULT_MARGIN) -> dict:
 
 
 def robot_hulls(robot, chain) -> LinkHulls:
-    """The convex parts of every link's collision mesh (hull vertices, link frame) on `chain`'s links and device."""
+    """The convex parts of every link's collision mesh (hull vertices, link frame) on `chain`'s links and device.
+
+    Each connected part is taken as its convex hull: the real geometry for the Panda (its parts are
+    convex), a conservative one for a concave part.
+    """
     links, verts = [], []
     for name, mesh in robot.collision_meshes.items():
         for hull in _convex_parts(mesh):
@@ -231,8 +236,8 @@ class CollisionChecker:
 
     The robot's spheres are the broad phase; with `narrow_phase` every sphere hit is confirmed on the
     links' convex parts (exact against the primitive environment, the cuboid and the other links, up
-    to `narrow_tol`; see `warp_kernels.narrow`). Against the mesh-SDF environment the sphere hits
-    stand (conservative).
+    to `narrow_tol`; see `warp_kernels.narrow`). Against the mesh-SDF environment the robot ↔
+    environment sphere hits stand (conservative).
 
     Args:
         robot: `wgp.robot.Robot`.
