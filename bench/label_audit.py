@@ -111,7 +111,7 @@ def collision_audit(ctx, scene, q_wp, T_O_G, y_col_gt):
     from wgp.collision import CollisionChecker
 
     broad = CollisionChecker(ctx.robot, scene, margin=lc.margin, finger_opening=lc.finger_opening, clearance=lc.clearance,
-                             narrow_phase=False)
+                             narrow_phase=False, device=ctx.chain.device)
     near = broad.check(q[r, c], T_O_G=T_O_G[rows][r], object_tol=np.where(seg[r, c] == 2, lc.support_tol, 0.0))
     ref_full = FclReference(ctx.robot, scene, ctx.chain)
     shrunk = _Shrunk(scene, lc.support_tol)

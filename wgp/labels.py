@@ -26,6 +26,9 @@ Extended diagnostics (the full template in Cartesian space on one branch, as bef
     ik_full, ik_<segment>, collision_full, fail_segment, fail_reason, min_clearance, pos_err, rot_err,
     max_joint_jump, cond_max, cond_G_f, place_pos_err, place_rot_err, ik_starts: see docs/dataset.md.
 
+Collisions: the sphere cover is the broad phase; every sphere hit is confirmed on the links' convex
+collision meshes (exact up to `narrow_tol`, `wgp.collision`).
+
 Allowed contacts: the hand and fingers touch the held cuboid; the resting object is touched only by
 the gripper at G(i); the held object may sink `support_tol` into its support at G(i) and all along
 the final approach P(f)→G(f), where it slides in at its resting height (on a zero-gap pedestal grid
@@ -49,7 +52,7 @@ from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik, solve_ik_path
 from warp_kernels.sweep import HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD
 
 from .dataset import UNKNOWN
-from .collision import DEFAULT_MARGIN, DEFAULT_SUPPORT_TOL, CollisionChecker, fit_link_spheres
+from .collision import DEFAULT_MARGIN, DEFAULT_NARROW_TOL, DEFAULT_SUPPORT_TOL, CollisionChecker, fit_link_spheres
 from ._fields import integer, number
 from .errors import ConfigError, InputError
 from .robot import Robot, load_robot
@@ -101,6 +104,9 @@ class LabelConfig:
     """Largest joint change between successive samples on one branch (rad), in (0, π]."""
     gt_joint_step: float = 0.05
     """Largest joint change (rad) between collision samples of the ground-truth joint-space segments, in (0, 0.5]."""
+    narrow_tol: float = DEFAULT_NARROW_TOL
+    """Tolerance of the exact narrow phase (m), in [0, 0.005]: it may call a pair within `narrow_tol` of
+    touching a collision, never miss one (`wgp.collision.CollisionChecker`)."""
     clearance_cutoff: float = 0.05
     """Distances saturate here (m), in (clearance, 0.2]: `min_clearance` reads at most this; smaller is faster."""
 
@@ -111,6 +117,7 @@ class LabelConfig:
             ("support_tol", 0.0, 0.01, False),
             ("finger_opening", 0.0, 0.08, True),
             ("ik_pos_tol", 0.0, 0.01, True),
+            ("narrow_tol", 0.0, 0.005, False),
             ("clearance_cutoff", 1e-3, 0.2, False),
         ):
             object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), lo, hi, "m", open_lo=open_lo))
@@ -171,7 +178,7 @@ def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, 
     """Build the per-worker label context for `scene` (a `wgp.scene.Scene`) on a Warp device."""
     robot = load_robot() if robot is None else robot
     checker = CollisionChecker(robot, scene, margin=labels.margin, finger_opening=labels.finger_opening,
-                               clearance=labels.clearance, device=device)
+                               clearance=labels.clearance, narrow_tol=labels.narrow_tol, device=device)
     return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels))
 
 
