@@ -46,6 +46,15 @@ def centre_grasps(grasps, face):
     return np.flatnonzero((grasps.face == face) & np.isclose(grasps.u_frac, 0.5) & np.isclose(grasps.v_frac, 0.5) & (grasps.tilt == 0))
 
 
+def random_candidates(scene, grasps, n, rng):
+    """(T_W_Oi, T_O_G, T_W_Of), each (n, 7): random pedestals, ±X/±Y supports, spins and grasps."""
+    ped = rng.integers(0, scene.pedestal_count, (2, n))
+    faces = rng.integers(0, 4, (2, n))
+    spins = rng.uniform(0, 2 * np.pi, (2, n))
+    g = rng.integers(0, len(grasps), n)
+    return scene.object_pose(ped[0], faces[0], spins[0]), grasps.T_O_G[g], scene.object_pose(ped[1], faces[1], spins[1])
+
+
 def label(ctx, T_W_Oi, T_O_G, T_W_Of, ids=None):
     """Label candidate k = (T_W_Oi[k], T_O_G[k], T_W_Of[k]) as pick k and candidate `ids[k]` (default k)."""
     T_W_Oi, T_O_G, T_W_Of = (np.atleast_2d(a) for a in (T_W_Oi, T_O_G, T_W_Of))
@@ -121,11 +130,7 @@ def test_labels_do_not_depend_on_batch_order_or_company(ctx, scene, grasps):
     """A row's labels are a function of the row (its ids key the IK starts): permuted or split batches agree."""
     rng = np.random.default_rng(3)
     n = 96
-    ped = rng.integers(0, scene.pedestal_count, (2, n))
-    faces = rng.integers(0, 4, (2, n))
-    spins = rng.uniform(0, 2 * np.pi, (2, n))
-    g = rng.integers(0, len(grasps), n)
-    args = (scene.object_pose(ped[0], faces[0], spins[0]), grasps.T_O_G[g], scene.object_pose(ped[1], faces[1], spins[1]))
+    args = random_candidates(scene, grasps, n, rng)
     ids = np.arange(5000, 5000 + n)
     out = label(ctx, *args, ids=ids)
     perm = rng.permutation(n)
@@ -151,13 +156,7 @@ def test_ik_negatives_have_no_branch_and_the_waypoint_chain_is_real(ctx, scene, 
     from warp_kernels.ik import IKConfig, solve_ik, solve_ik_path
     from wgp.template import template_path, template_waypoints
 
-    rng = np.random.default_rng(8)
-    n = 160
-    ped = rng.integers(0, scene.pedestal_count, (2, n))
-    faces = rng.integers(0, 4, (2, n))
-    spins = rng.uniform(0, 2 * np.pi, (2, n))
-    g = rng.integers(0, len(grasps), n)
-    T_W_Oi, T_O_G, T_W_Of = scene.object_pose(ped[0], faces[0], spins[0]), grasps.T_O_G[g], scene.object_pose(ped[1], faces[1], spins[1])
+    T_W_Oi, T_O_G, T_W_Of = random_candidates(scene, grasps, 160, np.random.default_rng(8))
     out = label(ctx, T_W_Oi, T_O_G, T_W_Of)
     tool = dict(link=robot.tool_link, offset=robot.tcp_offset)
 
