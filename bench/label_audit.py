@@ -104,24 +104,21 @@ def collision_audit(ctx, scene, q_wp, T_O_G, y_col_gt):
 
     lc = ctx.labels
     rows = np.flatnonzero(y_col_gt >= 0)
-    q, count, seg = _joint_segments(q_wp[rows, 2:], lc.gt_joint_step)
-    real = np.arange(q.shape[1])[None, :] < count[:, None]
-    r, c = np.nonzero(real)
+    q, row, seg = _joint_segments(q_wp[rows, 2:], lc.gt_joint_step)
     # broad phase (spheres, conservative): only the samples it flags need the exact reference
     from wgp.collision import CollisionChecker
 
     broad = CollisionChecker(ctx.robot, scene, margin=lc.margin, finger_opening=lc.finger_opening, clearance=lc.clearance,
                              narrow_phase=False, device=ctx.chain.device)
-    near = broad.check(q[r, c], T_O_G=T_O_G[rows][r], object_tol=np.where(seg[r, c] == 2, lc.support_tol, 0.0))
+    near = broad.check(q, T_O_G=T_O_G[rows][row], object_tol=np.where(seg == 2, lc.support_tol, 0.0))
     ref_full = FclReference(ctx.robot, scene, ctx.chain)
-    shrunk = _Shrunk(scene, lc.support_tol)
-    ref_tol = FclReference(ctx.robot, shrunk, ctx.chain)
+    ref_tol = FclReference(ctx.robot, _Shrunk(scene, lc.support_tol), ctx.chain)
     hit = np.zeros(len(rows), bool)
     for k in np.flatnonzero(near):
-        ref = ref_tol if seg[r[k], c[k]] == 2 else ref_full
-        if not hit[r[k]]:
-            hit[r[k]] = bool(ref.query(q[r[k], c[k]][None], T_O_G[rows][r[k]])["collides"][0])
-    return rows, hit, int(near.sum()), int(real.sum())
+        ref = ref_tol if seg[k] == 2 else ref_full
+        if not hit[row[k]]:
+            hit[row[k]] = bool(ref.query(q[k][None], T_O_G[rows][row[k]])["collides"][0])
+    return rows, hit, int(near.sum()), len(q)
 
 
 class _Shrunk:

@@ -7,7 +7,8 @@ The paper's "Labels" section (raw flags, place sweep S = P(f)→G(f) sampled in 
                    `max_joint_jump`; all samples within the limits, so every joint-space interpolation
                    between successive samples is too). Searched over branches: the full-template branch
                    where it solved S, else S is tracked back from G(f) from `ik_starts` distinct starts
-                   (the first: the chain's G(f) solution), extra starts only for rows still failing.
+                   (the first: the chain's G(f) solution), extra starts only for rows still failing;
+                   where no start solves G(f), one start at P(f) tracked forward.
     pt_collision   a collision along S on that branch; null where ik = 0 (no branch to check).
     col_collision  a collision at G(f) (on that branch, else on the first IK solution found at G(f));
                    null where G(f) has no IK solution: unknown, not a collision.
@@ -237,19 +238,30 @@ def _sweep(ctx: LabelContext, q, segment, T_O_G, object_mode, T_W_O, object_tol,
     return res
 
 
-def _path_hits(ctx: LabelContext, q: np.ndarray, real: np.ndarray, T_O_G: np.ndarray, tol: np.ndarray) -> np.ndarray:
-    """(batch,) True where a held-object path (batch, S, 7) collides at one of its `real` (batch, S) samples.
+def _path_hits(ctx: LabelContext, q: np.ndarray, row: np.ndarray, T_O_G: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """(batch,) True where a held-object path collides: its samples are the (N, dof) `q` with `row[k]` < batch.
 
-    One early-exit check per real sample (`CollisionChecker.check`): only whether, not where or how far.
+    Args:
+        q: (N, dof) joint positions of every sample to check, rad.
+        row: (N,) path of each sample.
+        T_O_G: (batch, 7) grasp of each path.
+        tol: (N,) allowed object ↔ support penetration of each sample, m.
+
+    One early-exit check per sample (`CollisionChecker.check`): only whether, not where or how far.
     """
     t0 = time.perf_counter()
-    rows, cols = np.nonzero(real)
-    hit = np.zeros(len(q), bool)
-    if rows.size:
-        h = ctx.checker.check(q[rows, cols], T_O_G=T_O_G[rows], object_tol=tol[rows, cols])
-        hit = np.bincount(rows, weights=h, minlength=len(q)) > 0
+    hit = np.zeros(len(T_O_G), bool)
+    if len(q):
+        h = ctx.checker.check(q, T_O_G=T_O_G[row], object_tol=tol)
+        hit = np.bincount(row, weights=h, minlength=len(T_O_G)) > 0
     ctx.timings["collision"] += time.perf_counter() - t0
     return hit
+
+
+def _masked_hits(ctx: LabelContext, q: np.ndarray, real: np.ndarray, T_O_G: np.ndarray, tol: float) -> np.ndarray:
+    """`_path_hits` of padded paths (batch, S, dof) at their `real` (batch, S) samples, with one `tol` (m)."""
+    rows, cols = np.nonzero(real)
+    return _path_hits(ctx, q[rows, cols], rows, T_O_G, np.full(rows.size, tol, np.float32))
 
 
 def _first_true(mask: np.ndarray) -> np.ndarray:
@@ -303,27 +315,25 @@ def _chain(ctx: LabelContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.
 def _joint_segments(q_wp: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Joint-space linear interpolation through waypoints (batch, K, dof), NaN where unsolved.
 
-    Each segment gets ceil(max-abs joint change / step) samples (>= 1); a row ends at its last solved
-    waypoint (of the leading run of solved ones). Returns q (batch, S, dof), count (batch,) of real
-    samples, and segment (batch, S) index 0..K-2 of each sample (the last waypoint belongs to the last one).
+    Each segment gets ceil(max-abs joint change / step) samples (>= 1), then each path its last
+    waypoint; a path ends at the last waypoint of its leading run of solved ones. Returns the samples
+    flat: q (N, dof) float32, row (N,) path and segment (N,) index 0..K-2 of each (a path's last
+    waypoint belongs to its last segment).
     """
     b, K, dof = q_wp.shape
     solved = np.cumprod(~np.isnan(q_wp[..., 0]), axis=1).astype(bool)  # leading solved run
     reached = solved.sum(axis=1)  # waypoints on the path
     d = np.abs(np.diff(np.nan_to_num(q_wp), axis=1)).max(axis=2)  # (b, K-1)
-    n = np.where(solved[:, 1:], np.maximum(np.ceil(d / step), 1), 0).astype(np.int64)
-    count = n.sum(axis=1) + (reached > 0)
-    S = max(int(count.max()), 1)
-    start = np.cumsum(n, axis=1) - n  # first sample of each segment
-    j = np.arange(S)
-    seg = np.clip((j[None, :, None] >= start[:, None, :]).sum(axis=2) - 1, 0, K - 2)  # (b, S)
-    rows = np.arange(b)[:, None]
-    t = (j[None, :] - start[rows, seg]) / np.maximum(n[rows, seg], 1)
-    a, z = q_wp[rows, seg], q_wp[rows, seg + 1]
-    q = np.where((t < 1.0)[..., None], a + t[..., None] * (z - a), z)
-    last = np.clip(reached - 1, 0, K - 1)
-    q = np.where((j[None, :] >= count[:, None] - 1)[..., None], q_wp[np.arange(b), last][:, None, :], q)  # end + padding
-    return np.nan_to_num(q).astype(np.float32), count, seg
+    n = np.where(solved[:, 1:], np.maximum(np.ceil(d / step), 1), 0).astype(np.int64).reshape(-1)
+    seg_row, seg_k = np.divmod(np.arange(b * (K - 1)), K - 1)
+    row, k = np.repeat(seg_row, n), np.repeat(seg_k, n)
+    first = np.cumsum(n) - n
+    t = ((np.arange(row.size) - np.repeat(first, n)) / np.repeat(np.maximum(n, 1), n))[:, None]
+    q = q_wp[row, k] + t * (q_wp[row, k + 1] - q_wp[row, k])
+    end = np.flatnonzero(reached > 0)
+    q = np.concatenate([q, q_wp[end, reached[end] - 1]])
+    return (q.astype(np.float32), np.concatenate([row, end]),
+            np.concatenate([k, np.maximum(reached[end] - 2, 0)]))
 
 
 def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_G_f_chain) -> dict:
@@ -352,7 +362,6 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     ctx.timings["template"] += time.perf_counter() - t0
     rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
     seeds = q_G_f_chain[todo][:, None, :]  # the chain's G(f) solution first (NaN = absent)
-    tol = np.full(rev.shape[:2], lcfg.support_tol, np.float32)
     counts = place.counts
     for start in range(lcfg.ik_starts):
         cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
@@ -371,17 +380,32 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
         out["rot_err"][rows] = _nanmax(res["rot_err"][solved])
         if solved.any():
             real = np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[solved][:, None]  # padding leads
-            out["pt_collision"][rows] = _path_hits(ctx, res["q"][solved], real, T_O_G[rows], tol[solved])
+            out["pt_collision"][rows] = _masked_hits(ctx, res["q"][solved], real, T_O_G[rows], lcfg.support_tol)
         keep = ~solved & out["col_known"][todo]  # unsolved rows whose G(f) is reachable try the next start
-        todo, rev, tol, counts = todo[keep], rev[keep], tol[keep], counts[keep]
+        todo, rev, counts = todo[keep], rev[keep], counts[keep]
         if todo.size == 0:
             break
+    # Rows whose G(f) no start solved: one forward start at P(f), tracked to G(f) (near the edge of reach a
+    # fresh solve at G(f) can miss a solution that continuation from P(f) finds).
+    lost = np.flatnonzero(~reused & ~out["col_known"])
+    if lost.size:
+        fwd = template_path(None, T_W_Of[lost], T_O_G[lost], ctx.template, "place")
+        res = _track(ctx, fwd.samples, None, ctx.ik["fresh"], _keys(ids[lost], _SALT_PLACE + 1))
+        solved = res["path_success"]
+        rows = lost[solved]
+        out["ik"][rows] = out["col_known"][rows] = True
+        out["starts"][lost] += 1
+        out["q_G_f"][rows] = res["q"][solved, -1]  # the padding repeats G(f)
+        out["pos_err"][rows] = _nanmax(res["pos_err"][solved])
+        out["rot_err"][rows] = _nanmax(res["rot_err"][solved])
+        if solved.any():
+            real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[solved][:, None]
+            out["pt_collision"][rows] = _masked_hits(ctx, res["q"][solved], real, T_O_G[rows], lcfg.support_tol)
     fresh = ~reused & ~out["ik"] & out["col_known"]
     at_G = np.flatnonzero(fresh | (~reused & out["ik"]))
     if at_G.size:
-        tol_end = np.full((at_G.size, 1), lcfg.support_tol, np.float32)
-        out["col_collision"][at_G] = _path_hits(ctx, out["q_G_f"][at_G][:, None], np.ones((at_G.size, 1), bool),
-                                                T_O_G[at_G], tol_end)
+        out["col_collision"][at_G] = _path_hits(ctx, out["q_G_f"][at_G], np.arange(at_G.size), T_O_G[at_G],
+                                                np.full(at_G.size, lcfg.support_tol, np.float32))
     return out
 
 
@@ -428,9 +452,9 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     q_place, _ = _chain(ctx, W_place, q_L_i, cand, _SALT_CHAIN + 2)
     q_wp = np.concatenate([np.broadcast_to(q_P_i[r, None], (m, 1, 7)), q_pick[r], q_place], axis=1)  # (m, 6, 7)
     ok_wp = ~np.isnan(q_wp[..., 0])
-    q_gt, n_gt, seg_gt = _joint_segments(q_wp[:, 2:], lcfg.gt_joint_step)  # L(i) -> L(f) -> P(f) -> G(f)
+    q_gt, row_gt, seg_gt = _joint_segments(q_wp[:, 2:], lcfg.gt_joint_step)  # L(i) -> L(f) -> P(f) -> G(f)
     tol_gt = np.where(seg_gt == 2, lcfg.support_tol, 0.0).astype(np.float32)  # P(f) -> G(f): slides onto its support
-    hit_gt = _path_hits(ctx, q_gt, np.arange(q_gt.shape[1])[None, :] < n_gt[:, None], T_O_G[r], tol_gt)
+    hit_gt = _path_hits(ctx, q_gt, row_gt, T_O_G[r], tol_gt)
     y_ik_gt = ok_wp.all(axis=1)
     y_col_gt = np.where(hit_gt, 0, np.where(ok_wp[:, 2:].all(axis=1), 1, UNKNOWN))
 
