@@ -7,8 +7,9 @@ The paper's "Labels" section (raw flags, place sweep S = P(f)→G(f) sampled in 
                    `max_joint_jump`; all samples within the limits, so every joint-space interpolation
                    between successive samples is too). Searched over branches: the full-template branch
                    where it solved S, else S is tracked back from G(f) from `ik_starts` distinct starts
-                   (the first: the chain's G(f) solution), extra starts only for rows still failing;
-                   where no start solves G(f), one start at P(f) tracked forward.
+                   (the first: the chain's G(f) solution, else its last solved waypoint), extra starts
+                   only for rows still failing; where no start solves G(f), one start at P(f) tracked
+                   forward.
     pt_collision   a collision along S on that branch; null where ik = 0 (no branch to check).
     col_collision  a collision at G(f) (on that branch, else on the first IK solution found at G(f));
                    null where G(f) has no IK solution: unknown, not a collision.
@@ -336,7 +337,7 @@ def _joint_segments(q_wp: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
             np.concatenate([k, np.maximum(reached[end] - 2, 0)]))
 
 
-def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_G_f_chain) -> dict:
+def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_wp) -> dict:
     """The raw flags of the place sweep S = P(f) -> G(f), per pair (see the module docstring)."""
     lcfg = ctx.labels
     in_place = coll.segment == _APPROACH_F  # padding repeats G(f) and stays in this segment
@@ -361,7 +362,9 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     place = template_path(None, T_W_Of[todo], T_O_G[todo], ctx.template, "place")
     ctx.timings["template"] += time.perf_counter() - t0
     rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
-    seeds = q_G_f_chain[todo][:, None, :]  # the chain's G(f) solution first (NaN = absent)
+    # given starts: the chain's G(f) solution, else its last solved waypoint (NaN = absent)
+    last = np.maximum((~np.isnan(q_wp[:, :, 0])).sum(axis=1) - 1, 0)
+    seeds = q_wp[np.arange(len(q_wp)), last][todo][:, None, :]
     counts = place.counts
     for start in range(lcfg.ik_starts):
         cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
@@ -471,7 +474,7 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     ik_c["path_success"] &= ik_p["path_success"][r]  # the branch is one branch from P(i) only if the pick side held
 
     # The paper's raw flags and targets, on the place sweep P(f) -> G(f).
-    place = _place_flags(ctx, cand, T_W_Of, T_O_G[r], coll, ik_c, col_c, q_wp[:, 5])
+    place = _place_flags(ctx, cand, T_W_Of, T_O_G[r], coll, ik_c, col_c, q_wp)
     ik, pt_collision, col_collision, col_known = place["ik"], place["pt_collision"], place["col_collision"], place["col_known"]
     y_col = np.where(ik, ~pt_collision, np.where(col_known, ~col_collision, False)).astype(np.int8)
     y_col[~ik & ~col_known] = UNKNOWN
