@@ -10,7 +10,8 @@ Rows: whole picks from shards spread over the plan (seeded), labelled by `wgp.la
   (single random starts from another seed stream, each tracked along the sweep, half from P(f),
   half back from G(f)); a branch it finds is re-checked with pytorch-kinematics FK (≤ 1 mm, ≤ 1°
   at every sample, joint jumps ≤ `max_joint_jump`, within the limits) and counts as a false
-  negative. Every positive must be confirmed the same way (else: an unconfirmed positive).
+  negative. Every positive must be confirmed the same way, those it misses by 8x more starts (else:
+  an unconfirmed positive).
 - **Collision** (`y_col_gt` on the stored branch `q_waypoints`): the joint-space path
   L(i)→L(f)→P(f)→G(f) is re-sampled from the stored waypoints and every sample is checked with the
   exact mesh reference (python-fcl on the URDF collision meshes, `tests/fcl_reference.py`), the
@@ -162,10 +163,14 @@ def main():
     t0 = time.perf_counter()
     found = branch_search(ctx, place.samples, args.starts, rng_seed=4242)
     neg, pos = out["y_ik"] == 0, out["y_ik"] == 1
+    doubt = np.flatnonzero(~found & pos)  # positives the search did not confirm: a deeper search
+    if doubt.size:
+        found[doubt] = branch_search(ctx, place.samples[doubt], 8 * args.starts, rng_seed=4343)
     fn, unconfirmed = int((found & neg).sum()), int((~found & pos).sum())
     print(f"y_ik: {int(neg.sum())} negatives, {fn} with a branch by the {args.starts}-start search "
           f"(false negatives {fn / max(neg.sum(), 1):.2%} of negatives); {int(pos.sum())} positives, "
-          f"{unconfirmed} not confirmed by it (false positives at most {unconfirmed / max(pos.sum(), 1):.2%}) "
+          f"{unconfirmed} not confirmed by it or by {8 * args.starts} more starts (false positives at most "
+          f"{unconfirmed / max(pos.sum(), 1):.2%}) "
           f"[{time.perf_counter() - t0:.0f} s]")
     print(f"y_col unknown (no IK at G(f)): {int((out['y_col'] == -1).sum())} rows; y_col_gt unknown: "
           f"{int((out['y_col_gt'] == -1).sum())} rows")

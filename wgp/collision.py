@@ -50,6 +50,7 @@ from .transforms import check_poses, pose_inv
 __all__ = [
     "DEFAULT_MARGIN",
     "DEFAULT_SUPPORT_TOL",
+    "DEFAULT_SURFACE_SPACING",
     "DEFAULT_NARROW_TOL",
     "LinkSpheres",
     "fit_link_spheres",
@@ -65,6 +66,7 @@ __all__ = [
 ]
 
 DEFAULT_MARGIN = 0.025  # m, max outward error of the sphere cover (80 spheres on the Panda)
+DEFAULT_SURFACE_SPACING = 0.006  # m, surface points every sphere cover must contain
 DEFAULT_SUPPORT_TOL = 0.002  # m, allowed object ↔ support penetration at pick and release (IK tolerance is 1 mm)
 _GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 
@@ -83,7 +85,7 @@ def _convex_parts(mesh):
 
 
 def fit_link_spheres(
-    mesh, *, margin: float = DEFAULT_MARGIN, surface_spacing: float = 0.006, candidate_spacing: float = 0.01, seed: int = 0
+    mesh, *, margin: float = DEFAULT_MARGIN, surface_spacing: float = DEFAULT_SURFACE_SPACING, candidate_spacing: float = 0.01, seed: int = 0
 ) -> LinkSpheres:
     """Cover a link mesh with spheres that stay within `margin` of it.
 
@@ -143,13 +145,13 @@ def fit_link_spheres(
 
 
 @lru_cache(maxsize=8)
-def _robot_spheres_cached(robot, margin):
-    return {link: fit_link_spheres(m, margin=margin) for link, m in robot.collision_meshes.items()}
+def _robot_spheres_cached(robot, margin, surface_spacing):
+    return {link: fit_link_spheres(m, margin=margin, surface_spacing=surface_spacing) for link, m in robot.collision_meshes.items()}
 
 
-def robot_spheres(robot, *, margin: float = DEFAULT_MARGIN) -> dict:
-    """Link name -> `LinkSpheres` covering its collision mesh (cached per robot and margin)."""
-    return _robot_spheres_cached(robot, float(margin))
+def robot_spheres(robot, *, margin: float = DEFAULT_MARGIN, surface_spacing: float = DEFAULT_SURFACE_SPACING) -> dict:
+    """Link name -> `LinkSpheres` covering its collision mesh (cached per robot, margin and spacing)."""
+    return _robot_spheres_cached(robot, float(margin), float(surface_spacing))
 
 
 def robot_hulls(robot, chain) -> LinkHulls:
@@ -248,11 +250,13 @@ class CollisionChecker:
         narrow_phase: confirm sphere hits on the real convex geometry (False: spheres only).
         narrow_tol: m, >= 0: the narrow phase may report a hit where the true distance is below
             clearance + narrow_tol (it reports every one below clearance). Changes labels.
+        surface_spacing: m, spacing of the surface points the sphere cover must contain (`fit_link_spheres`).
         device: Warp device.
     """
 
     def __init__(self, robot, scene, *, margin: float = DEFAULT_MARGIN, finger_opening: float | None = None,
-                 clearance: float = 0.0, narrow_phase: bool = True, narrow_tol: float = DEFAULT_NARROW_TOL, device=None):
+                 clearance: float = 0.0, narrow_phase: bool = True, narrow_tol: float = DEFAULT_NARROW_TOL,
+                 surface_spacing: float = DEFAULT_SURFACE_SPACING, device=None):
         if not (np.isfinite(narrow_tol) and narrow_tol >= 0):
             raise ConfigError(f"narrow_tol must be >= 0 (m), got {narrow_tol}")
         self.robot = robot
@@ -261,7 +265,7 @@ class CollisionChecker:
         self.narrow_tol = float(narrow_tol)
         chain = robot.chain(finger_opening=finger_opening, device=device)
         self.hulls = robot_hulls(robot, chain) if narrow_phase else None
-        spheres = robot_spheres(robot, margin=margin)
+        spheres = robot_spheres(robot, margin=margin, surface_spacing=surface_spacing)
         links, centers, radii = [], [], []
         for name, s in spheres.items():
             links += [chain.link_index(name)] * len(s.radii)

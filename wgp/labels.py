@@ -54,7 +54,14 @@ from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik, solve_ik_path
 from warp_kernels.sweep import HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD
 
 from .dataset import UNKNOWN
-from .collision import DEFAULT_MARGIN, DEFAULT_NARROW_TOL, DEFAULT_SUPPORT_TOL, CollisionChecker, fit_link_spheres
+from .collision import (
+    DEFAULT_MARGIN,
+    DEFAULT_NARROW_TOL,
+    DEFAULT_SUPPORT_TOL,
+    DEFAULT_SURFACE_SPACING,
+    CollisionChecker,
+    fit_link_spheres,
+)
 from ._fields import integer, number
 from .errors import ConfigError, InputError
 from .robot import Robot, load_robot
@@ -106,6 +113,8 @@ class LabelConfig:
     """Largest joint change between successive samples on one branch (rad), in (0, π]."""
     gt_joint_step: float = 0.05
     """Largest joint change (rad) between collision samples of the ground-truth joint-space segments, in (0, 0.5]."""
+    sphere_spacing: float = DEFAULT_SURFACE_SPACING
+    """Spacing of the surface points the sphere cover must contain (m), in [0.002, 0.02] (`fit_link_spheres`)."""
     narrow_tol: float = DEFAULT_NARROW_TOL
     """Tolerance of the exact narrow phase (m), in [0, 0.005]: it may call a pair within `narrow_tol` of
     touching a collision, never miss one (`wgp.collision.CollisionChecker`)."""
@@ -120,6 +129,7 @@ class LabelConfig:
             ("finger_opening", 0.0, 0.08, True),
             ("ik_pos_tol", 0.0, 0.01, True),
             ("narrow_tol", 0.0, 0.005, False),
+            ("sphere_spacing", 0.002, 0.02, False),
             ("clearance_cutoff", 1e-3, 0.2, False),
         ):
             object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), lo, hi, "m", open_lo=open_lo))
@@ -154,7 +164,8 @@ def label_definition(labels: LabelConfig) -> dict:
 
     ik = {k: {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)} for k, v in _ik_configs(labels).items()}
     fit = {k: v.default for k, v in inspect.signature(fit_link_spheres).parameters.items() if v.default is not v.empty}
-    return {"labeller_version": LABELLER_VERSION, "ik": ik, "sphere_fit": {**fit, "margin": labels.margin}}
+    fit.update(margin=labels.margin, surface_spacing=labels.sphere_spacing)
+    return {"labeller_version": LABELLER_VERSION, "ik": ik, "sphere_fit": fit}
 
 
 @dataclass
@@ -180,7 +191,8 @@ def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, 
     """Build the per-worker label context for `scene` (a `wgp.scene.Scene`) on a Warp device."""
     robot = load_robot() if robot is None else robot
     checker = CollisionChecker(robot, scene, margin=labels.margin, finger_opening=labels.finger_opening,
-                               clearance=labels.clearance, narrow_tol=labels.narrow_tol, device=device)
+                               clearance=labels.clearance, narrow_tol=labels.narrow_tol,
+                               surface_spacing=labels.sphere_spacing, device=device)
     return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels))
 
 
