@@ -349,6 +349,23 @@ def _joint_segments(q_wp: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
             np.concatenate([k, np.maximum(reached[end] - 2, 0)]))
 
 
+def _take_branches(ctx: LabelContext, out: dict, rows: np.ndarray, res: dict, at_G: int, real: np.ndarray, T_O_G) -> np.ndarray:
+    """Record the place-sweep branches that `res` (tracked paths of `rows`) solved; returns that (len(rows),) mask.
+
+    Sets ik, the G(f) configuration (path sample `at_G`), the residuals and pt_collision (at the `real`
+    (len(rows), S) samples) of the solved rows.
+    """
+    solved = res["path_success"]
+    done = rows[solved]
+    out["ik"][done] = True
+    out["q_G_f"][done] = res["q"][solved, at_G]
+    out["pos_err"][done] = _nanmax(res["pos_err"][solved])
+    out["rot_err"][done] = _nanmax(res["rot_err"][solved])
+    if done.size:
+        out["pt_collision"][done] = _masked_hits(ctx, res["q"][solved], real[solved], T_O_G[done], ctx.labels.support_tol)
+    return solved
+
+
 def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_wp) -> dict:
     """The raw flags of the place sweep S = P(f) -> G(f), per pair (see the module docstring)."""
     lcfg = ctx.labels
@@ -386,16 +403,9 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
             out["col_known"][todo] = res["success"][:, 0]
             out["pos_err"][todo] = _nanmax(res["pos_err"])
             out["rot_err"][todo] = _nanmax(res["rot_err"])
-        solved = res["path_success"]
-        rows = todo[solved]
-        out["ik"][rows] = True
         out["starts"][todo] = start + 1
-        out["q_G_f"][rows] = res["q"][solved, 0]
-        out["pos_err"][rows] = _nanmax(res["pos_err"][solved])
-        out["rot_err"][rows] = _nanmax(res["rot_err"][solved])
-        if solved.any():
-            real = np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[solved][:, None]  # padding leads
-            out["pt_collision"][rows] = _masked_hits(ctx, res["q"][solved], real, T_O_G[rows], lcfg.support_tol)
+        real = np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[:, None]  # padding leads
+        solved = _take_branches(ctx, out, todo, res, 0, real, T_O_G)
         keep = ~solved & out["col_known"][todo]  # unsolved rows whose G(f) is reachable try the next start
         todo, rev, counts = todo[keep], rev[keep], counts[keep]
         if todo.size == 0:
@@ -406,18 +416,10 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     if lost.size:
         fwd = template_path(None, T_W_Of[lost], T_O_G[lost], ctx.template, "place")
         res = _track(ctx, fwd.samples, None, ctx.ik["fresh"], _keys(ids[lost], _SALT_PLACE + 1))
-        solved = res["path_success"]
-        rows = lost[solved]
-        out["ik"][rows] = out["col_known"][rows] = True
         out["starts"][lost] += 1
-        out["q_G_f"][rows] = res["q"][solved, -1]  # the padding repeats G(f)
-        out["pos_err"][rows] = _nanmax(res["pos_err"][solved])
-        out["rot_err"][rows] = _nanmax(res["rot_err"][solved])
-        if solved.any():
-            real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[solved][:, None]
-            out["pt_collision"][rows] = _masked_hits(ctx, res["q"][solved], real, T_O_G[rows], lcfg.support_tol)
-    fresh = ~reused & ~out["ik"] & out["col_known"]
-    at_G = np.flatnonzero(fresh | (~reused & out["ik"]))
+        real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
+        out["col_known"][lost[_take_branches(ctx, out, lost, res, -1, real, T_O_G)]] = True  # the padding repeats G(f)
+    at_G = np.flatnonzero(~reused & out["col_known"])  # G(f) from a fresh search: check it
     if at_G.size:
         out["col_collision"][at_G] = _path_hits(ctx, out["q_G_f"][at_G], np.arange(at_G.size), T_O_G[at_G],
                                                 np.full(at_G.size, lcfg.support_tol, np.float32))
