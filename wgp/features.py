@@ -1,0 +1,187 @@
+"""Input encodings of the feasibility model (paper, "Model Architecture" and "Ablation Studies").
+
+A candidate (ᵂT_Oi, ᴼⁱT_G, ᵂT_Of) becomes three blocks, each a batch of float32 rows:
+
+- ``pose``: φ_G = [t_G, r(R_G)], then φ_i = [t_i, r(R_i)] and φ_f = [t_f, r(R_f)] (Frms Abs), or the
+  one relative block φ_Δ = [t_Δ, r(R_Δ)] with t_Δ = t_f − t_i and R_Δ = R_f R_iᵀ (Frms Rel, which
+  replaces both object blocks);
+- ``corners`` (Crn on): the 8 × 3 world corners of the cuboid at ᵂT_Of, order e a d h f b c g
+  (`wgp.scene.cuboid_corners`), flattened to 24;
+- ``meta`` (Meta on): the dataset's [u_frac, v_frac, onehot(face)] (8).
+
+Rotations r(·): ``6d`` = the first two columns of R (Zhou et al., the paper's text; the default), or
+``quat`` = [qx, qy, qz, qw] with qw ≥ 0 (the dims of the paper's table). Gpose Pick uses ᴼⁱT_G;
+Gpose Place uses the grasp carried to the place stage, expressed in O_i: ᴼⁱT_Gf = Δ ᴼⁱT_G with
+Δ = ᵂT_Oi⁻¹ ᵂT_Of.
+
+Positions are normalised by fixed scales (`Normalization`, stored with a checkpoint): the grasp at
+pick by the cuboid size (t_G / size, per axis); world positions (t_i, t_f, corners) by the workspace,
+(t − c) / s with c the workspace centre at z = 0 and s = its half-spans (z uses the larger one); the
+transport-sized vectors t_Δ and the Gpose-Place grasp by s alone.
+
+Variants (the paper's Table 2): main = Abs, Meta, Crn, Pick; a1 = main without Crn; a2 = Rel;
+a3 = main without Meta; a4 = Gpose Place. Dims (`FeatureSpec.dims`): quat 53, 29, 46, 45, 53; 6d 59,
+35, 50, 51, 59.
+"""
+
+import enum
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .scene import cuboid_corners
+from .transforms import check_poses, matrix_to_quat, pose_inv, pose_mul, quat_to_matrix
+
+__all__ = ["Rotation", "VARIANTS", "FeatureSpec", "Normalization", "feature_spec", "encode", "rotation_encode",
+           "rotation_decode"]
+
+
+class Rotation(str, enum.Enum):
+    """Rotation encoding r(R)."""
+
+    SIXD = "6d"
+    QUAT = "quat"
+
+
+VARIANTS = {
+    "main": dict(frames="abs", meta=True, corners=True, gpose="pick"),
+    "a1": dict(frames="abs", meta=True, corners=False, gpose="pick"),
+    "a2": dict(frames="rel", meta=True, corners=True, gpose="pick"),
+    "a3": dict(frames="abs", meta=False, corners=True, gpose="pick"),
+    "a4": dict(frames="abs", meta=True, corners=True, gpose="place"),
+}
+"""Variant name -> its Frms / Meta / Crn / Gpose settings (the paper's Table 2 rows)."""
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """Which blocks a model sees (build with `feature_spec`)."""
+
+    variant: str
+    rotation: Rotation
+    frames: str  # "abs" | "rel"
+    meta: bool
+    corners: bool
+    gpose: str  # "pick" | "place"
+
+    @property
+    def rot_dim(self) -> int:
+        return 6 if self.rotation is Rotation.SIXD else 4
+
+    @property
+    def dims(self) -> dict:
+        """Width of each block: {"pose": ..., "corners": 24 or 0, "meta": 8 or 0}."""
+        blocks = 2 if self.frames == "rel" else 3
+        return {"pose": blocks * (3 + self.rot_dim), "corners": 24 * self.corners, "meta": 8 * self.meta}
+
+    @property
+    def dim(self) -> int:
+        """Total input width."""
+        return sum(self.dims.values())
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "rotation": self.rotation.value}
+
+
+def feature_spec(variant: str = "main", rotation: str = "6d") -> FeatureSpec:
+    """The FeatureSpec of a Table 2 variant ("main", "a1" … "a4") and rotation encoding ("6d" or "quat")."""
+    if variant not in VARIANTS:
+        raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+    try:
+        rot = Rotation(rotation)
+    except ValueError:
+        raise InputError(f"rotation must be one of {', '.join(r.value for r in Rotation)}, got {rotation!r}") from None
+    return FeatureSpec(variant=variant, rotation=rot, **VARIANTS[variant])
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """Fixed position scales (m): the cuboid size and the workspace rectangle (x_min, x_max, y_min, y_max)."""
+
+    cuboid_size: tuple[float, float, float]
+    workspace: tuple[float, float, float, float]
+
+    @staticmethod
+    def from_scene(scene) -> "Normalization":
+        return Normalization(tuple(float(v) for v in scene.cuboid_size), tuple(float(v) for v in scene.workspace))
+
+    @property
+    def world_centre(self) -> np.ndarray:
+        x0, x1, y0, y1 = self.workspace
+        return np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0])
+
+    @property
+    def world_scale(self) -> np.ndarray:
+        x0, x1, y0, y1 = self.workspace
+        hx, hy = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+        return np.array([hx, hy, max(hx, hy)])
+
+    def to_dict(self) -> dict:
+        return {"cuboid_size": list(self.cuboid_size), "workspace": list(self.workspace)}
+
+
+def rotation_encode(R: np.ndarray, rotation: Rotation) -> np.ndarray:
+    """(n, 3, 3) rotation matrices -> (n, 6) first two columns, or (n, 4) quaternions with qw >= 0."""
+    if rotation is Rotation.SIXD:
+        return np.concatenate([R[:, :, 0], R[:, :, 1]], axis=1)
+    q = matrix_to_quat(R)
+    return np.where(q[:, 3:4] < 0, -q, q)
+
+
+def rotation_decode(r: np.ndarray, rotation: Rotation) -> np.ndarray:
+    """Inverse of `rotation_encode` (6d by Gram–Schmidt): (n, 6) or (n, 4) -> (n, 3, 3)."""
+    if rotation is Rotation.QUAT:
+        return quat_to_matrix(r / np.linalg.norm(r, axis=1, keepdims=True))
+    a, b = r[:, :3], r[:, 3:]
+    b1 = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b2 = b - np.sum(b1 * b, axis=1, keepdims=True) * b1
+    b2 /= np.linalg.norm(b2, axis=1, keepdims=True)
+    return np.stack([b1, b2, np.cross(b1, b2)], axis=2)
+
+
+def _block(t: np.ndarray, q: np.ndarray, rotation: Rotation) -> np.ndarray:
+    return np.concatenate([t, rotation_encode(quat_to_matrix(q), rotation)], axis=1)
+
+
+def encode(spec: FeatureSpec, norm: Normalization, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict[str, np.ndarray]:
+    """Encode a batch of candidates.
+
+    Args:
+        spec: the blocks (`feature_spec`).
+        norm: the position scales.
+        T_W_Oi, T_Oi_G, T_W_Of: (n, 7) poses [x, y, z, qx, qy, qz, qw] (m, unit quaternions).
+        meta: (n, 8) grasp meta, needed when `spec.meta`.
+
+    Returns:
+        {"pose": (n, dims["pose"]), "corners": (n, 24), "meta": (n, 8)} float32; absent blocks are left out.
+    """
+    T_W_Oi, T_Oi_G, T_W_Of = (check_poses(k, v).reshape(-1, 7) for k, v in
+                              (("T_W_Oi", T_W_Oi), ("T_Oi_G", T_Oi_G), ("T_W_Of", T_W_Of)))
+    n = len(T_W_Oi)
+    if not len(T_Oi_G) == len(T_W_Of) == n:
+        raise InputError(f"T_W_Oi, T_Oi_G and T_W_Of must have the same rows, got {n}, {len(T_Oi_G)}, {len(T_W_Of)}")
+    c, s, size = norm.world_centre, norm.world_scale, np.asarray(norm.cuboid_size)
+    if spec.gpose == "pick":
+        grasp = _block(T_Oi_G[:, :3] / size, T_Oi_G[:, 3:], spec.rotation)
+    else:
+        T_Oi_Gf = pose_mul(pose_mul(pose_inv(T_W_Oi), T_W_Of), T_Oi_G)
+        grasp = _block(T_Oi_Gf[:, :3] / s, T_Oi_Gf[:, 3:], spec.rotation)
+    if spec.frames == "abs":
+        blocks = [grasp, _block((T_W_Oi[:, :3] - c) / s, T_W_Oi[:, 3:], spec.rotation),
+                  _block((T_W_Of[:, :3] - c) / s, T_W_Of[:, 3:], spec.rotation)]
+    else:
+        R_d = quat_to_matrix(T_W_Of[:, 3:]) @ np.swapaxes(quat_to_matrix(T_W_Oi[:, 3:]), 1, 2)
+        t_d = (T_W_Of[:, :3] - T_W_Oi[:, :3]) / s
+        blocks = [grasp, np.concatenate([t_d, rotation_encode(R_d, spec.rotation)], axis=1)]
+    out = {"pose": np.concatenate(blocks, axis=1).astype(np.float32)}
+    if spec.corners:
+        out["corners"] = ((cuboid_corners(size, T_W_Of) - c) / s).reshape(n, 24).astype(np.float32)
+    if spec.meta:
+        if meta is None:
+            raise InputError(f"variant {spec.variant} needs the grasp meta (n, 8)")
+        meta = np.asarray(meta, dtype=np.float32)
+        if meta.shape != (n, 8) or not np.isfinite(meta).all():
+            raise InputError(f"meta must be ({n}, 8) finite values, got shape {meta.shape}")
+        out["meta"] = meta
+    return out
