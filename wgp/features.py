@@ -180,7 +180,7 @@ def encode(spec: FeatureSpec, norm: Normalization, T_W_Oi, T_Oi_G, T_W_Of, meta=
     if spec.meta:
         if meta is None:
             raise InputError(f"variant {spec.variant} needs the grasp meta (n, 8)")
-        meta = np.asarray(meta, dtype=np.float32)
+        meta = np.array(meta, dtype=np.float32)  # a writable copy (torch wraps it)
         if meta.shape != (n, 8) or not np.isfinite(meta).all():
             raise InputError(f"meta must be ({n}, 8) finite values, got shape {meta.shape}")
         out["meta"] = meta

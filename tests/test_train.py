@@ -1,0 +1,140 @@
+"""Training of the feasibility model (`wgp.train`) on small synthetic datasets whose answers are known."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from wgp.config import RunConfig, config_to_dict
+from wgp.dataset import MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, write_json_atomic, write_shard
+from wgp.errors import ConfigError, DatasetError
+from wgp.train import CheckpointError, TrainConfig, _class_weights, _loss, evaluate, load_model, route_split, score, train_model
+
+FAST = dict(max_epochs=40, warmup_epochs=2, batch_size=512, patience=40)
+
+
+def synthetic_dataset(path, n=6000, *, seed=0, shuffle_labels=False, unknown_col=0.0):
+    """A dataset whose targets follow the geometry: y_ik = 1 iff the target x > 0.4 m, y_col = 1 iff the grasp
+    is on an even face (meta onehot). The gt targets are the same with the heads swapped."""
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(n, 3, 4))
+    q /= np.linalg.norm(q, axis=2, keepdims=True)
+    pos = np.stack([rng.uniform([0.0, -0.6, 0.1], [0.8, 0.6, 0.2], (n, 3)), rng.uniform(-0.07, 0.07, (n, 3)),
+                    rng.uniform([0.0, -0.6, 0.1], [0.8, 0.6, 0.2], (n, 3))], axis=1)
+    poses = np.concatenate([pos, q], axis=2)
+    face = rng.integers(0, 4, n)
+    meta = np.concatenate([rng.uniform(0, 1, (n, 2)), np.eye(6)[face]], axis=1)
+    y_ik = (poses[:, 2, 0] > 0.4).astype(np.int8)
+    y_col = (face % 2 == 0).astype(np.int8)
+    if shuffle_labels:
+        y_ik, y_col = rng.permutation(y_ik), rng.permutation(y_col)
+    y_col = np.where(rng.random(n) < unknown_col, UNKNOWN, y_col).astype(np.int8)
+    cols = {f.name: None for f in SCHEMA}
+    cols.update(
+        candidate_id=np.arange(n), pick_id=np.arange(n), place_id=np.arange(n), grasp_id=face, pedestal_i=np.zeros(n),
+        support_face_i=np.zeros(n), spin_i=np.zeros(n), pedestal_f=np.zeros(n), support_face_f=np.zeros(n), spin_f=np.zeros(n),
+        T_W_Oi=poses[:, 0], T_Oi_G=poses[:, 1], T_W_Of=poses[:, 2], meta=meta, grasp_face=face, closing_width=np.zeros(n),
+        distance=np.zeros(n), angle=np.zeros(n), dist_bin=np.zeros(n), ang_bin=np.zeros(n), route_id=rng.integers(0, 40, n),
+        ik=y_ik == 1, pt_collision=y_col != 1, col_collision=np.full(n, None, object), y_ik=y_ik, y_col=y_col,
+        y_ik_gt=y_col.clip(0), y_col_gt=y_ik,
+    )
+    cols = {k: v for k, v in cols.items() if v is not None}
+    entry = write_shard(path, 0, cols)
+    write_json_atomic(path / MANIFEST_NAME, {
+        "format": "wgp-label-dataset", "schema_version": SCHEMA_VERSION,
+        "complete": True, "shards_total": 1, "shards": [entry], "config": config_to_dict(RunConfig()),
+        "config_hash": "synthetic", "candidates_total": n, "bins": {"distance_edges": [0.1], "angle_edges": [1.0]}})
+    return path
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return synthetic_dataset(tmp_path_factory.mktemp("syn"), unknown_col=0.1)
+
+
+@pytest.fixture(scope="module")
+def run(data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    info = train_model(data, out, TrainConfig(**FAST))
+    return out, info
+
+
+def test_learns_a_separable_set_and_chance_on_shuffled_labels(run, data, tmp_path):
+    _, info = run
+    m = info["test_metrics"]
+    assert m["ik"]["accuracy"] > 0.95 and m["col"]["accuracy"] > 0.95, m
+    assert m["ik"]["auroc"] > 0.98 and m["col"]["n"] < info["split_rows"]["test"]  # unknown y_col left out
+    shuffled = synthetic_dataset(tmp_path / "shuffled", shuffle_labels=True)
+    m = train_model(shuffled, tmp_path / "r", TrainConfig(**FAST))["test_metrics"]
+    assert m["ik"]["balanced_accuracy"] < 0.6 and m["col"]["balanced_accuracy"] < 0.6, m
+
+
+def test_same_seed_same_weights_and_reloaded_scores_are_identical(run, data, tmp_path):
+    out, info = run
+    again = train_model(data, tmp_path / "again", TrainConfig(**FAST))
+    a, b = torch.load(out / "model.pt", weights_only=True), torch.load(tmp_path / "again" / "model.pt", weights_only=True)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert again["test_metrics"] == info["test_metrics"]
+    model, info2 = load_model(out)
+    cols = json.loads((out / "run.json").read_text())
+    assert cols["feature"]["variant"] == "main" and cols["target_columns"] == ["y_ik", "y_col"]
+    rng = np.random.default_rng(5)
+    poses = [np.concatenate([rng.uniform(0, 0.5, (50, 3)), np.tile([0, 0, 0, 1.0], (50, 1))], axis=1) for _ in range(3)]
+    meta = np.concatenate([np.full((50, 2), 0.5), np.eye(6)[rng.integers(0, 4, 50)]], axis=1)
+    s1 = score(model, info2, *poses, meta)
+    s2 = score(*load_model(out), *poses, meta)
+    assert np.array_equal(s1[0], s2[0]) and np.array_equal(s1[1], s2[1])
+    other = train_model(data, tmp_path / "other", TrainConfig(**FAST, seed=1))
+    assert other["split_routes"] != info["split_routes"]
+
+
+def test_route_disjoint_split():
+    routes = np.random.default_rng(0).integers(0, 30, 5000)
+    split = route_split(routes, (0.8, 0.1, 0.1), seed=3)
+    sets = {k: set(routes[v].tolist()) for k, v in split.items()}
+    assert not (sets["train"] & sets["test"]) and not (sets["train"] & sets["val"]) and not (sets["val"] & sets["test"])
+    assert sorted(np.concatenate(list(split.values()))) == list(range(5000))
+    assert 0.7 < len(split["train"]) / 5000 < 0.9 and all(len(v) for v in split.values())
+    with pytest.raises(DatasetError, match="at least 3 routes"):
+        route_split(np.zeros(10, int), (0.8, 0.1, 0.1), 0)
+
+
+def test_masked_targets_do_not_reach_the_loss():
+    y = torch.tensor([[1, UNKNOWN], [0, 1], [UNKNOWN, 0]], dtype=torch.int8)
+    w = _class_weights(y.numpy())
+    logits = torch.zeros(3, 2, requires_grad=True)
+    loss = _loss(logits, y, w)
+    loss.backward()
+    assert logits.grad[0, 1] == 0 and logits.grad[2, 0] == 0 and (logits.grad[[0, 1], 0] != 0).all()
+    moved = logits.detach().clone()
+    moved[0, 1], moved[2, 0] = 50.0, -50.0  # any value at a masked entry
+    assert torch.allclose(_loss(moved, y, w), loss)
+    # each class of a head weighs n_known / (2 n_class): IK has one 1 and one 0 known -> both 1
+    np.testing.assert_allclose(w.numpy(), [[1.0, 1.0], [1.0, 1.0]])
+
+
+def test_bad_config_and_checkpoints(run, data, tmp_path):
+    out, _ = run
+    with pytest.raises(ConfigError, match="target must be one of"):
+        TrainConfig(target="x")
+    with pytest.raises(ConfigError, match="split must be three fractions"):
+        TrainConfig(split=(0.5, 0.2, 0.2))
+    with pytest.raises(CheckpointError, match="already holds a trained model"):
+        train_model(data, out, TrainConfig(**FAST))
+    with pytest.raises(CheckpointError, match="not a trained run: run.json is missing"):
+        load_model(tmp_path)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "model.pt").write_bytes((out / "model.pt").read_bytes())
+    info = json.loads((out / "run.json").read_text())
+    info["feature"]["variant"] = "a1"  # the weights are of main: 24 corner inputs more
+    (bad / "run.json").write_text(json.dumps(info))
+    with pytest.raises(CheckpointError, match="does not match its feature variant a1"):
+        load_model(bad)
+    info = json.loads((out / "run.json").read_text())
+    info["normalization"]["cuboid_size"] = [0.2, 0.1, 0.05]
+    (bad / "run.json").write_text(json.dumps(info))
+    with pytest.raises(CheckpointError, match="was trained with"):
+        evaluate(bad, data)
+    assert evaluate(out, data)["ik"]["accuracy"] > 0.95

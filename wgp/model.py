@@ -1,0 +1,43 @@
+"""The dual-output feasibility MLP (paper, "Model Architecture"; torch is imported here and in `wgp.train` only).
+
+z = concat(pose block, [φ_C = LayerNorm(MLP(corners))], [φ_m = MLP(meta)]) → trunk 128–128–64 (ReLU,
+dropout) → two logits (s_IK, s_COL). Higher = more feasible (DESIGN.md "Label polarity").
+"""
+
+import torch
+from torch import nn
+
+__all__ = ["FeasibilityMLP"]
+
+
+class FeasibilityMLP(nn.Module):
+    """Dual-head MLP over the blocks of a `wgp.features.FeatureSpec`.
+
+    Args:
+        dims: block widths, `FeatureSpec.dims` ({"pose", "corners", "meta"}; 0 = block absent).
+        hidden: trunk widths.
+        dropout: dropout after each trunk layer.
+        corner_width, meta_width: output widths of the corner and meta sub-MLPs.
+    """
+
+    def __init__(self, dims: dict, *, hidden=(128, 128, 64), dropout: float = 0.1, corner_width: int = 32, meta_width: int = 16):
+        super().__init__()
+        self.corners = (nn.Sequential(nn.Linear(dims["corners"], 64), nn.ReLU(), nn.Linear(64, corner_width),
+                                      nn.LayerNorm(corner_width)) if dims["corners"] else None)
+        self.meta = nn.Sequential(nn.Linear(dims["meta"], meta_width), nn.ReLU()) if dims["meta"] else None
+        width = dims["pose"] + (corner_width if self.corners is not None else 0) + (meta_width if self.meta is not None else 0)
+        layers = []
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU(), nn.Dropout(dropout)]
+            width = h
+        self.trunk = nn.Sequential(*layers)
+        self.heads = nn.Linear(width, 2)  # column 0: IK, column 1: COL
+
+    def forward(self, pose: torch.Tensor, corners: torch.Tensor | None = None, meta: torch.Tensor | None = None) -> torch.Tensor:
+        """(n, 2) logits (IK, COL) from the blocks (n, dims[...])."""
+        z = [pose]
+        if self.corners is not None:
+            z.append(self.corners(corners))
+        if self.meta is not None:
+            z.append(self.meta(meta))
+        return self.heads(self.trunk(torch.cat(z, dim=1)))

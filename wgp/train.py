@@ -1,0 +1,361 @@
+"""Training, evaluation and checkpoints of the feasibility model (paper, "Training and evaluation").
+
+Recipe: AdamW (lr 1e-3, weight decay 3e-4), batch 4096, global grad-norm clip 2.0, a 5-epoch linear
+warm-up then cosine decay to 0 at `max_epochs` (per epoch), early stopping on the validation loss
+(patience 10; the best epoch's weights are kept). Loss: the sum of two class-weighted BCE terms
+(IK, COL); each class of a head is weighted n_known / (2 n_class) from the training split's label
+frequencies, and unknown targets (−1) are masked out of their head's loss and metrics.
+
+Split: route-disjoint by `route_id` (seeded): whole routes go to train / val / test until each
+holds its row fraction, so test routes are never seen in training. The split is stored with the run.
+
+Targets: "paper" = (y_ik, y_col), the paper's Labels section; "gt" = (y_ik_gt, y_col_gt), its Ground
+Truth section (docs/dataset.md). The model code is the same for both.
+
+A run directory holds ``model.pt`` (the state_dict, loaded with ``weights_only=True``) and
+``run.json`` (feature variant, rotation, target set, normalisation constants, the train config, the
+split, the dataset's identity, package versions, history and test metrics). Same data, config and
+seed ⇒ the same weights, bit for bit, on the CPU.
+"""
+
+import dataclasses
+import hashlib
+import math
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ._fields import integer, number
+from .config import run_config_from_dict
+from .dataset import MANIFEST_NAME, open_dataset, write_json_atomic
+from .errors import ConfigError, DatasetError, WgpError
+from .features import Normalization, encode, feature_spec
+from .model import FeasibilityMLP
+from .scene import build_scene
+
+__all__ = ["TARGETS", "TrainConfig", "CheckpointError", "route_split", "train_model", "load_model", "evaluate",
+           "score", "head_metrics"]
+
+TARGETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt")}
+"""Target set -> (IK column, COL column) of the dataset."""
+HEADS = ("ik", "col")
+_INPUT_COLUMNS = ("T_W_Oi", "T_Oi_G", "T_W_Of", "meta")
+
+
+class CheckpointError(WgpError):
+    """A run directory is missing, corrupt, or does not fit the data it is applied to."""
+
+
+@dataclass(kw_only=True, frozen=True)
+class TrainConfig:
+    """Settings of one training run (all in run.json)."""
+
+    variant: str = "main"
+    """Feature variant: main, a1 (no corners), a2 (Rel), a3 (no meta), a4 (Gpose Place)."""
+    rotation: str = "6d"
+    """Rotation encoding: 6d or quat."""
+    target: str = "paper"
+    """Target set: paper (y_ik, y_col) or gt (y_ik_gt, y_col_gt)."""
+    seed: int = 0
+    """Seed of the split, the initial weights, dropout and the batch order, in [0, 2**31)."""
+    batch_size: int = 4096
+    """Rows per step, in [1, 10**6]."""
+    lr: float = 1e-3
+    """AdamW peak learning rate, in (0, 1]."""
+    weight_decay: float = 3e-4
+    """AdamW weight decay, in [0, 1]."""
+    grad_clip: float = 2.0
+    """Global gradient-norm clip, in (0, 100]."""
+    warmup_epochs: int = 5
+    """Linear warm-up epochs, in [0, 1000]."""
+    max_epochs: int = 200
+    """Epoch budget (the cosine decay reaches 0 here), in [1, 10000]."""
+    patience: int = 10
+    """Early stopping: epochs without a better validation loss, in [1, 1000]."""
+    split: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    """Row fractions of the train / val / test routes, each in (0, 1), summing to 1."""
+
+    def __post_init__(self):
+        feature_spec(self.variant, self.rotation)  # validates both
+        if self.target not in TARGETS:
+            raise ConfigError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
+        for name, lo, hi in (("seed", 0, 2**31 - 1), ("batch_size", 1, 10**6), ("warmup_epochs", 0, 1000),
+                             ("max_epochs", 1, 10000), ("patience", 1, 1000)):
+            object.__setattr__(self, name, integer(name, getattr(self, name), lo, hi))
+        for name, lo, hi, open_lo in (("lr", 0.0, 1.0, True), ("weight_decay", 0.0, 1.0, False), ("grad_clip", 0.0, 100.0, True)):
+            object.__setattr__(self, name, number(name, getattr(self, name), lo, hi, open_lo=open_lo))
+        split = tuple(number(f"split[{k}]", v, 0.0, 1.0, open_lo=True, open_hi=True) for k, v in enumerate(self.split))
+        if len(split) != 3 or abs(sum(split) - 1.0) > 1e-9:
+            raise ConfigError(f"split must be three fractions (train, val, test) summing to 1, got {self.split!r}")
+        object.__setattr__(self, "split", split)
+
+
+def route_split(route_id: np.ndarray, fractions, seed: int) -> dict[str, np.ndarray]:
+    """Route-disjoint {"train", "val", "test"} row indices: routes in a seeded order fill each split's row share."""
+    route_id = np.asarray(route_id)
+    routes, counts = np.unique(route_id, return_counts=True)
+    if len(routes) < 3:
+        raise DatasetError(f"a route-disjoint split needs at least 3 routes, the data has {len(routes)}")
+    order = np.random.default_rng(seed).permutation(len(routes))
+    ends = np.cumsum(counts[order]) / counts.sum()
+    bounds = np.cumsum(fractions)[:2]
+    part = np.searchsorted(bounds, ends, side="left")  # 0 train, 1 val, 2 test (by cumulative rows)
+    part[0], part[-1] = 0, 2  # each split gets at least one route
+    if not (part == 1).any():
+        part[np.argmax(part == 2)] = 1
+    split_of = dict(zip(routes[order].tolist(), part.tolist()))
+    parts = np.array([split_of[r] for r in route_id.tolist()]) if len(route_id) else np.zeros(0, int)
+    return {name: np.flatnonzero(parts == k) for k, name in enumerate(("train", "val", "test"))}
+
+
+def head_metrics(prob: np.ndarray, y: np.ndarray) -> dict:
+    """Metrics of one head at threshold 0.5 over the known rows (y in {0, 1}; UNKNOWN left out).
+
+    Returns:
+        n, positives, accuracy, balanced_accuracy, auroc (rank-based, ties averaged), precision,
+        recall, ece (15 equal-width bins of the predicted probability).
+    """
+    from scipy.stats import rankdata
+
+    known = (y == 0) | (y == 1)
+    p, t = np.asarray(prob, np.float64)[known], y[known].astype(bool)
+    n, pos = len(t), int(t.sum())
+    pred = p >= 0.5
+    tp, tn = int((pred & t).sum()), int((~pred & ~t).sum())
+    fp, fn = int((pred & ~t).sum()), int((~pred & t).sum())
+    nan = float("nan")
+    auroc = nan
+    if 0 < pos < n:
+        r = rankdata(p)
+        auroc = float((r[t].sum() - pos * (pos + 1) / 2) / (pos * (n - pos)))
+    bins = np.minimum((p * 15).astype(int), 14)
+    ece = float(sum(abs(p[bins == b].mean() - t[bins == b].mean()) * (bins == b).sum() for b in range(15) if (bins == b).any()) / n) if n else nan
+    return {
+        "n": n, "positives": pos,
+        "accuracy": (tp + tn) / n if n else nan,
+        "balanced_accuracy": 0.5 * (tp / max(tp + fn, 1) + tn / max(tn + fp, 1)) if n else nan,
+        "auroc": auroc,
+        "precision": tp / (tp + fp) if tp + fp else nan,
+        "recall": tp / (tp + fn) if tp + fn else nan,
+        "ece": ece,
+    }
+
+
+def _data_normalization(manifest: dict) -> Normalization:
+    return Normalization.from_scene(build_scene(run_config_from_dict(manifest["config"]).scene))
+
+
+def _dataset_identity(path: Path, manifest: dict) -> dict:
+    return {"path": str(path), "config_hash": manifest.get("config_hash"), "candidates": manifest.get("candidates_total"),
+            "manifest_sha256": hashlib.sha256((path / MANIFEST_NAME).read_bytes()).hexdigest()}
+
+
+def _load(data, spec, target: str, norm: Normalization | None = None):
+    """(blocks as float32 tensors, (n, 2) int8 targets, route ids, normalisation, dataset identity) of a dataset."""
+    ds = open_dataset(data)
+    data_norm = _data_normalization(ds.manifest)
+    if norm is not None and norm != data_norm:
+        raise CheckpointError(f"the checkpoint was trained with {norm.to_dict()}, the data at {data} has {data_norm.to_dict()}")
+    cols = ds.to_numpy([*_INPUT_COLUMNS, "route_id", *TARGETS[target]])
+    if len(cols["route_id"]) == 0:
+        raise DatasetError(f"{data} has no rows")
+    y = np.stack([cols[c] for c in TARGETS[target]], axis=1)
+    if np.isnan(y.astype(np.float32)).any():
+        raise DatasetError(f"{data} has no {'/'.join(TARGETS[target])} targets (labeller v1 data?); relabel or use --target paper")
+    blocks = encode(spec, data_norm, cols["T_W_Oi"], cols["T_Oi_G"], cols["T_W_Of"], cols["meta"])
+    return ({k: torch.from_numpy(v) for k, v in blocks.items()}, y.astype(np.int8), cols["route_id"], data_norm,
+            _dataset_identity(Path(data), ds.manifest))
+
+
+def _class_weights(y: np.ndarray) -> torch.Tensor:
+    """(2 heads, 2 classes) weights n_known / (2 n_class) of the known targets (1 where a class is absent)."""
+    w = np.ones((2, 2), np.float32)
+    for h in range(2):
+        known = y[:, h] >= 0
+        for c in (0, 1):
+            k = int((y[known, h] == c).sum())
+            if k:
+                w[h, c] = known.sum() / (2.0 * k)
+    return torch.from_numpy(w)
+
+
+def _loss(logits: torch.Tensor, y: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Sum over heads of the class-weighted BCE averaged over each head's known rows (y = UNKNOWN = -1 masked out)."""
+    known = y >= 0
+    target = y.clamp(min=0).to(logits.dtype)
+    w = torch.where(y == 1, weights[:, 1], weights[:, 0]) * known
+    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    return ((bce * w).sum(dim=0) / known.sum(dim=0).clamp(min=1)).sum()
+
+
+def _forward(model, blocks: dict, rows) -> torch.Tensor:
+    """(len(rows), 2) logits of the model on those rows of the blocks."""
+    return model(blocks["pose"][rows], *(blocks[k][rows] if k in blocks else None for k in ("corners", "meta")))
+
+
+def _predict(model, blocks: dict, rows: np.ndarray, batch: int = 65536) -> np.ndarray:
+    """(len(rows), 2) probabilities of the two heads."""
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for a in range(0, len(rows), batch):
+            out.append(torch.sigmoid(_forward(model, blocks, torch.from_numpy(rows[a:a + batch]))).numpy())
+    return np.concatenate(out) if out else np.zeros((0, 2), np.float32)
+
+
+def _eval_loss(model, blocks, y, rows, weights) -> float:
+    p = torch.from_numpy(_predict(model, blocks, rows)).clamp(1e-7, 1 - 1e-7)
+    return float(_loss(torch.logit(p), torch.from_numpy(y[rows]), weights))
+
+
+def _packages() -> dict:
+    out = {}
+    for dist in ("wgp", "torch", "numpy"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+Progress = Callable[[dict], None]
+"""progress(epoch record): epoch, epochs, lr, train_loss, val_loss, val_accuracy_ik, val_accuracy_col."""
+
+
+def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Progress | None = None, overwrite: bool = False) -> dict:
+    """Train on the dataset at `data` and write the run to `out` (see the module docstring); returns run.json's content."""
+    out = Path(out)
+    if (out / "model.pt").exists() and not overwrite:
+        raise CheckpointError(f"{out} already holds a trained model; pass --overwrite to replace it or choose another --out")
+    if out.exists() and not out.is_dir():
+        raise CheckpointError(f"--out {out} exists and is not a directory")
+    spec = feature_spec(config.variant, config.rotation)
+    blocks, y, routes, norm, identity = _load(data, spec, config.target)
+    split = route_split(routes, config.split, config.seed)
+    for name, rows in split.items():
+        if rows.size == 0:
+            raise DatasetError(f"the {name} split of {data} is empty")
+    torch.manual_seed(config.seed)
+    model = FeasibilityMLP(spec.dims)
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    decay = max(config.max_epochs - config.warmup_epochs, 1)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda e: (e + 1) / (config.warmup_epochs + 1) if e < config.warmup_epochs
+                                              else 0.5 * (1 + math.cos(math.pi * (e - config.warmup_epochs) / decay)))
+    weights = _class_weights(y[split["train"]])
+    y_t = torch.from_numpy(y)
+    gen = torch.Generator().manual_seed(config.seed)
+    train_rows = torch.from_numpy(split["train"])
+    best, best_state, since, history = math.inf, None, 0, []
+    for epoch in range(config.max_epochs):
+        model.train()
+        order = train_rows[torch.randperm(len(train_rows), generator=gen)]
+        total, seen = 0.0, 0
+        for a in range(0, len(order), config.batch_size):
+            rows = order[a:a + config.batch_size]
+            loss = _loss(_forward(model, blocks, rows), y_t[rows], weights)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            opt.step()
+            total += float(loss.detach()) * len(rows)
+            seen += len(rows)
+        lr = opt.param_groups[0]["lr"]
+        sched.step()
+        val_loss = _eval_loss(model, blocks, y, split["val"], weights)
+        p_val = _predict(model, blocks, split["val"])
+        record = {"epoch": epoch + 1, "epochs": config.max_epochs, "lr": lr, "train_loss": total / seen, "val_loss": val_loss,
+                  **{f"val_accuracy_{h}": head_metrics(p_val[:, k], y[split["val"], k])["accuracy"] for k, h in enumerate(HEADS)}}
+        history.append(record)
+        if progress:
+            progress(record)
+        if val_loss < best:
+            best, since = val_loss, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            since += 1
+            if since >= config.patience:
+                break
+    model.load_state_dict(best_state)
+    p_test = _predict(model, blocks, split["test"])
+    info = {
+        "format": "wgp-feasibility-model",
+        "feature": spec.to_dict(),
+        "normalization": norm.to_dict(),
+        "target": config.target,
+        "target_columns": list(TARGETS[config.target]),
+        "train": {**dataclasses.asdict(config), "split": list(config.split)},
+        "dataset": identity,
+        "split_routes": {k: sorted(np.unique(routes[v]).tolist()) for k, v in split.items()},
+        "split_rows": {k: int(len(v)) for k, v in split.items()},
+        "packages": _packages(),
+        "best_epoch": int(np.argmin([h["val_loss"] for h in history]) + 1),
+        "history": history,
+        "test_metrics": {h: head_metrics(p_test[:, k], y[split["test"], k]) for k, h in enumerate(HEADS)},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / ".model.pt.tmp"
+    torch.save(model.state_dict(), tmp)
+    tmp.replace(out / "model.pt")
+    write_json_atomic(out / "run.json", info)
+    return info
+
+
+def load_model(run) -> tuple[FeasibilityMLP, dict]:
+    """The trained model (eval mode) and run.json of the run directory `run`."""
+    import json
+
+    run = Path(run)
+    try:
+        info = json.loads((run / "run.json").read_text())
+        state = torch.load(run / "model.pt", weights_only=True)
+    except FileNotFoundError as e:
+        raise CheckpointError(f"{run} is not a trained run: {Path(e.filename).name} is missing") from None
+    except (OSError, ValueError, RuntimeError) as e:
+        raise CheckpointError(f"{run} cannot be read: {str(e).splitlines()[0]}") from None
+    if info.get("format") != "wgp-feasibility-model":
+        raise CheckpointError(f"{run}/run.json is not a wgp model run")
+    spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
+    model = FeasibilityMLP(spec.dims)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError:
+        raise CheckpointError(f"{run}/model.pt does not match its feature variant {spec.variant} ({spec.dim} inputs)") from None
+    model.eval()
+    return model, info
+
+
+def _normalization(info: dict) -> Normalization:
+    n = info["normalization"]
+    return Normalization(tuple(n["cuboid_size"]), tuple(n["workspace"]))
+
+
+def evaluate(run, data, *, split: str = "test") -> dict:
+    """Metrics per head of the run `run` on the dataset `data`: its stored `split` routes ("test", "val",
+    "train"), or "all" rows; the data's scene must match the run's normalisation."""
+    model, info = load_model(run)
+    spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
+    blocks, y, routes, _, _ = _load(data, spec, info["target"], _normalization(info))
+    if split == "all":
+        rows = np.arange(len(y))
+    elif split in info["split_routes"]:
+        rows = np.flatnonzero(np.isin(routes, info["split_routes"][split]))
+    else:
+        raise CheckpointError(f"split must be one of all, {', '.join(info['split_routes'])}, got {split!r}")
+    if rows.size == 0:
+        raise DatasetError(f"the {split} split of {data} is empty")
+    p = _predict(model, blocks, rows)
+    return {h: head_metrics(p[:, k], y[rows, k]) for k, h in enumerate(HEADS)}
+
+
+def score(model: FeasibilityMLP, info: dict, T_W_Oi, T_Oi_G, T_W_Of, meta) -> tuple[np.ndarray, np.ndarray]:
+    """(p_ik, p_col), each (n,), of candidates (n, 7) poses and (n, 8) meta, for a `load_model` result."""
+    spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
+    blocks = {k: torch.from_numpy(v) for k, v in encode(spec, _normalization(info), T_W_Oi, T_Oi_G, T_W_Of, meta).items()}
+    p = _predict(model, blocks, np.arange(len(blocks["pose"])))
+    return p[:, 0], p[:, 1]
+
