@@ -63,6 +63,11 @@ from cli.label import label  # noqa: E402  (after fail_cleanly; cli.label does n
 
 app.command()(fail_cleanly(label))
 
+from cli.learn import ablate, evaluate, train  # noqa: E402
+
+for _command in (train, evaluate, ablate):
+    app.command()(fail_cleanly(_command))
+
 
 def main():
     app()

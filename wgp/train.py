@@ -39,7 +39,7 @@ from .model import FeasibilityMLP
 from .scene import build_scene
 
 __all__ = ["TARGETS", "TrainConfig", "CheckpointError", "route_split", "train_model", "load_model", "evaluate",
-           "score", "head_metrics"]
+           "score", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 TARGETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt")}
 """Target set -> (IK column, COL column) of the dataset."""
@@ -359,3 +359,58 @@ def score(model: FeasibilityMLP, info: dict, T_W_Oi, T_Oi_G, T_W_Of, meta) -> tu
     p = _predict(model, blocks, np.arange(len(blocks["pose"])))
     return p[:, 0], p[:, 1]
 
+
+
+PAPER_TABLE2 = {  # the paper's Table 2 (quat encodings): label-set and trajectory-set accuracy (IK, COL)
+    "main": {"label": (0.982, 0.968), "trajectory": (0.899, 0.928)},
+    "a1": {"label": (0.980, 0.967), "trajectory": (0.898, 0.929)},
+    "a2": {"label": (0.983, 0.967), "trajectory": (0.899, 0.929)},
+    "a3": {"label": (0.983, 0.969), "trajectory": (0.899, 0.930)},
+    "a4": {"label": (0.982, 0.968), "trajectory": (0.804, 0.838)},
+}
+ABLATIONS = (("main", "6d"), ("a1", "6d"), ("a2", "6d"), ("a3", "6d"), ("a4", "6d"), ("main", "quat"))
+"""The runs of `ablate`: the five Table 2 variants with 6D rotations, and the main one with quaternions."""
+
+
+def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, overwrite: bool = False) -> list[dict]:
+    """Train every `ABLATIONS` run on the same split and seed into out/<variant>-<rotation>, then write the
+    label-set half of Table 2 (out/table2.md, out/table2.csv; the trajectory-set columns are left empty
+    for the executed simulation). `progress(run_name, epoch record)`. Returns the table rows."""
+    out = Path(out)
+    rows = []
+    for variant, rotation in ABLATIONS:
+        name = f"{variant}-{rotation}"
+        cfg = dataclasses.replace(config, variant=variant, rotation=rotation)
+        info = train_model(data, out / name, cfg, overwrite=overwrite,
+                           progress=None if progress is None else (lambda r, name=name: progress(name, r)))
+        spec = feature_spec(variant, rotation)
+        m = info["test_metrics"]
+        rows.append({"run": name, "variant": variant, "rotation": rotation, "frames": spec.frames, "meta": spec.meta,
+                     "corners": spec.corners, "gpose": spec.gpose, "dims": spec.dim, "ik": m["ik"]["accuracy"],
+                     "col": m["col"]["accuracy"], "ik_auroc": m["ik"]["auroc"], "col_auroc": m["col"]["auroc"],
+                     "paper_ik": PAPER_TABLE2[variant]["label"][0], "paper_col": PAPER_TABLE2[variant]["label"][1],
+                     "trajectory_ik": None, "trajectory_col": None, "epochs": len(info["history"])})
+    _write_table(out, rows, config.target)
+    return rows
+
+
+def _write_table(out: Path, rows: list[dict], target: str) -> None:
+    import csv
+
+    def mark(v):
+        return "✓" if v else "×"
+
+    lines = [f"Label-set accuracy on the route-disjoint test split (targets: {target}, {' / '.join(TARGETS[target])}); "
+             "paper: its Table 2 (quat encodings). Trajectory-set columns: filled by the executed simulation.", "",
+             "| run | Frms | Meta | Crn | Gpose | dims | IK | COL | paper IK | paper COL | IK AUROC | COL AUROC | traj IK | traj COL |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['run']} | {r['frames'].title()} | {mark(r['meta'])} | {mark(r['corners'])} | {r['gpose'].title()} | "
+                     f"{r['dims']} | {r['ik']:.3f} | {r['col']:.3f} | {r['paper_ik']:.3f} | {r['paper_col']:.3f} | "
+                     f"{r['ik_auroc']:.3f} | {r['col_auroc']:.3f} | – | – |")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table2.md").write_text("\n".join(lines) + "\n")
+    with open(out / "table2.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)

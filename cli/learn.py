@@ -1,0 +1,133 @@
+"""`wgp train`, `wgp evaluate`, `wgp ablate`: the feasibility model (torch is imported by wgp.train only when run)."""
+
+import enum
+import json
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+
+class Variant(str, enum.Enum):
+    main = "main"
+    a1 = "a1"
+    a2 = "a2"
+    a3 = "a3"
+    a4 = "a4"
+
+
+class Rot(str, enum.Enum):
+    sixd = "6d"
+    quat = "quat"
+
+
+class Target(str, enum.Enum):
+    paper = "paper"
+    gt = "gt"
+
+
+def _bar(console):
+    return Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=console)
+
+
+def _updater(bar):
+    """progress(name, epoch record) that adds a bar per run on its first epoch (nothing is drawn before)."""
+    tasks = {}
+
+    def update(name: str, r: dict) -> None:
+        if name not in tasks:
+            tasks[name] = bar.add_task(name, total=r["epochs"], status="")
+        bar.update(tasks[name], completed=r["epoch"], status=_epoch_status(r))
+
+    return update
+
+
+def _epoch_status(r: dict) -> str:
+    return (f"loss {r['train_loss']:.4f} val {r['val_loss']:.4f} acc IK {r['val_accuracy_ik']:.3f} "
+            f"COL {r['val_accuracy_col']:.3f}")
+
+
+def _metrics_table(title: str, metrics: dict) -> Table:
+    table = Table(title=title)
+    keys = ("n", "positives", "accuracy", "balanced_accuracy", "auroc", "precision", "recall", "ece")
+    table.add_column("head")
+    for k in keys:
+        table.add_column(k, justify="right")
+    for head, m in metrics.items():
+        table.add_row(head.upper(), *(f"{m[k]:,}" if isinstance(m[k], int) else f"{m[k]:.4f}" for k in keys))
+    return table
+
+
+def _config(variant, rot, target, seed, epochs, batch_size):
+    from wgp.train import TrainConfig
+
+    return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
+                       batch_size=batch_size)
+
+
+def train(
+    data: Path = typer.Option(..., "--data", help="Label dataset directory (from `wgp label`)."),
+    out: Path = typer.Option(..., "--out", help="Run directory for model.pt and run.json."),
+    variant: Variant = typer.Option(Variant.main, help="Feature variant (the paper's Table 2 rows)."),
+    rot: Rot = typer.Option(Rot.sixd, "--rot", help="Rotation encoding."),
+    target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col) or gt (y_ik_gt, y_col_gt)."),
+    seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
+    epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
+    batch_size: int = typer.Option(4096, min=1, help="Rows per step."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a trained model in --out."),
+):
+    """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
+    from wgp.train import train_model
+
+    cfg = _config(variant, rot, target, seed, epochs, batch_size)
+    console = Console()
+    with _bar(console) as bar:
+        update = _updater(bar)
+        info = train_model(data, out, cfg, overwrite=overwrite, progress=lambda r: update(f"training {variant.value}-{rot.value}", r))
+    console.print(f"best epoch {info['best_epoch']} of {len(info['history'])}; split rows {info['split_rows']}; run in {out}")
+    console.print(_metrics_table(f"test split ({', '.join(info['target_columns'])})", info["test_metrics"]))
+
+
+def evaluate(
+    ckpt: Path = typer.Option(..., "--ckpt", help="Run directory of `wgp train`."),
+    data: Path = typer.Option(..., "--data", help="Label dataset directory."),
+    split: str = typer.Option("test", help="test, val or train (the run's stored routes), or all rows."),
+    json_out: Path = typer.Option(None, "--json", help="Also write the metrics here as JSON."),
+):
+    """Per-head metrics of a trained model on a dataset's split: a table, plus JSON."""
+    from wgp.train import evaluate as run_evaluate
+
+    metrics = run_evaluate(ckpt, data, split=split)
+    Console().print(_metrics_table(f"{ckpt} on {data} ({split})", metrics))
+    text = json.dumps(metrics, indent=1)
+    if json_out is not None:
+        json_out.write_text(text + "\n")
+    else:
+        typer.echo(text)
+
+
+def ablate(
+    data: Path = typer.Option(..., "--data", help="Label dataset directory."),
+    out: Path = typer.Option(..., "--out", help="Directory for the runs and table2.md / table2.csv."),
+    target: Target = typer.Option(Target.paper, help="Target set."),
+    seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
+    epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
+    batch_size: int = typer.Option(4096, min=1, help="Rows per step."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace trained models in --out."),
+):
+    """Train the five Table 2 variants and the quaternion main one; write the label-set half of Table 2."""
+    from wgp.train import ablate as run_ablate
+
+    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size)
+    console = Console()
+    with _bar(console) as bar:
+        rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar))
+    table = Table(title=f"Table 2, label set ({target.value} targets) — {out / 'table2.md'}")
+    for col in ("run", "dims", "IK", "COL", "paper IK", "paper COL"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(r["run"], str(r["dims"]), f"{r['ik']:.3f}", f"{r['col']:.3f}", f"{r['paper_ik']:.3f}", f"{r['paper_col']:.3f}")
+    console.print(table)
