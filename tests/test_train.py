@@ -9,7 +9,18 @@ import torch
 from wgp.config import RunConfig, config_to_dict
 from wgp.dataset import MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, write_json_atomic, write_shard
 from wgp.errors import ConfigError, DatasetError
-from wgp.train import CheckpointError, TrainConfig, _class_weights, _loss, evaluate, load_model, route_split, score, train_model
+from wgp.train import (
+    CheckpointError,
+    TrainConfig,
+    _class_weights,
+    _loss,
+    evaluate,
+    load_model,
+    route_split,
+    score,
+    score_pool,
+    train_model,
+)
 
 FAST = dict(max_epochs=40, warmup_epochs=2, batch_size=512, patience=40)
 
@@ -161,3 +172,18 @@ def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
     bad = subprocess.run([*wgp, "evaluate", "--ckpt", str(out / "main-6d"), "--data", str(tmp_path / "missing")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [f"error: {tmp_path / 'missing'} is not a wgp label dataset: no manifest.json"]
+
+
+def test_score_pool_ranks_the_grasps_the_labels_favour(run):
+    """On the synthetic set COL = 1 on even faces: the top 3 of a pool are even-face grasps, combined by product."""
+    from wgp.grasps import generate_grasps
+    from wgp.ranking import rank_pool, surviving_pool
+
+    model, info = load_model(run[0])
+    grasps = generate_grasps()
+    T_W_Oi, T_W_Of = np.array([0.3, 0.0, 0.15, 0, 0, 0, 1.0]), np.array([0.6, 0.2, 0.15, 0, 0, 0, 1.0])  # x > 0.4: IK = 1
+    scores = score_pool(model, info, T_W_Oi, T_W_Of, grasps)
+    p_ik, p_col = score(model, info, np.tile(T_W_Oi, (len(grasps), 1)), grasps.T_O_G, np.tile(T_W_Of, (len(grasps), 1)), grasps.meta)
+    np.testing.assert_allclose(scores, p_ik * p_col, rtol=1e-6)
+    top = rank_pool(scores, surviving_pool(grasps.face, 1), k=3)
+    assert (grasps.face[top] % 2 == 0).all() and (grasps.face[top] != 1).all()

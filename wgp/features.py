@@ -140,8 +140,8 @@ def rotation_decode(r: np.ndarray, rotation: Rotation) -> np.ndarray:
     return np.stack([b1, b2, np.cross(b1, b2)], axis=2)
 
 
-def _block(t: np.ndarray, q: np.ndarray, rotation: Rotation) -> np.ndarray:
-    return np.concatenate([t, rotation_encode(quat_to_matrix(q), rotation)], axis=1)
+def _block(t: np.ndarray, R: np.ndarray, rotation: Rotation) -> np.ndarray:
+    return np.concatenate([t, rotation_encode(R, rotation)], axis=1)
 
 
 def encode(spec: FeatureSpec, norm: Normalization, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict[str, np.ndarray]:
@@ -162,21 +162,21 @@ def encode(spec: FeatureSpec, norm: Normalization, T_W_Oi, T_Oi_G, T_W_Of, meta=
     if not len(T_Oi_G) == len(T_W_Of) == n:
         raise InputError(f"T_W_Oi, T_Oi_G and T_W_Of must have the same rows, got {n}, {len(T_Oi_G)}, {len(T_W_Of)}")
     c, s, size = norm.world_centre, norm.world_scale, np.asarray(norm.cuboid_size)
+    R_i, R_f = quat_to_matrix(T_W_Oi[:, 3:]), quat_to_matrix(T_W_Of[:, 3:])
     if spec.gpose == "pick":
-        grasp = _block(T_Oi_G[:, :3] / size, T_Oi_G[:, 3:], spec.rotation)
+        grasp = _block(T_Oi_G[:, :3] / size, quat_to_matrix(T_Oi_G[:, 3:]), spec.rotation)
     else:
         T_Oi_Gf = pose_mul(pose_mul(pose_inv(T_W_Oi), T_W_Of), T_Oi_G)
-        grasp = _block(T_Oi_Gf[:, :3] / s, T_Oi_Gf[:, 3:], spec.rotation)
+        grasp = _block(T_Oi_Gf[:, :3] / s, quat_to_matrix(T_Oi_Gf[:, 3:]), spec.rotation)
     if spec.frames == "abs":
-        blocks = [grasp, _block((T_W_Oi[:, :3] - c) / s, T_W_Oi[:, 3:], spec.rotation),
-                  _block((T_W_Of[:, :3] - c) / s, T_W_Of[:, 3:], spec.rotation)]
+        blocks = [grasp, _block((T_W_Oi[:, :3] - c) / s, R_i, spec.rotation), _block((T_W_Of[:, :3] - c) / s, R_f, spec.rotation)]
     else:
-        R_d = quat_to_matrix(T_W_Of[:, 3:]) @ np.swapaxes(quat_to_matrix(T_W_Oi[:, 3:]), 1, 2)
-        t_d = (T_W_Of[:, :3] - T_W_Oi[:, :3]) / s
-        blocks = [grasp, np.concatenate([t_d, rotation_encode(R_d, spec.rotation)], axis=1)]
+        blocks = [grasp, _block((T_W_Of[:, :3] - T_W_Oi[:, :3]) / s, R_f @ np.swapaxes(R_i, 1, 2), spec.rotation)]
     out = {"pose": np.concatenate(blocks, axis=1).astype(np.float32)}
     if spec.corners:
-        out["corners"] = ((cuboid_corners(size, T_W_Of) - c) / s).reshape(n, 24).astype(np.float32)
+        local = cuboid_corners(size, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])  # (8, 3) in O, order e a d h f b c g
+        corners = T_W_Of[:, None, :3] + local @ np.swapaxes(R_f, 1, 2)  # (n, 8, 3) in W
+        out["corners"] = ((corners - c) / s).reshape(n, 24).astype(np.float32)
     if spec.meta:
         if meta is None:
             raise InputError(f"variant {spec.variant} needs the grasp meta (n, 8)")

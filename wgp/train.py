@@ -21,6 +21,7 @@ seed ⇒ the same weights, bit for bit, on the CPU.
 import dataclasses
 import hashlib
 import math
+import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -39,7 +40,7 @@ from .model import FeasibilityMLP
 from .scene import build_scene
 
 __all__ = ["TARGETS", "TrainConfig", "CheckpointError", "route_split", "train_model", "load_model", "evaluate",
-           "score", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
+           "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 TARGETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt")}
 """Target set -> (IK column, COL column) of the dataset."""
@@ -199,10 +200,9 @@ def _forward(model, blocks: dict, rows) -> torch.Tensor:
 
 
 def _predict(model, blocks: dict, rows: np.ndarray, batch: int = 65536) -> np.ndarray:
-    """(len(rows), 2) probabilities of the two heads."""
-    model.eval()
+    """(len(rows), 2) probabilities of the two heads (the model in eval mode)."""
     out = []
-    with torch.no_grad():
+    with torch.inference_mode():
         for a in range(0, len(rows), batch):
             out.append(torch.sigmoid(_forward(model, blocks, torch.from_numpy(rows[a:a + batch]))).numpy())
     return np.concatenate(out) if out else np.zeros((0, 2), np.float32)
@@ -224,7 +224,8 @@ def _packages() -> dict:
 
 
 Progress = Callable[[dict], None]
-"""progress(epoch record): epoch, epochs, lr, train_loss, val_loss, val_accuracy_ik, val_accuracy_col."""
+"""progress(epoch record): epoch, epochs, lr, seconds (of the training steps), train_loss, val_loss,
+val_accuracy_ik, val_accuracy_col."""
 
 
 def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Progress | None = None, overwrite: bool = False) -> dict:
@@ -252,6 +253,7 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
     train_rows = torch.from_numpy(split["train"])
     best, best_state, since, history = math.inf, None, 0, []
     for epoch in range(config.max_epochs):
+        t0 = time.perf_counter()
         model.train()
         order = train_rows[torch.randperm(len(train_rows), generator=gen)]
         total, seen = 0.0, 0
@@ -266,9 +268,12 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
             seen += len(rows)
         lr = opt.param_groups[0]["lr"]
         sched.step()
+        seconds = time.perf_counter() - t0
+        model.eval()
         val_loss = _eval_loss(model, blocks, y, split["val"], weights)
         p_val = _predict(model, blocks, split["val"])
-        record = {"epoch": epoch + 1, "epochs": config.max_epochs, "lr": lr, "train_loss": total / seen, "val_loss": val_loss,
+        record = {"epoch": epoch + 1, "epochs": config.max_epochs, "lr": lr, "seconds": seconds, "train_loss": total / seen,
+                  "val_loss": val_loss,
                   **{f"val_accuracy_{h}": head_metrics(p_val[:, k], y[split["val"], k])["accuracy"] for k, h in enumerate(HEADS)}}
         history.append(record)
         if progress:
@@ -281,6 +286,7 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
             if since >= config.patience:
                 break
     model.load_state_dict(best_state)
+    model.eval()
     p_test = _predict(model, blocks, split["test"])
     info = {
         "format": "wgp-feasibility-model",
@@ -350,6 +356,21 @@ def evaluate(run, data, *, split: str = "test") -> dict:
         raise DatasetError(f"the {split} split of {data} is empty")
     p = _predict(model, blocks, rows)
     return {h: head_metrics(p[:, k], y[rows, k]) for k, h in enumerate(HEADS)}
+
+
+def score_pool(model: FeasibilityMLP, info: dict, T_W_Oi, T_W_Of, grasps, *, rule: str = "product") -> np.ndarray:
+    """(G,) feasibility scores of every grasp of a pool for one pick/place: the two heads combined by `rule`
+    (`wgp.ranking.combine_scores`; the product of the probabilities by default).
+
+    Args:
+        T_W_Oi, T_W_Of: (7,) object poses at pick and place.
+        grasps: a `wgp.grasps.GraspSet` (its T_O_G and meta).
+    """
+    from .ranking import combine_scores
+
+    G = len(grasps)
+    p_ik, p_col = score(model, info, np.broadcast_to(T_W_Oi, (G, 7)), grasps.T_O_G, np.broadcast_to(T_W_Of, (G, 7)), grasps.meta)
+    return combine_scores(p_ik, p_col, rule=rule)
 
 
 def score(model: FeasibilityMLP, info: dict, T_W_Oi, T_Oi_G, T_W_Of, meta) -> tuple[np.ndarray, np.ndarray]:
