@@ -7,7 +7,6 @@ labels; `test_real_labeller_smoke` runs the real `wgp.labels` once on a tiny run
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
