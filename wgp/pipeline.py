@@ -47,7 +47,6 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Callable
 
@@ -55,7 +54,7 @@ import numpy as np
 
 from warp_kernels import cpu_thread_count
 
-from . import __version__
+from ._versions import package_versions
 from ._fields import integer
 from .config import RunConfig, config_hash, config_to_dict
 from .dataset import (
@@ -254,16 +253,6 @@ def _worker_shard(out_dir: Path, index: int, picks: dict, pairs: dict, base: dic
     return _label_and_write(_WORKER["labeller"], _WORKER["context"], out_dir, index, picks, pairs, base)
 
 
-def _packages() -> dict:
-    out = {"wgp": __version__}
-    for dist in ("numpy", "pyarrow", "warp-lang"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
 def _identity(plan: RunPlan, labeller: str, module, device: str) -> dict:
     """Manifest fields that must match for a rerun to continue a run."""
     definition = getattr(module, "label_definition", None)
@@ -333,7 +322,7 @@ def _write_manifest(out: Path, plan: RunPlan, identity: dict, done: dict[int, di
         "seed": plan.config.seed,
         "preset": preset,
         "config": config_to_dict(plan.config),
-        "packages": _packages(),
+        "packages": package_versions("numpy", "pyarrow", "warp-lang"),
         "bins": {"distance_edges": list(plan.config.pairing.distance_edges), "angle_edges": list(plan.config.pairing.angle_edges)},
         "routes": [[int(a), int(b)] for a, b in zip(plan.pairs.routes.src, plan.pairs.routes.dst)],
         "complete": len(done) == plan.shard_count,

@@ -23,7 +23,6 @@ import hashlib
 import math
 import time
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Callable
 
@@ -32,6 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from ._fields import integer, number
+from ._versions import package_versions
 from .config import run_config_from_dict
 from .dataset import MANIFEST_NAME, open_dataset, write_json_atomic
 from .errors import ConfigError, DatasetError, WgpError
@@ -213,16 +213,6 @@ def _eval_loss(model, blocks, y, rows, weights) -> float:
     return float(_loss(torch.logit(p), torch.from_numpy(y[rows]), weights))
 
 
-def _packages() -> dict:
-    out = {}
-    for dist in ("wgp", "torch", "numpy"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
 Progress = Callable[[dict], None]
 """progress(epoch record): epoch, epochs, lr, seconds (of the training steps), train_loss, val_loss,
 val_accuracy_ik, val_accuracy_col."""
@@ -298,7 +288,7 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
         "dataset": identity,
         "split_routes": {k: sorted(np.unique(routes[v]).tolist()) for k, v in split.items()},
         "split_rows": {k: int(len(v)) for k, v in split.items()},
-        "packages": _packages(),
+        "packages": package_versions("torch", "numpy"),
         "best_epoch": int(np.argmin([h["val_loss"] for h in history]) + 1),
         "history": history,
         "test_metrics": {h: head_metrics(p_test[:, k], y[split["test"], k]) for k, h in enumerate(HEADS)},
