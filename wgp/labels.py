@@ -68,7 +68,7 @@ from .robot import Robot, load_robot
 from .template import SEGMENTS, TemplateConfig, template_path, template_waypoints
 
 __all__ = ["LABELLER_VERSION", "LabelConfig", "LabelContext", "make_label_context", "label_definition", "label_shard",
-           "FAIL_REASONS"]
+           "FAIL_REASONS", "seed_keys", "track_ik"]
 
 LABELLER_VERSION = 2
 """Bumped whenever the label definition changes in a way no config field expresses; part of a run's identity."""
@@ -77,8 +77,8 @@ FAIL_REASONS = ("none", "ik", "jump", "robot_env", "object_env", "self", "robot_
 _HIT_REASON = {HIT_ROBOT_ENV: 3, HIT_OBJECT_ENV: 4, HIT_SELF: 5, HIT_ROBOT_OBJECT: 6}
 _APPROACH_I, _APPROACH_F = 0, 4  # indices into SEGMENTS
 _CONTACT_ONLY = 1e-4  # m: self and robot ↔ object distances saturate just above the clearance (hits only)
-# salts of the IK seed-stream keys: one stream per (id, purpose)
-_SALT_PICK, _SALT_CHAIN, _SALT_PLACE = 0, 1, 16
+# salts of the IK seed-stream keys: one stream per (id, purpose); `sims.gate` uses SALT_PICK and its own
+SALT_PICK, _SALT_CHAIN, _SALT_PLACE = 0, 1, 16
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -196,7 +196,7 @@ def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, 
     return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels))
 
 
-def _keys(ids: np.ndarray, salt: int) -> np.ndarray:
+def seed_keys(ids: np.ndarray, salt: int) -> np.ndarray:
     """(n,) int32 seed-stream keys in [0, 2**31) of (id, salt): a splitmix64 hash, stable across shards and orders."""
     with np.errstate(over="ignore"):
         z = np.asarray(ids, dtype=np.uint64) * np.uint64(64) + np.uint64(salt) + np.uint64(0x9E3779B97F4A7C15)
@@ -206,7 +206,7 @@ def _keys(ids: np.ndarray, salt: int) -> np.ndarray:
     return (z & np.uint64(0x7FFFFFFF)).astype(np.int32)
 
 
-def _track(ctx: LabelContext, samples: np.ndarray, seeds, config: IKConfig, keys=None) -> dict:
+def track_ik(ctx: LabelContext, samples: np.ndarray, seeds, config: IKConfig, keys=None) -> dict:
     """Path-track IK along (batch, S, 7) samples, stopping each path at its first failure."""
     t0 = time.perf_counter()
     res = solve_ik_path(ctx.chain, samples, link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset, seeds=seeds,
@@ -318,7 +318,7 @@ def _chain(ctx: LabelContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.
         rows = np.flatnonzero(~np.isnan(q_prev[:, 0]))
         if rows.size == 0:
             break
-        res = _solve(ctx, targets[rows, k], q_prev[rows], ctx.ik["chain"], _keys(keys[rows], salt + k))
+        res = _solve(ctx, targets[rows, k], q_prev[rows], ctx.ik["chain"], seed_keys(keys[rows], salt + k))
         ok[rows, k] = res["success"]
         q[rows[res["success"]], k] = res["q"][res["success"]]
         q_prev = q[:, k]
@@ -397,7 +397,7 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     counts = place.counts
     for start in range(lcfg.ik_starts):
         cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
-        res = _track(ctx, rev, seeds if start == 0 else None, cfg, _keys(ids[todo], _SALT_PLACE))
+        res = track_ik(ctx, rev, seeds if start == 0 else None, cfg, seed_keys(ids[todo], _SALT_PLACE))
         if start == 0:  # G(f) itself: the first IK solution found there (col_collision where no branch solves S)
             out["q_G_f"][todo] = res["q"][:, 0]
             out["col_known"][todo] = res["success"][:, 0]
@@ -415,7 +415,7 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     lost = np.flatnonzero(~reused & ~out["col_known"])
     if lost.size:
         fwd = template_path(None, T_W_Of[lost], T_O_G[lost], ctx.template, "place")
-        res = _track(ctx, fwd.samples, None, ctx.ik["fresh"], _keys(ids[lost], _SALT_PLACE + 1))
+        res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(ids[lost], _SALT_PLACE + 1))
         out["starts"][lost] += 1
         real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
         out["col_known"][lost[_take_branches(ctx, out, lost, res, -1, real, T_O_G)]] = True  # the padding repeats G(f)
@@ -454,7 +454,7 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     W_pick = template_waypoints(T_W_Oi, None, T_O_G, tcfg, "pick")  # P(i), G(i), L(i)
     W_place = template_waypoints(T_W_Oi[r], T_W_Of, T_O_G[r], tcfg, "collision")[:, 1:]  # L(f), P(f), G(f)
     ctx.timings["template"] += time.perf_counter() - t0
-    ik_p = _track(ctx, pick.samples, None, ctx.ik["fresh"], _keys(pick_id, _SALT_PICK))
+    ik_p = track_ik(ctx, pick.samples, None, ctx.ik["fresh"], seed_keys(pick_id, SALT_PICK))
     mode_p = np.where(pick.segment == _APPROACH_I, OBJECT_FIXED, OBJECT_HELD).astype(np.int32)
     tol_p = np.zeros(pick.samples.shape[:2], np.float32)
     tol_p[np.arange(len(tol_p)), np.argmax(mode_p == OBJECT_HELD, axis=1)] = lcfg.support_tol  # G(i): still on its support
@@ -480,7 +480,7 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     t0 = time.perf_counter()
     coll = template_path(T_W_Oi[r], T_W_Of, T_O_G[r], tcfg, "collision")
     ctx.timings["template"] += time.perf_counter() - t0
-    ik_c = _track(ctx, coll.samples, ik_p["q"][r, -1], ctx.ik["track"])
+    ik_c = track_ik(ctx, coll.samples, ik_p["q"][r, -1], ctx.ik["track"])
     tol_c = np.where(coll.segment == _APPROACH_F, lcfg.support_tol, 0.0).astype(np.float32)
     # only the samples the branch reached: up to its first IK failure
     col_c = _sweep(ctx, ik_c["q"], coll.segment, T_O_G[r], OBJECT_HELD, None, tol_c,

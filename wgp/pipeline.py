@@ -41,18 +41,12 @@ calls), the pipeline records each shard's increase.
 
 import importlib
 import json
-import multiprocessing
-import os
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
-
-from warp_kernels import cpu_thread_count
 
 from ._versions import package_versions
 from ._fields import integer
@@ -65,17 +59,17 @@ from .dataset import (
     SHARD_DIR,
     TARGET_COLUMNS,
     UNKNOWN,
-    file_sha256,
     open_dataset,
     read_manifest,
     write_json_atomic,
     write_shard,
 )
 from .episodes import EpisodeSet, build_episodes
-from .errors import ConfigError, DatasetError, WgpError
+from .errors import ConfigError, DatasetError
 from .grasps import GraspSet, generate_grasps
 from .pairing import PairSet, pair_episodes
 from .scene import Scene, build_scene
+from .shards import map_shards, verified_shards
 
 __all__ = ["DEFAULT_LABELLER", "RunPlan", "LabelSummary", "plan_run", "shard_inputs", "run_label", "summarize"]
 
@@ -240,17 +234,13 @@ def _label_and_write(labeller, context, out_dir: Path, index: int, picks: dict, 
     return entry, timings
 
 
-_WORKER: dict = {}
-
-
-def _worker_init(config: RunConfig, device: str, labeller_name: str, threads: int) -> None:
-    os.environ["WARP_KERNELS_THREADS"] = str(threads)  # the workers share the cores: no oversubscription
+def _setup(config: RunConfig, device: str, labeller_name: str):
     labeller = _load_labeller(labeller_name)
-    _WORKER.update(labeller=labeller, context=_make_context(labeller, config, device))
+    return labeller, _make_context(labeller, config, device)
 
 
-def _worker_shard(out_dir: Path, index: int, picks: dict, pairs: dict, base: dict):
-    return _label_and_write(_WORKER["labeller"], _WORKER["context"], out_dir, index, picks, pairs, base)
+def _shard_task(state, out_dir: Path, index: int, picks: dict, pairs: dict, base: dict):
+    return _label_and_write(*state, out_dir, index, picks, pairs, base)
 
 
 def _identity(plan: RunPlan, labeller: str, module, device: str) -> dict:
@@ -305,14 +295,7 @@ def _prepare_output(out: Path, identity: dict, overwrite: bool) -> dict[int, dic
         )
     for tmp in (out / SHARD_DIR).glob(".*.tmp") if (out / SHARD_DIR).is_dir() else ():
         tmp.unlink()
-    done = {}
-    rows = identity["shard_rows"]
-    for entry in manifest.get("shards", []):
-        file = out / entry["file"]
-        i = int(entry["index"])
-        if 0 <= i < len(rows) and entry["rows"] == rows[i] and file.is_file() and file_sha256(file) == entry["sha256"]:
-            done[i] = entry
-    return done
+    return verified_shards(out, manifest.get("shards", []), identity["shard_rows"])
 
 
 def _write_manifest(out: Path, plan: RunPlan, identity: dict, done: dict[int, dict], *, preset: str | None) -> None:
@@ -423,31 +406,9 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
             progress(n_done, total)
 
     t0 = time.perf_counter()
-    if todo and workers == 1:
-        context = _make_context(module, plan.config, device)
-        timings["context"] = time.perf_counter() - t0
-        for i in todo:
-            finish(*_label_and_write(module, context, out, i, *shard_inputs(plan, i)))
-    elif todo:
-        pool = ProcessPoolExecutor(
-            max_workers=min(workers, len(todo)),
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_worker_init,
-            initargs=(plan.config, device, identity["labeller"], max(1, cpu_thread_count() // workers)),
-        )
-        try:
-            queue, running = list(todo), set()
-            while queue or running:
-                while queue and len(running) < 2 * workers:
-                    i = queue.pop(0)
-                    running.add(pool.submit(_worker_shard, out, i, *shard_inputs(plan, i)))
-                finished, running = wait(running, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    finish(*fut.result())
-        except BrokenProcessPool:
-            raise WgpError("a label worker process died; rerun the same command to resume") from None
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+    map_shards(todo, lambda i: (out, i, *shard_inputs(plan, i)), setup=_setup,
+               setup_args=(plan.config, device, identity["labeller"]), task=_shard_task, workers=workers,
+               on_result=lambda result: finish(*result), what="label")
     timings["label_wall"] = time.perf_counter() - t0
     return labelled
 

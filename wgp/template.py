@@ -8,7 +8,8 @@ For a phase x ∈ {i (pick), f (place)} and a grasp ᴼT_G (paper, "Deterministi
 
 The canonical sequence is P(i) → G(i) → L(i) → L(f) → P(f) → G(f) (`WAYPOINTS`, five `SEGMENTS`).
 The labels use contiguous parts of it (`SWEEPS`): "full" (IK along the whole template), "pick"
-P(i)→G(i)→L(i), "collision" L(i)→L(f)→P(f)→G(f) (the paper's y_COL sweep) and "place" P(f)→G(f).
+P(i)→G(i)→L(i), "collision" L(i)→L(f)→P(f)→G(f) (the paper's y_COL sweep), "place" P(f)→G(f) and "descend"
+L(f)→P(f)→G(f) (the executed simulation's place side).
 
 Each segment is sampled with straight-line positions and slerp orientations, n = ceil(max(dist /
 step_position, angle / step_angle)) steps (at least 1), so consecutive samples are at most one
@@ -87,6 +88,7 @@ SWEEPS = {
     "pick": (0, 2),  # P(i) -> G(i) -> L(i)
     "collision": (2, 5),  # L(i) -> L(f) -> P(f) -> G(f)
     "place": (4, 5),  # P(f) -> G(f)
+    "descend": (3, 5),  # L(f) -> P(f) -> G(f) (the executed simulation's place side)
 }
 """Sweep name -> (first, last) waypoint index (inclusive); its segments are SEGMENTS[first:last]."""
 
