@@ -68,6 +68,11 @@ from cli.learn import ablate, evaluate, train  # noqa: E402
 for _command in (train, evaluate, ablate):
     app.command()(fail_cleanly(_command))
 
+from cli.sim import compare, exec_sim  # noqa: E402
+
+app.command("exec-sim")(fail_cleanly(exec_sim))
+app.command()(fail_cleanly(compare))
+
 
 def main():
     app()

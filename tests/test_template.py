@@ -80,11 +80,12 @@ def test_template_sequence_and_sweeps():
     assert_close(template_waypoints(T_W_Oi, T_W_Of, T_O_G, CFG, "collision"), [Li, Lf, Pf, Gf])
     assert_close(template_waypoints(None, T_W_Of, T_O_G, CFG, "place"), [Pf, Gf])
     assert_close(template_waypoints(T_W_Oi, None, T_O_G, CFG, "pick"), [Pi, Gi, Li])
+    assert_close(template_waypoints(None, T_W_Of, T_O_G, CFG, "descend"), [Lf, Pf, Gf])
     with pytest.raises(InputError, match="T_W_Oi"):
         template_waypoints(None, T_W_Of, T_O_G, CFG, "collision")
     with pytest.raises(InputError, match="sweep"):
         template_waypoints(T_W_Oi, T_W_Of, T_O_G, CFG, "nope")
-    assert set(SWEEPS) == {"full", "pick", "collision", "place"}
+    assert set(SWEEPS) == {"full", "pick", "collision", "place", "descend"}
 
 
 # ---------------------------------------------------------------- interpolation

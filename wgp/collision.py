@@ -312,7 +312,8 @@ class CollisionChecker:
             return None
         return pose_inv(check_poses("T_O_G", T_O_G))
 
-    def check(self, q, *, T_O_G=None, held=None, object_tol=0.0, use_mesh: bool = False, threads=None) -> np.ndarray:
+    def check(self, q, *, T_O_G=None, held=None, object_tol=0.0, extra_clearance: float = 0.0, use_mesh: bool = False,
+              threads=None) -> np.ndarray:
         """True where configuration q collides (robot vs scene, self, and the held object if any).
 
         Args:
@@ -320,14 +321,16 @@ class CollisionChecker:
             T_O_G: (n, 7) or (7,) grasp = tool pose in the object frame; the object is held where given.
             held: (n,) bool, which rows hold the object (default: all rows when T_O_G is given).
             object_tol: (n,) or scalar allowed object ↔ environment penetration, m.
+            extra_clearance: m, >= 0: also a collision where the robot or held object comes this close to the
+                scene, another link or the held object (a planner's safety margin between checked states).
             use_mesh: use the mesh-SDF environment.
         """
         n = np.shape(q)[0] if not hasattr(q, "shape") else q.shape[0]
         mode = OBJECT_NONE if T_O_G is None else (OBJECT_HELD if held is None else np.where(np.asarray(held), OBJECT_HELD, OBJECT_NONE))
         hit = check_collisions(
             self.model, self._env(use_mesh), q, object=self.object, object_mode=np.broadcast_to(np.int32(mode), (n,)),
-            T_G_O=self._T_G_O(T_O_G), object_tol=object_tol, clearance=self.clearance, hulls=self.hulls,
-            narrow_tol=self.narrow_tol, threads=threads,
+            T_G_O=self._T_G_O(T_O_G), object_tol=object_tol, clearance=self.clearance + extra_clearance,
+            self_clearance=extra_clearance, hulls=self.hulls, narrow_tol=self.narrow_tol, threads=threads,
         )
         return hit.numpy() != 0
 

@@ -95,6 +95,7 @@ __all__ = [
     "shard_name",
     "build_table",
     "write_shard",
+    "write_table_atomic",
     "write_json_atomic",
     "read_manifest",
     "file_sha256",
@@ -250,6 +251,20 @@ def _replace_atomic(tmp: Path, final: Path) -> None:
     os.replace(tmp, final)
 
 
+def write_table_atomic(path, table: pa.Table) -> str:
+    """Write `table` as zstd Parquet to `path` atomically (a hidden temporary file, fsync, os.replace); returns its sha256."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        digest = file_sha256(tmp)
+        _replace_atomic(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return digest
+
+
 def write_shard(out_dir, index: int, columns: dict) -> dict:
     """Write shard `index` of the dataset at `out_dir` atomically; returns its manifest entry.
 
@@ -257,17 +272,9 @@ def write_shard(out_dir, index: int, columns: dict) -> dict:
         {"index", "file" (relative to out_dir), "rows", "sha256"}.
     """
     table = build_table(columns)
-    folder = Path(out_dir) / SHARD_DIR
-    folder.mkdir(parents=True, exist_ok=True)
-    final = folder / shard_name(index)
-    tmp = folder / f".{shard_name(index)}.{os.getpid()}.tmp"
-    try:
-        pq.write_table(table, tmp, compression="zstd")
-        digest = file_sha256(tmp)
-        _replace_atomic(tmp, final)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return {"index": int(index), "file": f"{SHARD_DIR}/{final.name}", "rows": table.num_rows, "sha256": digest}
+    file = f"{SHARD_DIR}/{shard_name(index)}"
+    digest = write_table_atomic(Path(out_dir) / file, table)
+    return {"index": int(index), "file": file, "rows": table.num_rows, "sha256": digest}
 
 
 def write_json_atomic(path, data: dict) -> None:

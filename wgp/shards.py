@@ -67,11 +67,21 @@ def map_shards(todo: list[int], task_args: Callable[[int], tuple], *, setup: Cal
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _intact(out: Path, file: str, sha256: str) -> bool:
+    path = Path(out) / file
+    return path.is_file() and file_sha256(path) == sha256
+
+
 def verified_shards(out: Path, entries: list[dict], shard_rows: list[int]) -> dict[int, dict]:
-    """The manifest `entries` ({"index", "file", "rows", "sha256"}) whose file is intact: {index: entry}."""
+    """The manifest `entries` whose files are intact: {index: entry}.
+
+    An entry is {"index", "file", "rows", "sha256"}, optionally with "extra": [{"file", "sha256"}, ...]
+    (more files of the same shard); its row count must be `shard_rows[index]`.
+    """
     done = {}
     for entry in entries:
-        file, i = Path(out) / entry["file"], int(entry["index"])
-        if 0 <= i < len(shard_rows) and entry["rows"] == shard_rows[i] and file.is_file() and file_sha256(file) == entry["sha256"]:
+        i = int(entry["index"])
+        files = [entry, *entry.get("extra", [])]
+        if 0 <= i < len(shard_rows) and entry["rows"] == shard_rows[i] and all(_intact(out, f["file"], f["sha256"]) for f in files):
             done[i] = entry
     return done
