@@ -117,17 +117,26 @@ def ablate(
     epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace trained models in --out."),
+    exec_dir: Path = typer.Option(None, "--exec", help="An exec-sim run of the same dataset: fill the trajectory-set columns."),
 ):
-    """Train the five Table 2 variants and the quaternion main one; write the label-set half of Table 2."""
+    """Train the five Table 2 variants and the quaternion main one; write Table 2 (its trajectory set with --exec)."""
     from wgp.train import ablate as run_ablate
 
+    trajectory = None
+    if exec_dir is not None:
+        from sims.exec_sim import read_exec_results, trajectory_accuracy
+
+        read_exec_results(exec_dir)  # a bad run is an error before any training
+        trajectory = lambda run: trajectory_accuracy(run, exec_dir)  # noqa: E731
     cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size)
     console = Console()
     with _bar(console) as bar:
-        rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar))
-    table = Table(title=f"Table 2, label set ({target.value} targets) — {out / 'table2.md'}")
-    for col in ("run", "dims", "IK", "COL", "paper IK", "paper COL"):
+        rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar), trajectory=trajectory)
+    table = Table(title=f"Table 2 ({target.value} targets) — {out / 'table2.md'}")
+    for col in ("run", "dims", "IK", "COL", "paper IK", "paper COL", "traj IK", "traj COL", "paper traj IK", "paper traj COL"):
         table.add_column(col, justify="right")
     for r in rows:
-        table.add_row(r["run"], str(r["dims"]), f"{r['ik']:.3f}", f"{r['col']:.3f}", f"{r['paper_ik']:.3f}", f"{r['paper_col']:.3f}")
+        traj = ("–", "–") if r["trajectory_ik"] is None else (f"{r['trajectory_ik']:.3f}", f"{r['trajectory_col']:.3f}")
+        table.add_row(r["run"], str(r["dims"]), f"{r['ik']:.3f}", f"{r['col']:.3f}", f"{r['paper_ik']:.3f}",
+                      f"{r['paper_col']:.3f}", *traj, f"{r['paper_trajectory_ik']:.3f}", f"{r['paper_trajectory_col']:.3f}")
     console.print(table)

@@ -208,14 +208,17 @@ class Planner:
     Args:
         checker: the collision model (robot, scene, cuboid); its robot gives the joint and velocity limits.
         config: search, edge-check and time-parameterisation settings.
+        batched_edges: check each edge's states in one launch (True); False is OMPL's default motion
+            validator, one Python validity call per state (the reference of `bench/exec_sim.py`).
 
     Attributes:
         v_max: (dof,) velocity limits of `trajectory`, rad/s (`velocity_scale` × URDF limits).
         a_max: (dof,) acceleration limits of `trajectory`, rad/s² (`acceleration_scale` × `acceleration_limit`).
     """
 
-    def __init__(self, checker: CollisionChecker, config: PlannerConfig = PlannerConfig()):
+    def __init__(self, checker: CollisionChecker, config: PlannerConfig = PlannerConfig(), *, batched_edges: bool = True):
         robot = checker.robot
+        self.batched_edges = batched_edges
         self.q_lower, self.q_upper = robot.q_lower, robot.q_upper
         if len(config.acceleration_limit) != len(self.q_lower):
             raise ConfigError(f"planner.acceleration_limit needs {len(self.q_lower)} values (one per arm joint), "
@@ -281,7 +284,10 @@ class Planner:
             space.setBounds(bounds)
             si = ob.SpaceInformation(space)
             si.setStateValidityChecker(lambda s: checks.clear(np.array([s[0:dof]])))
-            si.setMotionValidator(_EdgeValidator(si, checks, cfg.resolution, dof))
+            if self.batched_edges:
+                si.setMotionValidator(_EdgeValidator(si, checks, cfg.resolution, dof))
+            else:  # OMPL's DiscreteMotionValidator at the same step: one validity call per state
+                si.setStateValidityCheckingResolution(cfg.resolution / space.getMaximumExtent())
             planner = og.RRTConnect(si)
             planner.setRange(cfg.range)
             ss = og.SimpleSetup(si)

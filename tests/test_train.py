@@ -152,7 +152,8 @@ def test_bad_config_and_checkpoints(run, data, tmp_path):
 
 
 def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
-    """`wgp label --preset quick`, then `wgp ablate` in CI size: six runs and the label-set Table 2 (md + csv)."""
+    """`wgp label --preset quick`, `wgp exec-sim` of 3 candidates, then `wgp ablate --exec` in CI size: six runs
+    and Table 2 (md + csv), both halves."""
     import csv
     import subprocess
     import sys
@@ -160,15 +161,20 @@ def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
     wgp = [sys.executable, "-c", "from cli.main import app; app()"]
     data, out = tmp_path / "quick", tmp_path / "abl"
     subprocess.run([*wgp, "label", "--out", str(data)], check=True, capture_output=True, timeout=600)
-    r = subprocess.run([*wgp, "ablate", "--data", str(data), "--out", str(out), "--epochs", "8", "--batch-size", "512"],
-                       capture_output=True, text=True, timeout=600)
+    ex = subprocess.run([*wgp, "exec-sim", "--data", str(data), "--n", "3", "--out", str(tmp_path / "exec")],
+                        capture_output=True, text=True, timeout=600)
+    assert ex.returncode == 0, ex.stderr
+    r = subprocess.run([*wgp, "ablate", "--data", str(data), "--out", str(out), "--epochs", "8", "--batch-size", "512",
+                        "--exec", str(tmp_path / "exec")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     rows = list(csv.DictReader(open(out / "table2.csv")))
     assert [row["run"] for row in rows] == ["main-6d", "a1-6d", "a2-6d", "a3-6d", "a4-6d", "main-quat"]
     assert [int(row["dims"]) for row in rows] == [59, 35, 50, 51, 59, 53]
     assert all(0.5 < float(row["ik"]) <= 1 for row in rows)
+    assert all(0 <= float(row["trajectory_ik"]) <= 1 for row in rows)
+    assert all(not (float(row["trajectory_col"]) < 0 or float(row["trajectory_col"]) > 1) for row in rows)  # NaN: none ran
     table = (out / "table2.md").read_text()
-    assert "| main-quat | Abs | ✓ | ✓ | Pick | 53 |" in table and "0.982" in table  # ours next to the paper's
+    assert "| main-quat | Abs | ✓ | ✓ | Pick | 53 |" in table and "0.982" in table and "0.899" in table  # next to the paper's
     bad = subprocess.run([*wgp, "evaluate", "--ckpt", str(out / "main-6d"), "--data", str(tmp_path / "missing")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [f"error: {tmp_path / 'missing'} is not a wgp label dataset: no manifest.json"]

@@ -383,10 +383,13 @@ ABLATIONS = (("main", "6d"), ("a1", "6d"), ("a2", "6d"), ("a3", "6d"), ("a4", "6
 """The runs of `ablate`: the five Table 2 variants with 6D rotations, and the main one with quaternions."""
 
 
-def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, overwrite: bool = False) -> list[dict]:
-    """Train every `ABLATIONS` run on the same split and seed into out/<variant>-<rotation>, then write the
-    label-set half of Table 2 (out/table2.md, out/table2.csv; the trajectory-set columns are left empty
-    for the executed simulation). `progress(run_name, epoch record)`. Returns the table rows."""
+def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, overwrite: bool = False,
+           trajectory=None) -> list[dict]:
+    """Train every `ABLATIONS` run on the same split and seed into out/<variant>-<rotation>, then write
+    Table 2 (out/table2.md, out/table2.csv). `progress(run_name, epoch record)`. Returns the table rows.
+
+    The trajectory-set columns come from `trajectory(run_dir) -> {"ik", "col"}` (the executed simulation's
+    `sims.exec_sim.trajectory_accuracy` on an exec-sim run); they are left empty where it is None."""
     out = Path(out)
     rows = []
     for variant, rotation in ABLATIONS:
@@ -400,7 +403,12 @@ def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, ove
                      "corners": spec.corners, "gpose": spec.gpose, "dims": spec.dim, "ik": m["ik"]["accuracy"],
                      "col": m["col"]["accuracy"], "ik_auroc": m["ik"]["auroc"], "col_auroc": m["col"]["auroc"],
                      "paper_ik": PAPER_TABLE2[variant]["label"][0], "paper_col": PAPER_TABLE2[variant]["label"][1],
-                     "trajectory_ik": None, "trajectory_col": None, "epochs": len(info["history"])})
+                     "trajectory_ik": None, "trajectory_col": None,
+                     "paper_trajectory_ik": PAPER_TABLE2[variant]["trajectory"][0],
+                     "paper_trajectory_col": PAPER_TABLE2[variant]["trajectory"][1], "epochs": len(info["history"])})
+        if trajectory is not None:
+            acc = trajectory(out / name)
+            rows[-1].update(trajectory_ik=acc["ik"], trajectory_col=acc["col"])
     _write_table(out, rows, config.target)
     return rows
 
@@ -411,14 +419,20 @@ def _write_table(out: Path, rows: list[dict], target: str) -> None:
     def mark(v):
         return "✓" if v else "×"
 
+    def acc(v):
+        return "–" if v is None else f"{v:.3f}"
+
     lines = [f"Label-set accuracy on the route-disjoint test split (targets: {target}, {' / '.join(TARGETS[target])}); "
-             "paper: its Table 2 (quat encodings). Trajectory-set columns: filled by the executed simulation.", "",
-             "| run | Frms | Meta | Crn | Gpose | dims | IK | COL | paper IK | paper COL | IK AUROC | COL AUROC | traj IK | traj COL |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "paper: its Table 2 (quat encodings). Trajectory set: accuracy on executed candidates (`wgp ablate --exec`; "
+             "IK = gate and planner success, COL = no executed collision), – where not run.", "",
+             "| run | Frms | Meta | Crn | Gpose | dims | IK | COL | paper IK | paper COL | IK AUROC | COL AUROC "
+             "| traj IK | traj COL | paper traj IK | paper traj COL |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['run']} | {r['frames'].title()} | {mark(r['meta'])} | {mark(r['corners'])} | {r['gpose'].title()} | "
                      f"{r['dims']} | {r['ik']:.3f} | {r['col']:.3f} | {r['paper_ik']:.3f} | {r['paper_col']:.3f} | "
-                     f"{r['ik_auroc']:.3f} | {r['col_auroc']:.3f} | – | – |")
+                     f"{r['ik_auroc']:.3f} | {r['col_auroc']:.3f} | {acc(r['trajectory_ik'])} | {acc(r['trajectory_col'])} | "
+                     f"{r['paper_trajectory_ik']:.3f} | {r['paper_trajectory_col']:.3f} |")
     out.mkdir(parents=True, exist_ok=True)
     (out / "table2.md").write_text("\n".join(lines) + "\n")
     with open(out / "table2.csv", "w", newline="") as f:

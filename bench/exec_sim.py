@@ -1,0 +1,94 @@
+"""Executed-simulation throughput on the CPU: candidates per minute per worker and where the time goes.
+
+    python bench/exec_sim.py --data runs/quick --n 40
+
+- Runs n candidates of a label dataset (the exec-sim sample: stratified over the bins) through the
+  real protocol in this process, one worker: the batched IK gate, RRT-Connect, Newton physics.
+  Prints executed candidates per minute per worker, the time split (gate, planning, physics, other)
+  and the physics real-time factor. Goal: 10,000 candidates in <= 2 h on 2 cores, i.e. <= 1.4 s of CPU
+  per candidate.
+- Planner reference: every transit those candidates planned is planned again with OMPL's default
+  motion validator (one Python validity call per state, `Planner(batched_edges=False)`), same
+  seeds and resolution; prints the median planning time of both and the ratio.
+"""
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import machine_info  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, help="label dataset directory (wgp label)")
+    ap.add_argument("--n", type=int, default=40, help="candidates")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    import warp as wp
+
+    wp.config.quiet = True
+    from sims.exec_sim import make_executor, plan_exec, plan_seeds
+    from sims.execute import ExecConfig
+    from sims.planner import Planner
+
+    print(machine_info())
+    plan = plan_exec(args.data, args.n, seed=args.seed, shard_size=args.n)
+    t0 = time.perf_counter()
+    ex = make_executor(plan.run_config, ExecConfig(), "cpu")
+    print(f"setup (world, planner, label context): {time.perf_counter() - t0:.1f} s")
+    rows = plan.shard(0)
+    ids = rows["candidate_id"].astype(np.int64)
+    T = {k: rows[k].astype(np.float64) for k in ("T_W_Oi", "T_Oi_G", "T_W_Of")}
+    ex.run(ex.gate(rows["pick_id"][:1], ids[:1], T["T_W_Oi"][:1], T["T_Oi_G"][:1], T["T_W_Of"][:1]), 0,
+           {"T_W_Oi": T["T_W_Oi"][0], "T_O_G": T["T_Oi_G"][0], "T_W_Of": T["T_W_Of"][0]}, 0)  # warm the kernels
+
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    gate = ex.gate(rows["pick_id"], ids, T["T_W_Oi"], T["T_Oi_G"], T["T_W_Of"])
+    t_gate = time.perf_counter() - t0
+    seeds = plan_seeds(ids, args.seed)
+    recs, queries = [], []
+    for k in range(len(ids)):
+        cand = {"T_W_Oi": T["T_W_Oi"][k], "T_O_G": T["T_Oi_G"][k], "T_W_Of": T["T_W_Of"][k]}
+        rec, _ = ex.run(gate, k, cand, int(seeds[k]))
+        recs.append(rec)
+        if rec["gate"]:
+            q_L_i = gate.q_pick[k, gate.pick_count[k] - 1]
+            queries.append((q_L_i, gate.q_place[k, 0], T["T_Oi_G"][k], int(seeds[k]), rec["planning_time"]))
+    wall = time.perf_counter() - t_all
+    plan_s = sum(r["planning_time"] for r in recs)
+    phys_s = sum(r["physics_time"] for r in recs)
+    sim_s = sum(r["sim_time"] for r in recs)
+    n = len(recs)
+    print(f"{n} candidates in {wall:.1f} s: {60 * n / wall:.1f} candidates/min per worker, {wall / n:.2f} s each "
+          f"(goal <= 1.4 s); success {np.mean([r['success'] for r in recs]):.1%}, gate {np.mean(gate.ok):.1%}, "
+          f"executed {sum(r['plan'] for r in recs)}")
+    print(f"time split: gate {t_gate:.1f} s ({t_gate / wall:.0%}), planning {plan_s:.1f} s ({plan_s / wall:.0%}), "
+          f"physics {phys_s:.1f} s ({phys_s / wall:.0%}), other {wall - t_gate - plan_s - phys_s:.1f} s")
+    if phys_s:
+        print(f"physics: {sim_s:.1f} s simulated in {phys_s:.1f} s ({sim_s / phys_s:.2f}x real time, "
+              f"{sim_s / ex.world.config.dt / phys_s:,.0f} steps/s)")
+
+    ref = Planner(ex.ctx.checker, ex.config.planner, batched_edges=False)
+    ours, theirs = [], []
+    for q0, q1, T_O_G, seed, t_ours in queries:
+        r = ref.plan(q0, q1, T_O_G=T_O_G, seed=seed)
+        ours.append(t_ours)
+        theirs.append(r.planning_time)
+    if queries:
+        a, b = statistics.median(ours), statistics.median(theirs)
+        print(f"planning, median of {len(queries)} transits: batched motion validator {1000 * a:.0f} ms, "
+              f"OMPL per-state validity calls {1000 * b:.0f} ms; ratio {b / a:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
