@@ -93,7 +93,7 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
         raise InputError(f"--ckpt {ckpt} was trained on another dataset ({info['dataset']['path']}), not {data}")
     cols = ds.to_numpy(list(_TRIAL_COLUMNS))
     test = np.flatnonzero(np.isin(cols["route_id"], info["split_routes"]["test"]))
-    key = np.stack([cols[k][test].astype(np.float64) for k in _TRIAL_COLUMNS[3:8]], axis=1)
+    key = np.stack([cols[k][test].astype(np.float64) for k in _TRIAL_COLUMNS[2:8]], axis=1)
     _, first = np.unique(key, axis=0, return_index=True)  # one row per distinct (pick pose, place pose)
     rows = test[np.sort(first)]
     n_ang = int(cols["ang_bin"].max()) + 1

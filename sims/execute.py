@@ -148,8 +148,7 @@ class Executor:
         self.ctx, self.config = ctx, config
         self.world = World(scene, ctx.robot, config.sim, device=device)
         self.planner = Planner(ctx.checker, config.planner)
-        self.rate = 1.0 / (config.sim.dt * config.sim.control_substeps)
-        self.v_max = ctx.robot.velocity_limit * config.planner.velocity_scale
+        self.rate = 1.0 / config.sim.control_dt  # Hz: control targets and recorded rows
         self._tool = ctx.chain.link_index(ctx.robot.tool_link)
         self._tcp = np.array([*ctx.robot.tcp_offset, 0.0, 0.0, 0.0, 1.0])
 
@@ -161,7 +160,7 @@ class Executor:
     def _follow(self, q: np.ndarray) -> np.ndarray:
         """A straight Cartesian segment's joint samples (S, 7), each ≤ one template step apart, timed at cartesian_speed."""
         duration = (len(q) - 1) * self.ctx.template.step_position / self.config.cartesian_speed
-        return _smooth_follow(q, duration, self.v_max, self.rate)
+        return _smooth_follow(q, duration, self.planner.v_max, self.rate)
 
     def gate(self, pick_ids, ids, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
         """The IK gate of n candidates (`sims.gate.ik_gate`): pick_ids / ids (n,) key the pick / place side's seed streams."""

@@ -87,12 +87,13 @@ class PlannerConfig:
     """Shortcut and smooth the solution (OMPL `PathSimplifier`, no time limit)."""
     attempts: int = 3
     """Solves per query before giving up, each with `timeout`, in [1, 100]."""
-    velocity_scale: float = 0.5
+    velocity_scale: float = 0.3
     """Fraction of the URDF velocity limits the time parameterisation uses, in (0, 1]."""
     acceleration_limit: tuple[float, ...] = PANDA_ACCELERATION_LIMIT
     """Joint acceleration limits (rad/s²), one per arm joint, each in (0, 1000]."""
-    acceleration_scale: float = 0.5
-    """Fraction of `acceleration_limit` the time parameterisation uses, in (0, 1]."""
+    acceleration_scale: float = 0.2
+    """Fraction of `acceleration_limit` the time parameterisation uses, in (0, 1]. Gentle: at 0.5 (with velocity
+    0.5) 5 of 17 friction grasps swung out of the fingers when the transit started; at 0.2 / 0.3 none did."""
 
     def __post_init__(self):
         for name, hi, unit in (("range", 10.0, "rad"), ("timeout", 600.0, "s"), ("resolution", 0.5, "rad"),

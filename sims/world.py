@@ -87,9 +87,10 @@ class SimConfig:
     """Position gain of each arm joint (N·m/rad), one per arm joint, each in [0, 1e6]."""
     arm_kd: tuple[float, ...] = (450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0)
     """Velocity gain of each arm joint (N·m·s/rad), one per arm joint, each in [0, 1e5]."""
-    finger_ke: float = 200.0
-    """Position gain of each finger joint (N/m), in [0, 1e6]."""
-    finger_kd: float = 20.0
+    finger_ke: float = 1000.0
+    """Position gain of each finger joint (N/m), in [0, 1e6]. 1000 (with closing commanded to 0) squeezes at the
+    20 N effort limit; DESIGN.md's 200 (≈ 5 N on the cuboid's 0.051 m side) let 7 of 17 side grasps slip out."""
+    finger_kd: float = 40.0
     """Velocity gain of each finger joint (N·s/m), in [0, 1e5]."""
     finger_effort: float = 20.0
     """Force limit of each finger joint (N), in (0, 1000]: the squeeze of a finger commanded to 0."""

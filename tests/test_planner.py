@@ -134,8 +134,8 @@ def test_time_parameterization_stays_within_the_limits_and_stops_at_every_waypoi
     path = np.vstack([path[:2], path[1:]])  # a repeated waypoint takes no time
     rate = 500.0
     t, q = planner.trajectory(path, rate=rate)
-    np.testing.assert_allclose(planner.v_max, 0.5 * checker.robot.velocity_limit)
-    np.testing.assert_allclose(planner.a_max, [7.5, 3.75, 5.0, 6.25, 7.5, 10.0, 10.0])
+    np.testing.assert_allclose(planner.v_max, 0.3 * checker.robot.velocity_limit)  # the default scales
+    np.testing.assert_allclose(planner.a_max, 0.2 * np.array([15, 7.5, 10, 12.5, 15, 20, 20]))
     np.testing.assert_allclose(t, np.arange(len(t)) / rate)
     v, a = np.diff(q, axis=0) * rate, np.diff(q, 2, axis=0) * rate**2
     assert np.all(np.abs(v) <= planner.v_max * (1 + 1e-9)), np.abs(v).max(0) / planner.v_max

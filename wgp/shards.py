@@ -25,6 +25,9 @@ _STATE: dict = {}
 
 
 def _init(setup: Callable, setup_args: tuple, threads: int) -> None:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_ERROR  # no Warp banner or CUDA-driver warning from every worker process
     os.environ["WARP_KERNELS_THREADS"] = str(threads)
     _STATE["state"] = setup(*setup_args)
 
