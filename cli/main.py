@@ -73,6 +73,10 @@ from cli.sim import compare, exec_sim  # noqa: E402
 app.command("exec-sim")(fail_cleanly(exec_sim))
 app.command()(fail_cleanly(compare))
 
+from cli.view import view  # noqa: E402
+
+app.command()(fail_cleanly(view))
+
 
 def main():
     app()

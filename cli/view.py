@@ -1,0 +1,46 @@
+"""`wgp view`: the scene, a candidate's grasps and template path, and an executed trajectory in meshcat (`sims.viewer`)."""
+
+import time
+import webbrowser
+from pathlib import Path
+
+import typer
+
+
+def view(
+    data: Path = typer.Option(None, "--data", help="Label dataset (from `wgp label`): the candidate's poses, labels, template path."),
+    candidate: int = typer.Option(None, "--candidate", help="candidate_id to show (with --exec alone: default its first trajectory)."),
+    exec_dir: Path = typer.Option(None, "--exec", help="`wgp exec-sim` output directory: play the candidate's executed trajectory."),
+    ckpt: Path = typer.Option(None, "--ckpt", help="`wgp train` run: colour the grasp pool by model score (default: by label)."),
+    html: Path = typer.Option(None, "--html", help="Write one self-contained HTML file (animation included) and exit; no browser needed."),
+    no_open: bool = typer.Option(False, "--no-open", help="Do not open a browser; just print the URL."),
+):
+    """Show the scene, the Panda, a candidate's grasp pool and template path, and its executed trajectory (meshcat on 127.0.0.1)."""
+    from sims.viewer import LocalMeshcat, ViewerError, check_html_path, draw_view, load_view
+
+    inputs = load_view(data=data, candidate_id=candidate, exec_dir=exec_dir, ckpt=ckpt)  # every input checked before the server starts
+    if html is not None:
+        check_html_path(html)
+    with LocalMeshcat() as server:
+        s = draw_view(server.vis, inputs)
+        parts = [f"candidate {s['candidate_id']}" if s["candidate_id"] is not None else "scene only"]
+        if s["grasps"]:
+            parts.append(f"{s['grasps']} grasps coloured by {s['colored_by']}"
+                         + (f", top 3: {', '.join(map(str, s['top']))}" if s["top"] else ""))
+        if s["fail_sample"] is not None:
+            parts.append(f"first failing template sample {s['fail_sample']}")
+        if s["frames"]:
+            parts.append(f"trajectory of {s['frames']} samples")
+        typer.echo("; ".join(parts))
+        if html is not None:
+            typer.echo(f"wrote {server.write_html(html)}")
+            return
+        typer.echo(f"meshcat: {server.web_url}  (Ctrl-C to stop)")
+        if not no_open:
+            webbrowser.open(server.web_url, new=2)
+        try:
+            while server.process.poll() is None:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            return
+        raise ViewerError(f"the meshcat server stopped unexpectedly (exit code {server.process.returncode})")

@@ -1,0 +1,626 @@
+"""Meshcat views of a candidate: the scene, the Panda posed by our FK, grasp markers, the template path,
+and playback of an executed trajectory (`wgp view`).
+
+    inputs = load_view(data="runs/quick", candidate_id=17, exec_dir="runs/exec", ckpt="runs/main")  # checked first
+    with LocalMeshcat() as server:                       # a meshcat server on 127.0.0.1 only
+        summary = draw_view(server.vis, inputs)
+        server.write_html("view.html")                   # one self-contained file, animation included
+
+**Server.** meshcat 0.3.2's own `meshcat-server` binds its ZMQ socket to 127.0.0.1 but its HTTP /
+WebSocket server to every interface, and `Visualizer.close()` is broken. `LocalMeshcat` runs the same
+bridge (`meshcat.servers.zmqserver.ZMQWebSocketBridge`) in a subprocess of its own
+(``python -m sims.viewer --meshcat-server``) with both sockets bound to `LOCALHOST`, in a new process
+group that `close()` (or leaving the `with` block, or interpreter exit) terminates and reaps; a server
+whose parent dies without closing it (SIGKILL) exits by itself within a second.
+`write_html` asks that server for `static_html()`, which needs no browser.
+
+**What is drawn** (meshcat paths under ``/meshcat``):
+
+- ``scene/box_<k>``: the pedestals and the table slab (`Scene.environment_boxes`);
+- ``robot/<link>``: the URDF collision meshes (`Robot.collision_meshes`) posed by `warp_kernels.eval_fk`;
+- ``object``: the cuboid at ᵂT_Oi; ``target``: a green translucent ghost at ᵂT_Of;
+- ``grasps/<grasp_id>``: a small U-shaped gripper marker at ᵂT_G = ᵂT_Oi ∘ ᴼT_G for every grasp of the
+  surviving pool (`wgp.ranking.surviving_pool`), coloured by model score (red 0 → green 1) when a
+  checkpoint is given, else by the stored labels of that pick/place (green feasible, red no IK, orange
+  collision, grey not labelled); the top 3 by score are drawn larger and opaque;
+- ``template/path``: the candidate's P(i)→G(i)→L(i)→L(f)→P(f)→G(f) TCP samples (`wgp.template.template_path`),
+  the first failing segment (`fail_segment`) in red and a red sphere at its first sample;
+- an `Animation` of an exec-sim trajectory (`OUT/trajectories/shard-*.parquet`): every link (fingers at
+  their recorded openings) and the object, at the recorded rate.
+"""
+
+import atexit
+import io
+import json
+import math
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wgp.errors import DatasetError, InputError, WgpError
+
+__all__ = ["LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
+           "read_trajectory", "link_poses", "draw_scene", "draw_robot", "draw_object", "draw_grasps",
+           "draw_template_path", "animate_trajectory", "ViewInputs", "load_view", "draw_view", "build_view"]
+
+LOCALHOST = "127.0.0.1"
+READY_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+"""(7,) rad: the arm pose drawn when nothing else gives one (the Franka 'ready' pose)."""
+
+_EXEC_MANIFEST, _EXEC_FORMAT = "exec.json", "wgp-exec-sim"  # as in sims.exec_sim (not imported: it pulls in OMPL)
+_SERVER_FLAG = "--meshcat-server"
+_REPO = Path(__file__).resolve().parent.parent
+_MAX_FRAMES = 2000  # animation keyframes at most; longer trajectories are strided
+
+_ROBOT_COLOR, _OBJECT_COLOR, _TARGET_COLOR = 0xD8D8D8, 0xE08A2E, 0x22CC44
+_PEDESTAL_COLOR, _TABLE_COLOR, _PATH_COLOR, _FAIL_COLOR = 0xA89F8C, 0x6E6E6E, 0x2F6FE0, 0xE02020
+_LABEL_COLORS = {"feasible": 0x2CA02C, "no_ik": 0xD62728, "collision": 0xFF8C1A, "unknown": 0x9A9A9A}
+
+
+class ViewerError(WgpError):
+    """The meshcat server could not be started or did not answer."""
+
+
+# ---- the server ----------------------------------------------------------------------------------
+
+def _serve() -> None:
+    """The server subprocess: meshcat's ZMQ/WebSocket bridge with its HTTP server on LOCALHOST too."""
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class _LocalBridge(ZMQWebSocketBridge):
+        def make_app(self):
+            app = super().make_app()
+            listen = app.listen
+            app.listen = lambda port, **kw: listen(port, address=LOCALHOST, **kw)  # meshcat passes no address (= all)
+            return app
+
+    import tornado.ioloop
+
+    bridge = _LocalBridge(host=LOCALHOST)
+    parent = os.getppid()
+
+    def orphaned():  # the parent was killed before it could stop us (SIGKILL, SIGTERM): exit too
+        if os.getppid() != parent:
+            bridge.ioloop.stop()
+
+    tornado.ioloop.PeriodicCallback(orphaned, 500).start()
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+
+
+def check_html_path(path) -> Path:
+    """`path` as a Path if an HTML file can be written there (InputError otherwise)."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"--html {path} is a directory")
+    if not path.parent.is_dir():
+        raise InputError(f"--html {path}: folder {path.parent} does not exist")
+    return path
+
+
+class LocalMeshcat:
+    """A meshcat server bound to 127.0.0.1 in its own process group, and a `meshcat.Visualizer` on it.
+
+    Attributes:
+        vis: the `meshcat.Visualizer`.
+        zmq_url, web_url: where the server listens (both on `LOCALHOST`).
+        process: the server's `subprocess.Popen`.
+    """
+
+    def __init__(self, *, timeout: float = 30.0):
+        import warnings
+
+        import zmq
+
+        with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.eventloop.ioloop
+            warnings.simplefilter("ignore", DeprecationWarning)
+            from meshcat.visualizer import ViewerWindow, Visualizer
+
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_REPO), env.get("PYTHONPATH", "")) if p)
+        self.process = subprocess.Popen([sys.executable, "-u", "-m", "sims.viewer", _SERVER_FLAG], stdin=subprocess.DEVNULL,
+                                        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+        atexit.register(self.close)
+        lines: queue.Queue = queue.Queue()
+
+        def drain(stream):  # keep reading so the server never blocks on a full pipe
+            for raw in stream:
+                lines.put(raw.decode("utf-8", "replace").strip())
+            lines.put(None)
+
+        self._drain = threading.Thread(target=drain, args=(self.process.stdout,), daemon=True)
+        self._drain.start()
+        urls = {}
+        try:
+            while len(urls) < 2:
+                line = lines.get(timeout=timeout)
+                if line is None:
+                    raise ViewerError(f"the meshcat server exited at start with code {self.process.wait()}")
+                key, _, value = line.partition("=")
+                if key in ("zmq_url", "web_url"):
+                    urls[key] = value
+        except queue.Empty:
+            self.close()
+            raise ViewerError(f"the meshcat server did not start within {timeout:g} s") from None
+        except BaseException:
+            self.close()
+            raise
+        self.zmq_url, self.web_url = urls["zmq_url"], urls["web_url"]
+        window = ViewerWindow.__new__(ViewerWindow)  # not ViewerWindow(...): it would start meshcat's own server or print
+        window.server_proc, window.zmq_url, window.web_url = self.process, self.zmq_url, self.web_url
+        window.connect_zmq()
+        window.zmq_socket.setsockopt(zmq.LINGER, 0)
+        window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(1000 * max(timeout, 60.0)))  # a dead server raises, not hangs
+        self._window = window
+        self.vis = Visualizer(window=window)
+
+    def write_html(self, path) -> Path:
+        """Write the scene (animations included) as one self-contained HTML file, atomically; returns the path."""
+        path = check_html_path(path)
+        html = self.vis.static_html()
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(html, encoding="utf-8")
+        os.replace(tmp, path)
+        return path
+
+    def close(self) -> None:
+        """Terminate the server's process group and reap it (idempotent)."""
+        window = getattr(self, "_window", None)
+        if window is not None:
+            window.zmq_socket.close(linger=0)
+            self._window = None
+        proc = self.process
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+            except ProcessLookupError:
+                pass
+        proc.wait()
+        self._drain.join(timeout=2)  # EOF once the server is gone
+        if proc.stdout is not None and not self._drain.is_alive():
+            proc.stdout.close()
+        atexit.unregister(self.close)
+
+    def __enter__(self) -> "LocalMeshcat":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ---- inputs --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """One row of a label dataset, with the labels of the other grasps of its pick/place.
+
+    Attributes:
+        candidate_id, grasp_id, support_face_i: the row's ids; support face 0..5.
+        T_W_Oi, T_Oi_G, T_W_Of: (7,) poses.
+        fail_segment: first failing template segment 0..4, or None (none / not computed).
+        q_waypoints: (6, 7) rad, the labels' fixed branch at P(i)..G(f) (NaN where unsolved).
+        run_config: the dataset's `wgp.config.RunConfig`.
+        pair_grasp_id, pair_y_ik, pair_y_col: (n,) the grasps labelled for the same pick and place poses.
+    """
+
+    candidate_id: int
+    grasp_id: int
+    support_face_i: int
+    T_W_Oi: np.ndarray
+    T_Oi_G: np.ndarray
+    T_W_Of: np.ndarray
+    fail_segment: int | None
+    q_waypoints: np.ndarray
+    run_config: object
+    pair_grasp_id: np.ndarray
+    pair_y_ik: np.ndarray
+    pair_y_col: np.ndarray
+
+
+_POSE_KEYS = ("pedestal_i", "support_face_i", "spin_i", "pedestal_f", "support_face_f", "spin_f")
+
+
+def load_candidate(data, candidate_id: int) -> Candidate:
+    """The row `candidate_id` of the label dataset `data` (DatasetError if missing, InputError if no such row)."""
+    from wgp.config import run_config_from_dict
+    from wgp.dataset import LabelDataset, open_dataset
+
+    ds = open_dataset(data, verify=False)
+    index = ds.to_numpy(["candidate_id", "grasp_id", "y_ik", "y_col", *_POSE_KEYS])
+    hit = np.flatnonzero(index["candidate_id"] == int(candidate_id))
+    if hit.size == 0:
+        ids = index["candidate_id"]
+        span = f"{ids.min()}..{ids.max()}" if ids.size else "none"
+        raise InputError(f"--candidate {candidate_id} is not in {data} (candidate ids: {span})")
+    row = int(hit[0])
+    offsets = np.cumsum([0, *(int(s["rows"]) for s in sorted(ds.manifest["shards"], key=lambda s: s["index"]))])
+    shard = int(np.searchsorted(offsets, row, side="right") - 1)
+    one = LabelDataset(path=ds.path, manifest=ds.manifest, shard_paths=(ds.shard_paths[shard],))
+    cols = one.to_numpy(["T_W_Oi", "T_Oi_G", "T_W_Of", "fail_segment", "q_waypoints"])
+    r = row - int(offsets[shard])
+    same = np.all([np.isclose(index[k], index[k][row]) for k in _POSE_KEYS], axis=0)
+    fail = float(cols["fail_segment"][r])
+    return Candidate(
+        candidate_id=int(candidate_id), grasp_id=int(index["grasp_id"][row]), support_face_i=int(index["support_face_i"][row]),
+        T_W_Oi=cols["T_W_Oi"][r].astype(np.float64), T_Oi_G=cols["T_Oi_G"][r].astype(np.float64),
+        T_W_Of=cols["T_W_Of"][r].astype(np.float64),
+        fail_segment=int(fail) if math.isfinite(fail) and fail >= 0 else None,
+        q_waypoints=np.asarray(cols["q_waypoints"][r], np.float64).reshape(6, 7),
+        run_config=run_config_from_dict(ds.manifest["config"]),
+        pair_grasp_id=index["grasp_id"][same].astype(np.int64), pair_y_ik=index["y_ik"][same].astype(np.int8),
+        pair_y_col=index["y_col"][same].astype(np.int8),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """An executed trajectory: `rate` Hz, phase (T,) int, q (T, 9) arm rad + fingers m, object_pose (T, 7).
+
+    `data` is the label dataset the exec-sim run sampled (from its exec.json), or None.
+    """
+
+    candidate_id: int
+    rate: float
+    phase: np.ndarray
+    q: np.ndarray
+    object_pose: np.ndarray
+    data: Path | None = None
+
+
+def read_trajectory(exec_dir, candidate_id: int | None = None) -> Trajectory:
+    """The trajectory of `candidate_id` (default: the first recorded) in the `wgp exec-sim` run `exec_dir`."""
+    import pyarrow.parquet as pq
+
+    exec_dir = Path(exec_dir)
+    try:
+        manifest = json.loads((exec_dir / _EXEC_MANIFEST).read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"--exec {exec_dir} is not a wgp exec-sim run: no {_EXEC_MANIFEST}") from None
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"--exec {exec_dir / _EXEC_MANIFEST} cannot be read: {e}") from None
+    if manifest.get("format") != _EXEC_FORMAT:
+        raise DatasetError(f"--exec {exec_dir / _EXEC_MANIFEST} is not a wgp exec-sim manifest")
+    files = [exec_dir / e["file"] for s in sorted(manifest.get("shards", []), key=lambda s: s["index"])
+             for e in s.get("extra", []) if e["file"].startswith("trajectories/")]
+    seen = 0
+    for file in files:
+        try:
+            ids = pq.read_table(file, columns=["candidate_id"]).column(0).to_numpy()
+        except (OSError, ValueError) as e:
+            raise DatasetError(f"--exec trajectory shard {file} cannot be read: {str(e).splitlines()[0]}") from None
+        seen += ids.size
+        hit = np.flatnonzero(ids == candidate_id) if candidate_id is not None else np.arange(min(ids.size, 1))
+        if hit.size:
+            t = pq.read_table(file).slice(int(hit[0]), 1).to_pylist()[0]
+            data = manifest.get("data")
+            return Trajectory(candidate_id=int(t["candidate_id"]), rate=float(t["rate"]),
+                              phase=np.asarray(t["phase"], np.int64), q=np.asarray(t["q"], np.float64).reshape(-1, 9),
+                              object_pose=np.asarray(t["object_pose"], np.float64).reshape(-1, 7),
+                              data=Path(data) if data else None)
+    if candidate_id is None:
+        raise DatasetError(f"--exec {exec_dir} holds no trajectories yet")
+    raise InputError(f"--candidate {candidate_id} has no trajectory in --exec {exec_dir} "
+                     f"({seen} recorded; candidates that failed the IK gate or planning have none)")
+
+
+# ---- geometry ------------------------------------------------------------------------------------
+
+def _matrix(pose) -> np.ndarray:
+    from wgp.transforms import pose_to_matrix
+
+    return pose_to_matrix(pose)
+
+
+def _material(color: int, opacity: float = 1.0):
+    import meshcat.geometry as g
+
+    return g.MeshLambertMaterial(color=int(color), opacity=float(opacity), transparent=opacity < 1.0)
+
+
+def link_poses(robot, q) -> tuple[tuple[str, ...], np.ndarray]:
+    """(link names, (T, L, 4, 4) world transforms) of configurations `q` (T, 7) arm rad or (T, 9) arm + fingers m.
+
+    With 7 columns the fingers are fully open; with 9, each finger link (and the links below it) is moved
+    along its prismatic joint's axis by its column, as the URDF joint would.
+    """
+    from warp_kernels import eval_fk
+
+    q = np.atleast_2d(np.asarray(q, np.float64))
+    dof, fingers = len(robot.arm_joints), len(robot.finger_joints)
+    if q.ndim != 2 or q.shape[1] not in (dof, dof + fingers) or not np.all(np.isfinite(q)):
+        raise InputError(f"q must be finite (T, {dof}) or (T, {dof + fingers}), got shape {q.shape}")
+    names = robot.link_names
+    if q.shape[1] == dof:
+        return names, _matrix(eval_fk(robot.chain(), q[:, :dof].astype(np.float32)).numpy())
+    M = _matrix(eval_fk(robot.chain(finger_opening=0.0), q[:, :dof].astype(np.float32)).numpy())  # (T, L, 4, 4)
+    parent = {j.child: j.parent for j in robot.joints}
+    for k, name in enumerate(robot.finger_joints):
+        joint = robot.joint(name)
+        f = names.index(joint.child)
+        shift = np.tile(np.eye(4), (len(q), 1, 1))
+        shift[:, :3, 3] = q[:, dof + k, None] * joint.axis
+        F0 = M[:, f].copy()
+        moved = F0 @ shift
+        for i, link in enumerate(names):  # the finger link and every link below it
+            a = link
+            while a is not None and a != joint.child:
+                a = parent.get(a)
+            if a is not None:
+                M[:, i] = moved @ np.linalg.inv(F0) @ M[:, i]
+    return names, M
+
+
+def draw_scene(vis, scene) -> None:
+    """The pedestals and the table slab as boxes under ``scene/``."""
+    import meshcat.geometry as g
+
+    centers, half = scene.environment_boxes(include_table=True)
+    for k, (c, h) in enumerate(zip(centers, half)):
+        node = vis[f"scene/box_{k}"]
+        node.set_object(g.Box((2 * h).tolist()), _material(_TABLE_COLOR if k >= scene.pedestal_count else _PEDESTAL_COLOR))
+        T = np.eye(4)
+        T[:3, 3] = c
+        node.set_transform(T)
+
+
+def draw_robot(vis, robot, q) -> None:
+    """The robot's collision meshes under ``robot/<link>``, posed at `q` (7,) arm rad or (9,) with finger openings m."""
+    import meshcat.geometry as g
+
+    names, M = link_poses(robot, np.asarray(q, np.float64)[None])
+    for link, mesh in robot.collision_meshes.items():
+        node = vis[f"robot/{link}"]
+        stl = g.StlMeshGeometry.from_stream(io.BytesIO(mesh.export(file_type="stl")))  # STL: the viewer gets face normals
+        node.set_object(stl, _material(_ROBOT_COLOR))
+        node.set_transform(M[0, names.index(link)])
+
+
+def draw_object(vis, path: str, size, T_W_O, *, color: int = _OBJECT_COLOR, opacity: float = 1.0) -> None:
+    """A cuboid of edge lengths `size` (3,) m at pose `T_W_O` (7,) under `path`."""
+    import meshcat.geometry as g
+
+    node = vis[path]
+    node.set_object(g.Box(np.asarray(size, np.float64).tolist()), _material(color, opacity))
+    node.set_transform(_matrix(T_W_O))
+
+
+def _score_color(s: float) -> int:
+    s = float(np.clip(s, 0.0, 1.0))
+    lo, hi = np.array([0xD6, 0x27, 0x28]), np.array([0x2C, 0xA0, 0x2C])
+    r, gr, b = np.rint((1 - s) * lo + s * hi).astype(int)
+    return int(r) << 16 | int(gr) << 8 | int(b)
+
+
+def _gripper_marker(node, color: int, scale: float, opacity: float, thickness: float) -> None:
+    """A U of thin boxes in the tool frame: fingers along +Z (approach) ending at the TCP, closing along Y;
+    `scale` 1 is the Panda's open jaw (8 cm), `thickness` m the bar width."""
+    import meshcat.geometry as g
+
+    w, half, depth, stem, t = 0.08 * scale, 0.04 * scale, 0.05 * scale, 0.04 * scale, thickness
+    mat = _material(color, opacity)
+    parts = {"palm": ((t, w + t, t), (0, 0, -depth)), "left": ((t, t, depth), (0, half, -depth / 2)),
+             "right": ((t, t, depth), (0, -half, -depth / 2)), "stem": ((t, t, stem), (0, 0, -depth - stem / 2))}
+    for name, (lengths, offset) in parts.items():
+        T = np.eye(4)
+        T[:3, 3] = offset
+        node[name].set_object(g.Box(list(lengths)), mat)
+        node[name].set_transform(T)
+
+
+def draw_grasps(vis, T_W_Oi, grasps, *, scores=None, labels=None, top: int = 3) -> np.ndarray:
+    """Gripper markers under ``grasps/<grasp_id>`` at ᵂT_G = `T_W_Oi` ∘ ᴼT_G for each grasp of `grasps` (a GraspSet).
+
+    Args:
+        T_W_Oi: (7,) object pose.
+        scores: (G,) in [0, 1]: colour red → green, the `top` best drawn larger and opaque.
+        labels: (G,) str keys of the label colours ("feasible", "no_ik", "collision", "unknown"), used without scores.
+
+    Returns:
+        (k,) int64 rows of the highlighted grasps, best first (empty without scores).
+    """
+    from wgp.ranking import top_k
+    from wgp.transforms import pose_mul
+
+    G = len(grasps)
+    T_W_G = _matrix(pose_mul(np.broadcast_to(np.asarray(T_W_Oi, np.float64), (G, 7)), grasps.T_O_G))
+    best = top_k(np.asarray(scores, np.float64), min(top, G)) if scores is not None and G else np.zeros(0, np.int64)
+    for k in range(G):
+        node = vis[f"grasps/{int(grasps.grasp_id[k])}"]
+        if scores is not None:
+            color = _score_color(scores[k])
+        else:
+            color = _LABEL_COLORS[labels[k] if labels is not None else "unknown"]
+        highlighted = k in best
+        _gripper_marker(node, color, *((1.0, 1.0, 0.006) if highlighted else (0.5, 0.6, 0.003)))
+        node.set_transform(T_W_G[k])
+    return best
+
+
+def draw_template_path(vis, samples, segment, fail_segment: int | None = None) -> int | None:
+    """The TCP path `samples` (S, 7) as a line under ``template/``; from the first sample of `fail_segment`
+    (`segment` (S,) gives each sample's segment) on it is red, with a red sphere there. Returns that sample's index."""
+    import meshcat.geometry as g
+
+    pts = np.asarray(samples, np.float64)[:, :3]
+    segment = np.asarray(segment)
+    fail_at = None
+    if fail_segment is not None and np.any(segment == fail_segment):
+        fail_at = int(np.flatnonzero(segment == fail_segment)[0])
+    ok = pts if fail_at is None else pts[: fail_at + 1]
+    vis["template/path"].set_object(g.Line(g.PointsGeometry(ok.T), g.LineBasicMaterial(color=_PATH_COLOR, linewidth=3)))
+    vis["template/samples"].set_object(g.Points(g.PointsGeometry(pts.T), g.PointsMaterial(size=0.006, color=_PATH_COLOR)))
+    if fail_at is not None:
+        vis["template/failing"].set_object(g.Line(g.PointsGeometry(pts[fail_at:].T),
+                                                  g.LineBasicMaterial(color=_FAIL_COLOR, linewidth=3)))
+        vis["template/first_fail"].set_object(g.Sphere(0.012), _material(_FAIL_COLOR))
+        T = np.eye(4)
+        T[:3, 3] = pts[fail_at]
+        vis["template/first_fail"].set_transform(T)
+    return fail_at
+
+
+def animate_trajectory(vis, robot, q, object_pose, rate: float, *, play: bool = True):
+    """A meshcat `Animation` of the links at `q` (T, 9) and the object at `object_pose` (T, 7), `rate` Hz; set on `vis`.
+
+    Trajectories longer than `_MAX_FRAMES` samples are strided (the timing is kept). Returns the Animation.
+    """
+    from meshcat.animation import Animation
+
+    q, object_pose = np.asarray(q, np.float64), np.asarray(object_pose, np.float64)
+    if len(q) == 0 or len(object_pose) != len(q) or not rate > 0:
+        raise InputError(f"a trajectory needs T >= 1 samples of q and object_pose at a rate > 0 Hz, "
+                         f"got {len(q)}, {len(object_pose)} at {rate} Hz")
+    stride = max(1, math.ceil(len(q) / _MAX_FRAMES))
+    rows = np.unique(np.r_[np.arange(0, len(q), stride), len(q) - 1])
+    names, M = link_poses(robot, q[rows])
+    M_obj = _matrix(object_pose[rows])
+    anim = Animation(default_framerate=float(rate))
+    links = [(names.index(link), link) for link in robot.collision_meshes]
+    for t, row in enumerate(rows):
+        with anim.at_frame(vis, int(row)) as frame:
+            for i, link in links:
+                frame[f"robot/{link}"].set_transform(M[t, i])
+            frame["object"].set_transform(M_obj[t])
+    vis.set_animation(anim, play=play, repetitions=1)
+    return anim
+
+
+# ---- the whole view ------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class ViewInputs:
+    """Everything a view shows, read and checked before anything is drawn (`load_view`).
+
+    Attributes:
+        robot: the `wgp.robot.Robot`.
+        run_config: the dataset's RunConfig (the defaults without a dataset).
+        candidate: the label row shown, or None.
+        trajectory: the executed trajectory played, or None.
+        model: (model, run info) of `wgp.train.load_model`, or None.
+    """
+
+    robot: object
+    run_config: object
+    candidate: Candidate | None
+    trajectory: Trajectory | None
+    model: tuple | None
+
+
+def load_view(*, data=None, candidate_id: int | None = None, exec_dir=None, ckpt=None, robot=None) -> ViewInputs:
+    """Read and check the inputs of a view (WgpError on a missing or bad one).
+
+    Args:
+        data: label dataset directory; with `candidate_id`, the candidate to show (default: the exec-sim run's dataset).
+        candidate_id: the candidate; with `exec_dir` alone, default the run's first trajectory.
+        exec_dir: a `wgp exec-sim` output directory: play the candidate's trajectory.
+        ckpt: a `wgp train` run: colour the grasps by its score (else by the stored labels).
+        robot: a `wgp.robot.Robot` (default the Panda).
+    """
+    from wgp.config import RunConfig
+    from wgp.robot import load_robot
+
+    traj = read_trajectory(exec_dir, candidate_id) if exec_dir is not None else None
+    if traj is not None:
+        candidate_id = traj.candidate_id
+        if data is None and traj.data is not None and (traj.data / "manifest.json").is_file():
+            data = traj.data
+    if data is not None and candidate_id is None:
+        raise InputError("--data needs --candidate ID (the candidate_id of a row)")
+    if ckpt is not None and data is None:
+        raise InputError("--ckpt needs a candidate: give --data DIR --candidate ID (or --exec DIR)")
+    cand = load_candidate(data, candidate_id) if data is not None else None
+    model = None
+    if ckpt is not None:
+        from wgp.train import load_model
+
+        model = load_model(ckpt)
+    return ViewInputs(robot=load_robot() if robot is None else robot,
+                      run_config=cand.run_config if cand is not None else RunConfig(), candidate=cand, trajectory=traj,
+                      model=model)
+
+
+def draw_view(vis, inputs: ViewInputs) -> dict:
+    """Draw the scene, the robot, the candidate's object, target, grasp pool and template path, and its trajectory.
+
+    Returns:
+        {"candidate_id", "grasps" (markers drawn), "top" (grasp ids highlighted, best first), "colored_by"
+         ("score", "label" or None), "fail_sample" (index of the marked template sample or None),
+         "frames" (trajectory samples, 0 if none)}.
+    """
+    from wgp.grasps import generate_grasps
+    from wgp.ranking import surviving_pool
+    from wgp.scene import build_scene
+    from wgp.template import template_path
+
+    robot, config, cand, traj = inputs.robot, inputs.run_config, inputs.candidate, inputs.trajectory
+    scene = build_scene(config.scene)
+    cid = cand.candidate_id if cand is not None else traj.candidate_id if traj is not None else None
+    summary = {"candidate_id": cid, "grasps": 0, "top": [], "colored_by": None, "fail_sample": None, "frames": 0}
+
+    vis.delete()
+    draw_scene(vis, scene)
+    if traj is not None:
+        q0 = traj.q[0]
+    elif cand is not None and np.all(np.isfinite(cand.q_waypoints[1])):
+        q0 = cand.q_waypoints[1]  # the labels' branch at G(i)
+    else:
+        q0 = READY_Q
+    draw_robot(vis, robot, q0)
+    if cand is not None or traj is not None:
+        draw_object(vis, "object", scene.cuboid_size, cand.T_W_Oi if cand is not None else traj.object_pose[0])
+    if cand is not None:
+        draw_object(vis, "target", scene.cuboid_size, cand.T_W_Of, color=_TARGET_COLOR, opacity=0.35)
+        grasps = generate_grasps(config.grasps, scene.cuboid_size)
+        grasps = grasps.take(surviving_pool(grasps.face, cand.support_face_i))
+        scores = labels = None
+        if inputs.model is not None:
+            from wgp.train import score_pool
+
+            scores = score_pool(*inputs.model, cand.T_W_Oi, cand.T_W_Of, grasps)
+            summary["colored_by"] = "score"
+        else:
+            lookup = {int(g): (int(a), int(b)) for g, a, b in zip(cand.pair_grasp_id, cand.pair_y_ik, cand.pair_y_col)}
+            labels = [_label_key(*lookup[int(g)]) if int(g) in lookup else "unknown" for g in grasps.grasp_id]
+            summary["colored_by"] = "label"
+        best = draw_grasps(vis, cand.T_W_Oi, grasps, scores=scores, labels=labels)
+        summary["grasps"] = len(grasps)
+        summary["top"] = [int(grasps.grasp_id[k]) for k in best]
+        path = template_path(cand.T_W_Oi, cand.T_W_Of, cand.T_Oi_G, config.template, "full")
+        n = int(path.counts)
+        summary["fail_sample"] = draw_template_path(vis, path.samples[:n], path.segment[:n], cand.fail_segment)
+    if traj is not None:
+        animate_trajectory(vis, robot, traj.q, traj.object_pose, traj.rate)
+        summary["frames"] = len(traj.q)
+    return summary
+
+
+def build_view(vis, **kwargs) -> dict:
+    """`draw_view(vis, load_view(**kwargs))`: read the inputs (see `load_view`), draw them, return the summary."""
+    return draw_view(vis, load_view(**kwargs))
+
+
+def _label_key(y_ik: int, y_col: int) -> str:
+    if y_ik == 0:
+        return "no_ik"
+    if y_col == 0:
+        return "collision"
+    return "feasible" if y_ik == 1 and y_col == 1 else "unknown"
+
+
+if __name__ == "__main__" and sys.argv[1:] == [_SERVER_FLAG]:
+    _serve()
