@@ -77,6 +77,10 @@ from cli.view import view  # noqa: E402
 
 app.command()(fail_cleanly(view))
 
+from cli.report import report  # noqa: E402
+
+app.command()(fail_cleanly(report))
+
 
 def main():
     app()
