@@ -13,10 +13,13 @@ def view(
     exec_dir: Path = typer.Option(None, "--exec", help="`wgp exec-sim` output directory: play the candidate's executed trajectory."),
     ckpt: Path = typer.Option(None, "--ckpt", help="`wgp train` run: colour the grasp pool by model score (default: by label)."),
     html: Path = typer.Option(None, "--html", help="Write one self-contained HTML file (animation included) and exit; no browser needed."),
+    screenshot: Path = typer.Option(None, "--screenshot", help="Also render the view in headless Chromium to this PNG and exit."),
     no_open: bool = typer.Option(False, "--no-open", help="Do not open a browser; just print the URL."),
 ):
     """Show the scene, the Panda, a candidate's grasp pool and template path, and its executed trajectory (meshcat on 127.0.0.1)."""
-    from sims.viewer import LocalMeshcat, ViewerError, check_html_path, draw_view, load_view
+    import tempfile
+
+    from sims.viewer import LocalMeshcat, ViewerError, check_html_path, draw_view, load_view, screenshot_html
 
     inputs = load_view(data=data, candidate_id=candidate, exec_dir=exec_dir, ckpt=ckpt)  # every input checked before the server starts
     if html is not None:
@@ -32,6 +35,11 @@ def view(
         if s["frames"]:
             parts.append(f"trajectory of {s['frames']} samples")
         typer.echo("; ".join(parts))
+        if screenshot is not None:
+            with tempfile.TemporaryDirectory() as tmp:
+                page = server.write_html(html if html is not None else Path(tmp) / "view.html")
+                typer.echo(f"wrote {screenshot_html(page, screenshot)}" + (f" and {page}" if html is not None else ""))
+            return
         if html is not None:
             typer.echo(f"wrote {server.write_html(html)}")
             return

@@ -46,7 +46,7 @@ import numpy as np
 
 from wgp.errors import DatasetError, InputError, WgpError
 
-__all__ = ["LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
+__all__ = ["BROWSERS", "headless_chromium_command", "screenshot_html", "frame_camera", "LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
            "read_trajectory", "link_poses", "draw_scene", "draw_robot", "draw_object", "draw_grasps",
            "draw_template_path", "animate_trajectory", "ViewInputs", "load_view", "draw_view", "build_view"]
 
@@ -97,6 +97,43 @@ def _serve() -> None:
         bridge.run()
     except KeyboardInterrupt:
         pass
+
+
+BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+"""Headless browsers `headless_chromium` looks for on PATH (Debian's `chromium` package: /usr/bin/chromium)."""
+
+
+def headless_chromium_command(chromium: str, url: str, profile: Path, *args: str, window=(1200, 800),
+                              budget_ms: int = 5000) -> list[str]:
+    """The command line of one headless Chromium run on `url`: WebGL through SwiftShader (no GPU needed), a fresh
+    profile, `budget_ms` of virtual time for the page to render, console messages on stderr."""
+    return [chromium, "--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--no-first-run",
+            "--disable-extensions", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--hide-scrollbars",
+            f"--user-data-dir={profile}", f"--window-size={window[0]},{window[1]}", f"--virtual-time-budget={budget_ms}",
+            "--enable-logging=stderr", "--v=0", *args, url]
+
+
+def screenshot_html(html, png, *, window=(1200, 800), budget_ms: int = 8000) -> Path:
+    """Render the HTML file `html` in headless Chromium and write its screenshot to `png`; returns `png`."""
+    import shutil
+    import tempfile
+
+    chromium = next((p for p in map(shutil.which, BROWSERS) if p), None)
+    if chromium is None:
+        raise ViewerError(f"--screenshot needs headless Chromium ({', '.join(BROWSERS)} on PATH); "
+                          "install the Debian package: apt-get install chromium")
+    png = Path(png)
+    if not png.parent.is_dir():
+        raise ViewerError(f"--screenshot {png}: the folder {png.parent} does not exist")
+    with tempfile.TemporaryDirectory() as tmp:
+        shot = Path(tmp) / "shot.png"
+        cmd = headless_chromium_command(chromium, Path(html).resolve().as_uri(), Path(tmp) / "profile",
+                                        f"--screenshot={shot}", window=window, budget_ms=budget_ms)
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, check=False)
+        if r.returncode != 0 or not shot.is_file():
+            raise ViewerError(f"chromium could not render {html} (exit code {r.returncode})")
+        shutil.copyfile(shot, png)
+    return png
 
 
 def check_html_path(path) -> Path:
@@ -378,6 +415,16 @@ def draw_scene(vis, scene) -> None:
         node.set_transform(T)
 
 
+def frame_camera(vis, scene) -> None:
+    """Point meshcat's camera at the workspace from the front-right, above the pedestals, and hide its grid."""
+    x0, x1, y0, y1 = (float(v) for v in scene.workspace)
+    target = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.1])
+    vis["/Cameras/default"].set_transform(_matrix([*target, 0.0, 0.0, 0.0, 1.0]))
+    eye = np.array([1.1, -0.9, 0.8])  # from the target, m, world frame; meshcat's camera frame is Y-up
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [eye[0], eye[2], -eye[1]])
+    vis["/Grid"].set_property("visible", False)
+
+
 def draw_robot(vis, robot, q) -> None:
     """The robot's collision meshes under ``robot/<link>``, posed at `q` (7,) arm rad or (9,) with finger openings m."""
     import meshcat.geometry as g
@@ -574,6 +621,7 @@ def draw_view(vis, inputs: ViewInputs) -> dict:
 
     vis.delete()
     draw_scene(vis, scene)
+    frame_camera(vis, scene)
     if traj is not None:
         q0 = traj.q[0]
     elif cand is not None and np.all(np.isfinite(cand.q_waypoints[1])):

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+from sims.viewer import BROWSERS, headless_chromium_command
 WINDOW = (800, 600)
 MIN_STD = 10.0  # screenshot pixel std (0..255): a blank page is ~0, the meshcat background gradient ~59
 MIN_DRAWN = 0.005  # share of pixels that must differ from the empty scene's screenshot (the test scene: ~3 %)
@@ -116,10 +116,7 @@ def chromium() -> str:
 
 def _run(chromium: str, url: str, profile: Path, *args: str, budget_ms: int = 5000) -> subprocess.CompletedProcess:
     """One headless Chromium run on `url` (its own fresh profile); stdout is the --dump-dom output."""
-    cmd = [chromium, "--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--no-first-run",
-           "--disable-extensions", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--hide-scrollbars",
-           f"--user-data-dir={profile}", f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--virtual-time-budget={budget_ms}",
-           "--enable-logging=stderr", "--v=0", *args, url]
+    cmd = headless_chromium_command(chromium, url, profile, *args, window=WINDOW, budget_ms=budget_ms)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=_CHROMIUM_TIMEOUT, stdin=subprocess.DEVNULL,
                        check=False)
     assert r.returncode == 0, f"chromium exited {r.returncode} on {url}:\n{r.stderr[-3000:]}"
