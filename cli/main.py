@@ -19,8 +19,12 @@ def _root():
     """Grasp-dependent placement feasibility labels for a Franka Panda."""
 
 
+_SIM_EXTRA = {"newton", "mujoco", "mujoco_warp", "ompl", "meshcat", "matplotlib", "collada"}
+"""Top-level modules of the `sim` extra: a command that needs one says how to install it."""
+
+
 def fail_cleanly(fn):
-    """Turn a WgpError (or a kernel input error) into one line on stderr and exit code 2."""
+    """Turn a WgpError (or a kernel input error, or a missing `sim` extra) into one line on stderr and exit code 2."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -28,6 +32,12 @@ def fail_cleanly(fn):
             return fn(*args, **kwargs)
         except (WgpError, KernelInputError) as e:
             typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(code=2) from None
+        except ModuleNotFoundError as e:
+            if (e.name or "").split(".")[0] not in _SIM_EXTRA:
+                raise
+            typer.echo(f"error: this command needs the simulation extra ({e.name} is not installed): "
+                       f"pip install -e \".[sim]\"", err=True)
             raise typer.Exit(code=2) from None
 
     return wrapper

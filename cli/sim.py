@@ -64,6 +64,7 @@ def exec_sim(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run with other settings in --out."),
 ):
     """Execute held-out candidates: IK gate, RRT-Connect transit, Newton physics with a friction grasp."""
+    import newton  # noqa: F401 - the sim extra, checked before anything is drawn or written
     from sims.execute import load_exec_config
     from sims.exec_sim import run_exec_sim
 
@@ -89,6 +90,7 @@ def compare(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a comparison with other settings in --out."),
 ):
     """Rank-then-plan with the model vs the random per-face baseline on identical trials (Table 1)."""
+    import newton  # noqa: F401 - the sim extra, checked before anything is drawn or written
     from sims.compare import run_compare
     from sims.execute import load_exec_config
 

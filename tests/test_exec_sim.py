@@ -219,6 +219,16 @@ def test_exec_sim_bad_input_is_one_line_exit_2_and_writes_nothing(case, data, tm
     assert sorted(p.name for p in tmp_path.rglob("*")) == before
 
 
+def test_a_missing_sim_extra_is_one_line_and_exit_2(data, tmp_path):
+    code = ("import sys; sys.modules['newton'] = None; from cli.main import app; "
+            f"sys.argv = ['wgp', 'exec-sim', '--data', {str(data)!r}, '--n', '1', '--out', {str(tmp_path / 'out')!r}]; app()")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines() == ['error: this command needs the simulation extra (newton is not installed): '
+                                             'pip install -e ".[sim]"']
+    assert not (tmp_path / "out").exists() and r.stdout == ""
+
+
 def test_compare_runs_both_methods_on_identical_trials(data, model_run, tmp_path):
     out = tmp_path / "cmp"
     r = _run_cli("compare", "--ckpt", str(model_run), "--trials", "2", "--out", str(out))
