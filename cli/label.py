@@ -66,7 +66,9 @@ def label(
     config: Path = typer.Option(None, "--config", help="TOML file overriding the preset (see wgp.config)."),
     preset: Preset = typer.Option(Preset.quick, help="quick (~7k candidates, well under 2 min) or paper (~10^6)."),
     seed: int = typer.Option(None, help="Seed of every random choice (overrides the config's)."),
-    workers: int = typer.Option(1, min=1, max=256, help="Label processes."),
+    workers: int = typer.Option(1, min=1, max=256, help="Label processes (or Ray actors with --backend ray)."),
+    backend: str = typer.Option("local", help="Where the shards run: local (a process pool) or ray (Ray actors)."),
+    address: str = typer.Option("auto", help="Ray cluster for --backend ray: auto joins a running one or starts a local one."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a dataset of a different run in --out."),
     labeller: str = typer.Option(DEFAULT_LABELLER, hidden=True, help="Module providing make_label_context / label_shard."),
 ):
@@ -74,6 +76,9 @@ def label(
     from wgp.config import load_run_config
     from wgp.pipeline import run_label
 
+    from wgp.shards import check_backend
+
+    check_backend(backend)
     cfg = load_run_config(config, preset=preset.value, seed=seed)
     console = Console()
     with Progress(
@@ -96,5 +101,5 @@ def label(
                 bar.update(task, completed=done)
 
         summary = run_label(cfg, out, device=device, workers=workers, overwrite=overwrite, progress=progress,
-                            labeller=labeller, preset=preset.value)
+                            labeller=labeller, preset=preset.value, backend=backend, address=address)
     print_summary(summary, console)

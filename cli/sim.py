@@ -55,7 +55,9 @@ def exec_sim(
     data: Path = typer.Option(..., "--data", help="Label dataset directory (from `wgp label`)."),
     out: Path = typer.Option(..., "--out", help="Run directory (created; rerun the same command to resume)."),
     n: int = typer.Option(10000, "--n", min=1, help="Candidates to execute, stratified over the distance × angle bins."),
-    workers: int = typer.Option(1, min=1, max=256, help="Processes."),
+    workers: int = typer.Option(1, min=1, max=256, help="Processes (or Ray actors with --backend ray)."),
+    backend: str = typer.Option("local", help="Where the shards run: local (a process pool) or ray (Ray actors)."),
+    address: str = typer.Option("auto", help="Ray cluster for --backend ray: auto joins a running one or starts a local one."),
     split: Path = typer.Option(None, "--split", help="A `wgp train` run: sample only its test routes."),
     seed: int = typer.Option(0, help="Seed of the sample and the planner."),
     shard_size: int = typer.Option(20, min=1, help="Candidates per shard (the unit of resume)."),
@@ -67,13 +69,16 @@ def exec_sim(
     import newton  # noqa: F401 - the sim extra, checked before anything is drawn or written
     from sims.execute import load_exec_config
     from sims.exec_sim import run_exec_sim
+    from wgp.shards import check_backend
 
+    check_backend(backend)
     cfg = load_exec_config(config)
     console = Console()
     bar, progress = _progress_bar(console, "executing", "candidates")
     with bar:
         summary = run_exec_sim(data, out, n=n, workers=workers, seed=seed, split_run=split, shard_size=shard_size,
-                               config=cfg, device=device, overwrite=overwrite, progress=progress)
+                               config=cfg, device=device, overwrite=overwrite, progress=progress,
+                               backend=backend, address=address)
     print_exec_summary(summary, console)
 
 

@@ -38,6 +38,7 @@ from wgp.dataset import MANIFEST_NAME, open_dataset
 from wgp.errors import InputError
 from wgp.labels import make_label_context, seed_keys
 from wgp.scene import build_scene
+from wgp.shards import check_backend
 
 from .execute import FAILURES, RECORD_TYPES, ExecConfig, Executor
 from .runs import RunDir, read_results
@@ -210,19 +211,23 @@ def results_table(columns: dict, records: list[dict]) -> pa.Table:
 
 def run_exec_sim(data, out, *, n: int, workers: int = 1, seed: int = 0, split_run=None, shard_size: int = 20,
                  config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
-                 progress: Callable | None = None) -> dict:
+                 progress: Callable | None = None, backend: str = "local", address: str = "auto") -> dict:
     """Execute n sampled candidates of the dataset `data` into `out` (see the module docstring); returns the summary.
 
     Args:
         progress: called as progress(candidates_done, candidates_total, successes).
+        backend: "local" (a process pool on this machine) or "ray" (`workers` Ray actors; the ray extra).
+        address: the Ray cluster for backend "ray": "auto" joins a running one or starts a local one.
     """
     t_start = time.perf_counter()
     workers = integer("workers", workers, 1, 256)
+    check_backend(backend)
     plan = plan_exec(data, n, seed=seed, split_run=split_run, shard_size=shard_size, config=config, device=device)
     run = RunDir(out, EXEC_MANIFEST, EXEC_FORMAT, plan.identity,
                  {"data": str(plan.data.resolve()), "dataset_config_hash": config_hash(plan.run_config)})
     r = run.run(lambda i: (run, i, plan.shard(i), seed), setup=make_executor, setup_args=(plan.run_config, config, device),
-                task=_run_shard, workers=workers, overwrite=overwrite, progress=progress, what="exec-sim")
+                task=_run_shard, workers=workers, overwrite=overwrite, progress=progress, what="exec-sim",
+                backend=backend, address=address)
     summary = summarize_exec(out)
     summary.update(seconds=time.perf_counter() - t_start, executed_now=r["ran"], timings=r["timings"], workers=workers,
                    candidates_per_min=60.0 * r["ran"] / r["wall"] if r["ran"] else 0.0)

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 from wgp._versions import package_versions
 from wgp.dataset import write_json_atomic, write_table_atomic
 from wgp.errors import DatasetError, InputError
-from wgp.shards import map_shards, verified_shards
+from wgp.shards import check_backend, map_shards, verified_shards
 
 __all__ = ["RunDir", "read_results"]
 
@@ -86,9 +86,11 @@ class RunDir:
         return sum(int(pq.read_table(self.out / e["file"], columns=["success"]).column(0).to_numpy().sum()) for e in entries)
 
     def run(self, task_args: Callable, *, setup: Callable, setup_args: tuple, task: Callable, workers: int,
-            overwrite: bool, progress: Callable | None, what: str) -> dict:
+            overwrite: bool, progress: Callable | None, what: str, backend: str = "local", address: str = "auto") -> dict:
         """Prepare, then run the missing shards (`task(state, *task_args(i)) -> (entry, timings)`); returns
-        {"timings", "ran" (rows run now), "wall" (s)}. progress(rows_done, rows_total, successes)."""
+        {"timings", "ran" (rows run now), "wall" (s)}. progress(rows_done, rows_total, successes).
+        backend, address: as for `wgp.shards.map_shards` ("local" or "ray"; the Ray cluster)."""
+        check_backend(backend)
         created = not self.out.exists()
         self.prepare(overwrite)
         rows = self.identity["shard_rows"]
@@ -113,7 +115,7 @@ class RunDir:
         t0 = time.perf_counter()
         try:
             map_shards(todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
-                       on_result=finish, what=what)
+                       on_result=finish, what=what, backend=backend, address=address)
         except BaseException:
             if created and not self.done:  # failed before any shard: leave nothing behind
                 self._remove()

@@ -69,7 +69,7 @@ from .errors import ConfigError, DatasetError
 from .grasps import GraspSet, generate_grasps
 from .pairing import PairSet, pair_episodes
 from .scene import Scene, build_scene
-from .shards import map_shards, verified_shards
+from .shards import check_backend, map_shards, verified_shards
 
 __all__ = ["DEFAULT_LABELLER", "RunPlan", "LabelSummary", "plan_run", "shard_inputs", "run_label", "summarize"]
 
@@ -385,7 +385,8 @@ def summarize(path, **run_info) -> LabelSummary:
 
 
 def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, *, device: str, workers: int,
-                  progress: Progress | None, timings: dict, preset: str | None) -> int:
+                  progress: Progress | None, timings: dict, preset: str | None, backend: str = "local",
+                  address: str = "auto") -> int:
     """Label the shards not in `done` (updating it and the manifest as each finishes); returns rows labelled."""
     rows, total = plan.shard_rows, plan.candidates
     n_done = sum(rows[i] for i in done)
@@ -408,7 +409,7 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
     t0 = time.perf_counter()
     map_shards(todo, lambda i: (out, i, *shard_inputs(plan, i)), setup=_setup,
                setup_args=(plan.config, device, identity["labeller"]), task=_shard_task, workers=workers,
-               on_result=lambda result: finish(*result), what="label")
+               on_result=lambda result: finish(*result), what="label", backend=backend, address=address)
     timings["label_wall"] = time.perf_counter() - t0
     return labelled
 
@@ -423,6 +424,8 @@ def run_label(
     progress: Progress | None = None,
     labeller: str = DEFAULT_LABELLER,
     preset: str | None = None,
+    backend: str = "local",
+    address: str = "auto",
 ) -> LabelSummary:
     """Label every candidate of `config` into the dataset directory `out_dir` (see the module docstring).
 
@@ -435,9 +438,12 @@ def run_label(
         progress: called as progress(candidates_done, candidates_total).
         labeller: module with make_label_context / label_shard.
         preset: the preset name, recorded in the manifest.
+        backend: "local" (a process pool on this machine) or "ray" (`workers` Ray actors; the ray extra).
+        address: the Ray cluster for backend "ray": "auto" joins a running one or starts a local one.
     """
     t_start = time.perf_counter()
     workers = integer("workers", workers, 1, 256)
+    check_backend(backend)
     module = _load_labeller(labeller)
     plan = plan_run(config)
     t_plan = time.perf_counter() - t_start
@@ -451,7 +457,7 @@ def run_label(
     timings: dict[str, float] = {"plan": t_plan}
     try:
         labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers, progress=progress,
-                                 timings=timings, preset=preset)
+                                 timings=timings, preset=preset, backend=backend, address=address)
     except BaseException:
         if created and not done:  # failed before any shard (e.g. a bad device): leave nothing behind
             _remove_dataset_files(out)
