@@ -29,7 +29,7 @@ import numpy as np
 
 from wgp._fields import integer
 from wgp.config import RunConfig, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, open_dataset
+from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
@@ -76,10 +76,6 @@ class ComparePlan:
                 **{m: a[rows] for m, a in self.attempts.items()}}
 
 
-def _file_sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=None, shard_size: int = 2,
                  rule: str = "product", config: ExecConfig = ExecConfig(), device: str = "cpu") -> ComparePlan:
     """Sample the trials and both methods' attempts (see the module docstring)."""
@@ -88,7 +84,7 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     model, info = load_model(ckpt)
     data = Path(data if data is not None else info["dataset"]["path"])
     ds = open_dataset(data)
-    manifest_sha = _file_sha(data / MANIFEST_NAME)
+    manifest_sha = file_sha256(data / MANIFEST_NAME)
     if manifest_sha != info["dataset"]["manifest_sha256"]:
         raise InputError(f"--ckpt {ckpt} was trained on another dataset ({info['dataset']['path']}), not {data}")
     cols = ds.to_numpy(list(_TRIAL_COLUMNS))
@@ -112,7 +108,7 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
                                                   rng=seeded_rng(seed, "baseline", str(t)))
     shard_rows = [min(shard_size, trials - s) for s in range(0, trials, shard_size)]
     identity = {
-        "format": COMPARE_FORMAT, "ckpt_sha256": _file_sha(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
+        "format": COMPARE_FORMAT, "ckpt_sha256": file_sha256(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
         "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "device": device,
         "exec_config": json.loads(json.dumps(dataclasses.asdict(config))),
         "chosen_sha256": hashlib.sha256(b"".join(chosen[m].tobytes() for m in METHODS)).hexdigest(),

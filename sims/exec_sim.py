@@ -34,20 +34,18 @@ import pyarrow as pa
 
 from wgp._fields import integer
 from wgp.config import RunConfig, config_hash, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, open_dataset
+from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
 from wgp.errors import InputError
 from wgp.labels import make_label_context, seed_keys
 from wgp.scene import build_scene
 from wgp.shards import check_backend
 
 from .execute import FAILURES, RECORD_TYPES, ExecConfig, Executor
-from .runs import RunDir, read_results
+from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
 
 __all__ = ["EXEC_MANIFEST", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "run_exec_sim", "read_exec_results",
            "executed_outcomes", "make_executor", "stratified_order", "label_agreement", "summarize_exec", "plan_seeds", "results_table", "trajectory_table", "trajectory_accuracy"]
 
-EXEC_FORMAT = "wgp-exec-sim"
-EXEC_MANIFEST = "exec.json"
 LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
     "paper": ("y_ik", "y_col"),
     "gt": ("y_ik_gt", "y_col_gt"),
@@ -115,7 +113,7 @@ def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 
     data = Path(data)
     ds = open_dataset(data)
     cols = ds.to_numpy([*_CANDIDATE_COLUMNS, *_LABEL_COLUMNS])
-    manifest_sha = hashlib.sha256((data / MANIFEST_NAME).read_bytes()).hexdigest()
+    manifest_sha = file_sha256(data / MANIFEST_NAME)
     pool = np.arange(len(cols["candidate_id"]))
     split = None
     if split_run is not None:
@@ -308,7 +306,7 @@ def trajectory_accuracy(ckpt, exec_dir) -> dict:
     from wgp.train import load_model, score
 
     res = read_exec_results(exec_dir)
-    manifest = json.loads((Path(exec_dir) / EXEC_MANIFEST).read_text())
+    manifest = read_run_manifest(exec_dir, EXEC_MANIFEST, EXEC_FORMAT)
     model, info = load_model(ckpt)
     data = Path(manifest["data"])
     if info["dataset"]["manifest_sha256"] != manifest["identity"]["dataset_manifest_sha256"]:

@@ -23,15 +23,14 @@ Targets are at the control rate of `SimConfig`; the trajectory is recorded at th
 import dataclasses
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 
 from warp_kernels import eval_fk
 from wgp._fields import number
+from wgp.config import config_section, read_toml
 from wgp.errors import ConfigError
 from wgp.labels import LabelContext
 from wgp.transforms import pose_inv, pose_mul, quat_angle
@@ -263,15 +262,7 @@ def exec_config_from_dict(values: dict) -> ExecConfig:
     kwargs = {}
     for key, value in values.items():
         if key in sections:
-            cls = sections[key]
-            fields = {f.name for f in dataclasses.fields(cls)}
-            if not isinstance(value, dict) or set(value) - fields:
-                bad = sorted(set(value) - fields)[0] if isinstance(value, dict) else value
-                raise ConfigError(f"unknown key {key}.{bad}; allowed: {', '.join(sorted(fields))}")
-            try:
-                kwargs[key] = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
-            except TypeError as e:
-                raise ConfigError(f"[{key}]: {e}") from None
+            kwargs[key] = config_section(key, sections[key], value)
         elif key in names:
             kwargs[key] = value
         else:
@@ -281,12 +272,4 @@ def exec_config_from_dict(values: dict) -> ExecConfig:
 
 def load_exec_config(path) -> ExecConfig:
     """The ExecConfig of a TOML file, or the defaults where `path` is None."""
-    if path is None:
-        return ExecConfig()
-    try:
-        values = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"--config {path} does not exist") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
-        raise ConfigError(f"--config {path} is not valid TOML: {e}") from None
-    return exec_config_from_dict(values)
+    return ExecConfig() if path is None else exec_config_from_dict(read_toml(path))

@@ -24,10 +24,8 @@ existing ``OUT`` is replaced only if it is empty or holds a report.
 """
 
 import csv
-import hashlib
 import html
 import itertools
-import json
 import math
 import shutil
 import tempfile
@@ -37,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wgp.dataset import file_sha256
 from wgp.errors import InputError, WgpError
 
 __all__ = ["REPORT_HTML", "REPORT_MD", "SUBFOLDERS", "ReportSources", "build_report", "find_sources"]
@@ -121,10 +120,6 @@ def _float(s):
     except (TypeError, ValueError):
         return None
     return v if math.isfinite(v) else None
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 # ---- the document ---------------------------------------------------------------------------------
@@ -297,7 +292,7 @@ def _model_dataset(ckpt: Path, info: dict, data: Path | None) -> tuple[Path | No
     want = info.get("dataset", {}).get("manifest_sha256")
     stored = info.get("dataset", {}).get("path")
     for cand in (data, Path(stored) if stored else None):
-        if cand is not None and (cand / "manifest.json").is_file() and (want is None or _sha256(cand / "manifest.json") == want):
+        if cand is not None and (cand / "manifest.json").is_file() and (want is None or file_sha256(cand / "manifest.json") == want):
             return cand, ""
     where = ", ".join(str(c) for c in (data, stored) if c is not None) or "none given"
     return None, f"ROC and reliability curves: the model's own dataset is not available ({where}: another or no manifest)"
@@ -373,12 +368,13 @@ def _model_section(rep: _Report, sec: _Section, ckpt: Path, data: Path | None) -
 # ---- executed simulation --------------------------------------------------------------------------
 
 def _exec_section(rep: _Report, sec: _Section, exec_dir: Path) -> None:
-    from .exec_sim import EXEC_MANIFEST, label_agreement, read_exec_results
+    from .exec_sim import EXEC_FORMAT, EXEC_MANIFEST, label_agreement, read_exec_results
+    from .runs import read_run_manifest
     from .execute import FAILURES
 
     res = read_exec_results(exec_dir)
     n = len(res["candidate_id"])
-    cfg = json.loads((exec_dir / EXEC_MANIFEST).read_text()).get("identity", {}).get("exec_config", {})
+    cfg = read_run_manifest(exec_dir, EXEC_MANIFEST, EXEC_FORMAT).get("identity", {}).get("exec_config", {})
     tol_t, tol_R = float(cfg.get("position_tol", _DEFAULT_TOL[0])), float(cfg.get("angle_tol", _DEFAULT_TOL[1]))
     success = res["success"].astype(bool)
     gate = res["gate"].astype(bool)

@@ -22,8 +22,10 @@ from wgp.dataset import write_json_atomic, write_table_atomic
 from wgp.errors import DatasetError, InputError
 from wgp.shards import check_backend, map_shards, verified_shards
 
-__all__ = ["RunDir", "read_results"]
+__all__ = ["EXEC_FORMAT", "EXEC_MANIFEST", "RunDir", "read_run_manifest", "read_results"]
 
+EXEC_FORMAT, EXEC_MANIFEST = "wgp-exec-sim", "exec.json"
+"""The format and manifest name of a `wgp exec-sim` run (here, so the viewer can read one without OMPL)."""
 _FOLDERS = ("results", "trajectories")
 
 
@@ -125,17 +127,25 @@ class RunDir:
         return {"timings": timings, "ran": sum(rows[i] for i in todo), "wall": time.perf_counter() - t0}
 
 
-def read_results(out, manifest_name: str, fmt: str) -> dict[str, np.ndarray]:
-    """All result rows of the run at `out` as numpy columns (strings as object arrays), checking its files."""
-    out = Path(out)
+def read_run_manifest(out, manifest_name: str, fmt: str, *, prefix: str = "") -> dict:
+    """The manifest of the run directory `out`; DatasetError (message starting with `prefix`) if it is missing,
+    unreadable or of another format."""
+    out, kind = Path(out), fmt.replace("-", " ", 1)  # "wgp-exec-sim" -> "wgp exec-sim"
     try:
         manifest = json.loads((out / manifest_name).read_text())
     except FileNotFoundError:
-        raise DatasetError(f"{out} is not a {fmt} run: no {manifest_name}") from None
+        raise DatasetError(f"{prefix}{out} is not a {kind} run: no {manifest_name}") from None
     except (OSError, ValueError) as e:
-        raise DatasetError(f"{out / manifest_name} cannot be read: {e}") from None
-    if manifest.get("format") != fmt:
-        raise DatasetError(f"{out / manifest_name} is not a {fmt} manifest")
+        raise DatasetError(f"{prefix}{out / manifest_name} cannot be read: {e}") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != fmt:
+        raise DatasetError(f"{prefix}{out / manifest_name} is not a {kind} manifest")
+    return manifest
+
+
+def read_results(out, manifest_name: str, fmt: str) -> dict[str, np.ndarray]:
+    """All result rows of the run at `out` as numpy columns (strings as object arrays), checking its files."""
+    out = Path(out)
+    manifest = read_run_manifest(out, manifest_name, fmt)
     shards = manifest.get("shards", [])
     good = verified_shards(out, shards, manifest["identity"]["shard_rows"])
     if len(good) != len(shards):

@@ -31,7 +31,6 @@ whose parent dies without closing it (SIGKILL) exits by itself within a second.
 
 import atexit
 import io
-import json
 import math
 import os
 import queue
@@ -46,6 +45,8 @@ import numpy as np
 
 from wgp.errors import DatasetError, InputError, WgpError
 
+from .runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
+
 __all__ = ["BROWSERS", "headless_chromium_command", "screenshot_html", "frame_camera", "LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
            "read_trajectory", "link_poses", "draw_scene", "draw_robot", "draw_object", "draw_grasps",
            "draw_template_path", "animate_trajectory", "ViewInputs", "load_view", "draw_view", "build_view"]
@@ -54,7 +55,6 @@ LOCALHOST = "127.0.0.1"
 READY_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 """(7,) rad: the arm pose drawn when nothing else gives one (the Franka 'ready' pose)."""
 
-_EXEC_MANIFEST, _EXEC_FORMAT = "exec.json", "wgp-exec-sim"  # as in sims.exec_sim (not imported: it pulls in OMPL)
 _SERVER_FLAG = "--meshcat-server"
 _REPO = Path(__file__).resolve().parent.parent
 _MAX_FRAMES = 2000  # animation keyframes at most; longer trajectories are strided
@@ -324,14 +324,7 @@ def read_trajectory(exec_dir, candidate_id: int | None = None) -> Trajectory:
     import pyarrow.parquet as pq
 
     exec_dir = Path(exec_dir)
-    try:
-        manifest = json.loads((exec_dir / _EXEC_MANIFEST).read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"--exec {exec_dir} is not a wgp exec-sim run: no {_EXEC_MANIFEST}") from None
-    except (OSError, ValueError) as e:
-        raise DatasetError(f"--exec {exec_dir / _EXEC_MANIFEST} cannot be read: {e}") from None
-    if manifest.get("format") != _EXEC_FORMAT:
-        raise DatasetError(f"--exec {exec_dir / _EXEC_MANIFEST} is not a wgp exec-sim manifest")
+    manifest = read_run_manifest(exec_dir, EXEC_MANIFEST, EXEC_FORMAT, prefix="--exec ")
     files = [exec_dir / e["file"] for s in sorted(manifest.get("shards", []), key=lambda s: s["index"])
              for e in s.get("extra", []) if e["file"].startswith("trajectories/")]
     seen = 0

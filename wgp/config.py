@@ -123,25 +123,43 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def config_section(key: str, cls, value):
+    """The frozen config `cls` of the TOML table [key] (a dict); ConfigError naming `key.field` for bad content."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"[{key}] must be a table of settings, got {value!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(value) - names)
+    if unknown:
+        raise ConfigError(f"unknown key {key}.{unknown[0]}; allowed: {', '.join(sorted(names)) or '(none)'}")
+    try:
+        return cls(**{k: _tuples(v) for k, v in value.items()})
+    except ConfigError as e:
+        raise ConfigError(str(e) if str(e).startswith(f"{key}.") else f"{key}.{e}") from None
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"[{key}]: {e}") from None
+
+
+def read_toml(path) -> dict:
+    """The TOML file at `path` as a dict; ConfigError if it is missing, unreadable or not TOML."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"config file {path} cannot be read: {e}") from None
+
+
 def run_config_from_dict(values: dict) -> RunConfig:
     """A RunConfig from a dict in the TOML layout (top-level seed / shard_candidates, one table per section)."""
     top = {}
     sections = {}
     for key, value in values.items():
         if key in _SECTIONS:
-            if not isinstance(value, dict):
-                raise ConfigError(f"[{key}] must be a table of settings, got {value!r}")
-            cls = _SECTIONS[key]
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise ConfigError(f"unknown key {key}.{unknown[0]}; allowed: {', '.join(sorted(names)) or '(none)'}")
-            try:
-                sections[key] = cls(**{k: _tuples(v) for k, v in value.items()})
-            except ConfigError as e:
-                raise ConfigError(str(e) if str(e).startswith(f"{key}.") else f"{key}.{e}") from None
-            except (TypeError, ValueError) as e:
-                raise ConfigError(f"[{key}]: {e}") from None
+            sections[key] = config_section(key, _SECTIONS[key], value)
         elif key in ("seed", "shard_candidates"):
             top[key] = value
         else:
@@ -156,16 +174,7 @@ def load_run_config(path: str | Path | None = None, *, preset: str = "quick", se
         raise ConfigError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     values = PRESETS[preset]
     if path is not None:
-        path = Path(path)
-        try:
-            with path.open("rb") as f:
-                values = _merge(values, tomllib.load(f))
-        except FileNotFoundError:
-            raise ConfigError(f"config file {path} does not exist") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
-        except OSError as e:
-            raise ConfigError(f"config file {path} cannot be read: {e}") from None
+        values = _merge(values, read_toml(path))
     if seed is not None:
         values = _merge(values, {"seed": seed})
     return run_config_from_dict(values)
