@@ -256,10 +256,11 @@ def _labels_section(rep: _Report, sec: _Section, data: Path) -> None:
                    f"rows (−1 = unknown left out); n = known rows per cell.")
     sec.blocks.insert(1, ("table", "Positive rate of each target over its known rows.",
                           ["label set", "column", "known rows", "positive rate", "unknown"], rows))
-    for key in ("candidates_per_s", "labels_per_s"):
-        if _finite(m.get(key)):
-            rep.throughput.append(("labelling", f"{m[key]:,.0f} labels/s", f"{data}/manifest.json"))
-            break
+    timed = [s for s in m.get("shards", []) if _finite(s.get("label_seconds")) and s["label_seconds"] > 0]
+    if timed:
+        rate = sum(s["rows"] for s in timed) / sum(s["label_seconds"] for s in timed)
+        rep.throughput.append(("labelling", f"{rate:,.0f} labels/s per worker process ({len(timed)} shards timed)",
+                               f"{data}/manifest.json"))
     else:
         rep.throughput.append(("labelling", "not recorded in the manifest (`wgp label` prints it)", f"{data}/manifest.json"))
 

@@ -230,6 +230,8 @@ def test_progress_and_rerun_skips_finished(tiny_toml, tmp_path):
     s = run_label(cfg, tmp_path / "o", labeller=STUB, progress=lambda d, t: calls.append((d, t)))
     assert calls[0] == (0, s.candidates) and calls[-1] == (s.candidates, s.candidates)
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    entries = json.loads((tmp_path / "o" / MANIFEST_NAME).read_text())["shards"]
+    assert all(e["label_seconds"] >= 0 for e in entries), "each shard records its labelling time"
     before = _tree(tmp_path / "o")
     calls.clear()
     again = run_label(cfg, tmp_path / "o", labeller=STUB, progress=lambda d, t: calls.append((d, t)))

@@ -303,3 +303,13 @@ def test_cli_writes_the_report_and_prints_what_it_skipped(run_root, tmp_path):
     assert p.returncode == 0, p.stderr
     assert "wrote" in p.stdout and "6 plots" in p.stdout and "skipped" not in p.stdout, p.stdout
     assert (tmp_path / "r" / REPORT_HTML).is_file()
+
+
+def test_labelling_throughput_comes_from_the_shards_label_seconds(tmp_path):
+    """3,000 rows labelled in 2 s of recorded shard time: 1,500 labels/s per worker process."""
+    data = synthetic_dataset(tmp_path / "data", n=3000)
+    manifest = json.loads((data / "manifest.json").read_text())
+    manifest["shards"][0]["label_seconds"] = 2.0
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    r = build_report(data=data, out=tmp_path / "rep")
+    assert "1,500 labels/s per worker process (1 shards timed)" in Path(r["markdown"]).read_text()

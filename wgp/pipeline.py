@@ -397,7 +397,7 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
 
     def finish(entry, shard_timings):
         nonlocal n_done, labelled
-        done[entry["index"]] = entry
+        done[entry["index"]] = {**entry, "label_seconds": round(shard_timings["label"], 3)}  # the shard's labelling time
         _write_manifest(out, plan, identity, done, preset=preset)
         n_done += entry["rows"]
         labelled += entry["rows"]
