@@ -173,8 +173,8 @@ def test_planar_two_link_chain_from_plain_arrays(device):
 @pytest.mark.parametrize(
     "q, match",
     [
-        (np.zeros((4, 6), np.float32), r"shape \(batch, 7\)"),
-        (np.zeros((2, 3, 7), np.float32), r"shape \(batch, 7\)"),
+        (np.zeros((4, 6), np.float32), r"expected \(batch, 7\)"),
+        (np.zeros((2, 3, 7), np.float32), r"expected \(batch, 7\)"),
         (np.full((2, 7), "a"), "real numbers"),
         (np.array([[0, 0, np.nan, 0, 0, 0, 0]], np.float32), "NaN"),
         (np.zeros((0, 7), np.float32), "empty"),
@@ -188,15 +188,15 @@ def test_bad_joint_input_is_a_clear_error(chain, q, match):
 
 
 def test_bad_arrays_links_and_devices_are_clear_errors(chain):
-    with pytest.raises(InputError, match="float32 wp.array2d"):
+    with pytest.raises(InputError, match=r"q is a float64 wp.array of shape \(3, 7\); expected float32 with shape \(batch, 7\)"):
         eval_fk(chain, wp.zeros((3, 7), dtype=wp.float64))
     with pytest.raises(InputError, match="unknown link 'panda_link9'.*panda_hand"):
         eval_jacobian(chain, np.zeros(7), "panda_link9")
     with pytest.raises(InputError, match="link must be"):
         eval_jacobian(chain, np.zeros(7), 99)
-    with pytest.raises(InputError, match="unknown device 'cuda:7'"):
+    with pytest.raises(InputError, match="device 'cuda:7' is not available"):
         eval_fk(chain, np.zeros(7), device="cuda:7")
-    with pytest.raises(InputError, match="body_q must be"):
+    with pytest.raises(InputError, match="body_q is transformf"):
         eval_fk(chain, np.zeros((2, 7)), body_q=wp.empty((3, chain.link_count), dtype=wp.transform))
     with pytest.raises(InputError, match="parent"):
         KinematicChain.from_arrays(parent=[0], joint_type=[0], joint_axis=[[0, 0, 1]], joint_X_p=[[0] * 6 + [1]], q_lower=[], q_upper=[])

@@ -98,4 +98,4 @@ def test_wgp_robot_command():
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines()[-1] == "error: URDF file not found: /no/such.urdf"
     dev = subprocess.run([sys.executable, "-m", "cli.main", "robot", "--device", "tpu"], capture_output=True, text=True)
-    assert dev.returncode == 2 and "unknown device 'tpu'; available: cpu" in dev.stderr
+    assert dev.returncode == 2 and "device 'tpu' is not available; available: cpu" in dev.stderr

@@ -5,12 +5,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-__all__ = ["launch_batched", "cpu_thread_count", "MIN_CHUNK_LIGHT", "MIN_CHUNK_HEAVY"]
+__all__ = ["launch_batched", "chain_kernels", "cpu_thread_count", "MIN_CHUNK_LIGHT", "MIN_CHUNK_HEAVY"]
 
 MIN_CHUNK_LIGHT = 4096  # rows per thread for ~1 µs rows (FK, Jacobians): a split launch costs ~0.5 ms here
 MIN_CHUNK_HEAVY = 32  # rows per thread for rows of ~10 µs and more (IK solves, paths, collision checks)
 _pool: ThreadPoolExecutor | None = None
 _launched: set = set()  # (kernel, device alias, param types) launched at least once
+_chain_kernels: dict = {}  # module name -> what its builder returned
 
 
 def cpu_thread_count() -> int:
@@ -19,6 +20,20 @@ def cpu_thread_count() -> int:
     if env:
         return max(1, int(env))
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def chain_kernels(kind: str, chain, build, *key):
+    """What `build(module)` returns for this chain structure and `key`, built once and cached.
+
+    The one per-chain kernel cache of FK, IK and the sweeps. `build` defines its `@wp.func`s and
+    `@wp.kernel`s with the chain compiled in (`wp.static`) in `module`. Warp does not hash
+    `wp.static` closure values, so each (kind, chain digest, key) gets its own module name; device
+    copies of a chain share the digest and so the kernels.
+    """
+    module = "_".join([f"warp_kernels.{kind}", chain.digest, *(str(k) for k in key)])
+    if module not in _chain_kernels:
+        _chain_kernels[module] = build(module)
+    return _chain_kernels[module]
 
 
 def _executor(threads: int) -> ThreadPoolExecutor:

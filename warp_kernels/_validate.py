@@ -1,22 +1,72 @@
-"""Input checks shared by the launchers: one-line errors that name what is wrong and what is allowed."""
+"""The one validation layer of the launchers: named tolerances and checks that raise one-line `InputError`s.
+
+Every message has the form ``"<name> <what is wrong>; <what is allowed>"``, for example
+``"q has shape (3, 2); expected (batch, 7)"``.
+
+Host inputs (numpy arrays, sequences) are checked fully here. `wp.array` inputs are checked for
+dtype, shape and device only, from their metadata, so a launcher never copies them to the host or
+syncs. Their values (NaN, inf, non-unit quaternions) are checked only while `value_checks(True)` is
+on, by a kernel that counts bad entries into one flag.
+"""
+
+import contextlib
 
 import numpy as np
 import warp as wp
 
-__all__ = ["InputError", "as_batch_array", "cached_copy", "resolve_device"]
+__all__ = [
+    "UNIT_QUAT_TOL",
+    "InputError",
+    "check_array",
+    "check_batch",
+    "check_int_array",
+    "check_output",
+    "check_poses",
+    "check_scalar",
+    "check_vec3",
+    "cached_copy",
+    "resolve_device",
+    "value_checks",
+]
+
+UNIT_QUAT_TOL = 1.0e-3  # allowed |‖quat‖ - 1| of every input quaternion (poses, joint origins, tool offsets)
 
 
 class InputError(ValueError):
-    """A kernel input has the wrong shape, dtype or value (NaN, non-unit quaternion, ...)."""
+    """A kernel input has the wrong shape, dtype, device or value (NaN, non-unit quaternion, ...)."""
+
+
+def _fail(name: str, problem: str, allowed: str) -> InputError:
+    return InputError(f"{name} {problem}; {allowed}")
+
+
+_value_checks = False
+
+
+@contextlib.contextmanager
+def value_checks(enabled: bool = True):
+    """Check the values of `wp.array` inputs too (one small kernel and one flag read per array: a sync on CUDA).
+
+    Off by default, so launchers stay free of host round trips and can be captured in CUDA graphs.
+    """
+    global _value_checks
+    previous, _value_checks = _value_checks, bool(enabled)
+    try:
+        yield
+    finally:
+        _value_checks = previous
 
 
 def resolve_device(device) -> wp.Device:
-    """Return the Warp device for `device` (None = Warp's default), or raise `InputError` naming the known ones."""
+    """The Warp device for `device` (None = Warp's default), or an `InputError` naming the known ones."""
+    known = ", ".join(str(d) for d in wp.get_devices())
+    if isinstance(device, str) and device.startswith("cuda") and not wp.is_cuda_available():
+        # asking Warp for a CUDA device without a driver prints driver errors before it fails
+        raise _fail("device", f"{device!r} is not available (no CUDA driver)", f"available: {known}")
     try:
         return wp.get_device(device)
     except (RuntimeError, ValueError, KeyError):
-        known = ", ".join(str(d) for d in wp.get_devices())
-        raise InputError(f"unknown device {device!r}; available: {known}") from None
+        raise _fail("device", f"{device!r} is not available", f"available: {known}") from None
 
 
 def cached_copy(obj, device, build):
@@ -29,30 +79,172 @@ def cached_copy(obj, device, build):
     return obj._copies[device.alias]
 
 
-def as_batch_array(name: str, value, width: int, device, *, finite: bool = True) -> wp.array:
-    """Check a (batch, width) array of floats and return it as a contiguous float32 `wp.array2d` on `device`.
+# ------------------------------------------------------------------------------------------ value flag kernels
 
-    Accepts numpy arrays, sequences and `wp.array`s; a 1-D input of length `width` is a batch of one.
-    Raises `InputError` for a wrong shape, a non-float dtype or (with `finite`) NaN/inf values.
+
+@wp.kernel
+def _count_nonfinite(a: wp.array[float], flag: wp.array[wp.int32]):
+    i = wp.tid()
+    if not wp.isfinite(a[i]):
+        wp.atomic_add(flag, 0, 1)
+
+
+@wp.kernel
+def _count_bad_poses(a: wp.array[wp.transform], tol: float, flag: wp.array[wp.int32]):
+    i = wp.tid()
+    X = a[i]
+    p = wp.transform_get_translation(X)
+    r = wp.transform_get_rotation(X)
+    ok = wp.isfinite(p) and wp.isfinite(r)
+    if ok:
+        ok = wp.abs(wp.length(r) - 1.0) <= tol
+    if not ok:
+        wp.atomic_add(flag, 0, 1)
+
+
+def _device_values_ok(kernel, flat: wp.array, *extra) -> bool:
+    flag = wp.zeros(1, dtype=wp.int32, device=flat.device)
+    wp.launch(kernel, dim=flat.shape[0], inputs=[flat, *extra, flag], device=flat.device)
+    return int(flag.numpy()[0]) == 0
+
+
+def _flat(a: wp.array) -> wp.array:
+    """A 1-D contiguous float32 view (or copy, for strided views) of a float `wp.array`, on its device."""
+    if not a.is_contiguous:
+        a = wp.clone(a)
+    return wp.array(ptr=a.ptr, dtype=wp.float32, shape=(a.size * wp.types.type_size(a.dtype),), device=a.device)
+
+
+# ------------------------------------------------------------------------------------------------ checks
+
+
+def _shape_text(shape) -> str:
+    return "(" + ", ".join("batch" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _shape_ok(shape, expected) -> bool:
+    return len(shape) == len(expected) and all(e is None or s == e for s, e in zip(shape, expected))
+
+
+def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, finite: bool = True, broadcast: bool = False) -> wp.array:
+    """Check a float array of `shape` (None = any length, at least 1) and return it as a contiguous `wp.array` on `device`.
+
+    `dtype` is a float scalar or vector/transform type whose components fill the trailing axes of a
+    host input (e.g. `wp.transform`: host shape (n, 7) for `shape` (n,)). A host input may broadcast to
+    `shape` when `broadcast`. A `wp.array` must already have `dtype` and `shape` and is moved only if it
+    lives on another device.
     """
+    device = resolve_device(device)
+    width = 0 if wp.types.type_is_scalar(dtype) else wp.types.type_size(dtype)
     if isinstance(value, wp.array):
-        if value.dtype != wp.float32 or value.ndim != 2 or value.shape[1] != width:
-            raise InputError(
-                f"{name} must be a float32 wp.array2d with shape (batch, {width}), "
-                f"got {wp.types.type_repr(value.dtype)} with shape {tuple(value.shape)}"
-            )
-        if finite and not np.isfinite(value.numpy()).all():
-            raise InputError(f"{name} contains NaN or inf; all values must be finite")
+        if value.dtype != dtype or not _shape_ok(value.shape, shape):
+            raise _fail(name, f"is a {wp.types.type_repr(value.dtype)} wp.array of shape {tuple(value.shape)}",
+                        f"expected {wp.types.type_repr(dtype)} with shape {_shape_text(shape)}")
+        if finite and _value_checks and not _device_values_ok(_count_nonfinite, _flat(value)):
+            raise _fail(name, "contains NaN or inf", "all values must be finite")
         return value if value.device == device else value.to(device)
     arr = np.asarray(value)
-    if arr.dtype.kind not in "fiu":
-        raise InputError(f"{name} must hold real numbers, got dtype {arr.dtype}")
-    if arr.ndim == 1 and arr.shape[0] == width:
-        arr = arr[None, :]
-    if arr.ndim != 2 or arr.shape[1] != width:
-        raise InputError(f"{name} must have shape (batch, {width}), got {arr.shape}")
-    if arr.shape[0] == 0:
-        raise InputError(f"{name} is empty; the batch needs at least one row")
+    if arr.dtype.kind not in "fiub":
+        raise _fail(name, f"has dtype {arr.dtype}", "expected real numbers")
+    host_shape = tuple(shape) + ((width,) if width else ())
+    if broadcast and not _shape_ok(arr.shape, host_shape):
+        target = tuple(s if s is not None else (arr.shape[0] if arr.ndim == len(host_shape) else 1) for s in host_shape)
+        try:
+            arr = np.broadcast_to(arr, target)
+        except ValueError:
+            pass
+    if not _shape_ok(arr.shape, host_shape):
+        raise _fail(name, f"has shape {arr.shape}", f"expected {_shape_text(host_shape)}")
+    if arr.size == 0:
+        raise _fail(name, "is empty", "the batch needs at least one row")
     if finite and not np.isfinite(arr).all():
-        raise InputError(f"{name} contains NaN or inf; all values must be finite")
-    return wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=wp.float32, device=device)
+        raise _fail(name, "contains NaN or inf", "all values must be finite")
+    return wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=dtype, device=device)
+
+
+def check_batch(name: str, value, width: int, device, *, finite: bool = True) -> wp.array:
+    """Check a (batch, width) float array and return it as a `wp.array2d[float]`; a 1-D host input of length `width` is a batch of one."""
+    if not isinstance(value, wp.array):
+        value = np.asarray(value)
+        if value.ndim == 1 and value.shape[0] == width:
+            value = value[None, :]
+    return check_array(name, value, (None, width), device, finite=finite)
+
+
+def check_poses(name: str, value, n: int | None, device) -> wp.array:
+    """Check poses [x, y, z, qx, qy, qz, qw] (m) with unit quaternions and return a (n,) `wp.array[wp.transform]`.
+
+    A host input is (n, 7), or (7,) for one pose used n times; `n` None takes the batch from the input.
+    """
+    if isinstance(value, wp.array):
+        poses = check_array(name, value, (n,), device, dtype=wp.transform, finite=False)
+        if _value_checks and not _device_values_ok(_count_bad_poses, poses, UNIT_QUAT_TOL):
+            raise _fail(name, "contains NaN, inf or a non-unit quaternion", f"poses must be finite with unit quaternions (±{UNIT_QUAT_TOL})")
+        return poses
+    arr = np.asarray(value, dtype=np.float64) if np.asarray(value).dtype.kind in "fiu" else np.asarray(value)
+    if arr.ndim == 1 and arr.shape == (7,):
+        arr = np.broadcast_to(arr, (1 if n is None else n, 7))
+    poses = check_array(name, arr, (n,), device, dtype=wp.transform)
+    norms = np.linalg.norm(arr[:, 3:], axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_QUAT_TOL)
+    if bad.size:
+        raise _fail(f"{name}[{bad[0]}]", f"has a quaternion of norm {norms[bad[0]]:.6f}",
+                    f"quaternions [qx, qy, qz, qw] must be unit (±{UNIT_QUAT_TOL})")
+    return poses
+
+
+def check_int_array(name: str, value, shape: tuple, device, *, allowed: dict | None = None, broadcast: bool = True) -> wp.array:
+    """Check an int32 array of `shape` (host inputs may broadcast) whose values are keys of `allowed` ({value: meaning})."""
+    device = resolve_device(device)
+    text = ", ".join(f"{k} ({v})" for k, v in allowed.items()) if allowed else "integers"
+    if isinstance(value, wp.array):
+        if value.dtype != wp.int32 or not _shape_ok(value.shape, shape):
+            raise _fail(name, f"is a {wp.types.type_repr(value.dtype)} wp.array of shape {tuple(value.shape)}",
+                        f"expected int32 with shape {_shape_text(shape)}")
+        return value if value.device == device else value.to(device)
+    arr = np.asarray(value)
+    if arr.dtype.kind == "b":
+        arr = arr.astype(np.int32)
+    if arr.dtype.kind not in "iu":
+        raise _fail(name, f"has dtype {arr.dtype}", f"expected {text}")
+    if broadcast and None not in shape and arr.shape != tuple(shape):
+        try:
+            arr = np.broadcast_to(arr, shape)
+        except ValueError:
+            pass
+    if not _shape_ok(arr.shape, shape):
+        raise _fail(name, f"has shape {arr.shape}", f"expected {_shape_text(shape)}")
+    if allowed is not None and arr.size and not np.isin(arr, list(allowed)).all():
+        raise _fail(name, f"has value {arr[~np.isin(arr, list(allowed))].flat[0]}", f"allowed: {text}")
+    return wp.array(np.ascontiguousarray(arr, dtype=np.int32), dtype=wp.int32, device=device)
+
+
+def check_output(arr, name: str, shape: tuple, dtype, device, *, requires_grad: bool = False) -> wp.array:
+    """A new output array, or the caller's after checking its shape, dtype and device."""
+    if arr is None:
+        return wp.empty(shape, dtype=dtype, device=device, requires_grad=requires_grad)
+    if not isinstance(arr, wp.array) or tuple(arr.shape) != tuple(shape) or arr.dtype != dtype or arr.device != device:
+        got = f"{wp.types.type_repr(arr.dtype)} {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array) else type(arr).__name__
+        raise _fail(name, f"is {got}", f"expected a {wp.types.type_repr(dtype)} wp.array of shape {tuple(shape)} on {device}")
+    return arr
+
+
+def check_scalar(name: str, value, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False, unit: str = "") -> float:
+    """A finite float within [lo, hi] ((lo, hi] with `lo_open`)."""
+    unit = f" {unit}" if unit else ""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise _fail(name, f"is {value!r}", f"expected a number{unit}") from None
+    bounds = f"{'(' if lo_open else '['}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+    if not np.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
+        raise _fail(name, f"is {value!r}", f"expected a finite number in {bounds}{unit}")
+    return v
+
+
+def check_vec3(name: str, value, *, unit: str = "m") -> np.ndarray:
+    """Three finite numbers, as a float32 (3,) array."""
+    arr = np.asarray(value, dtype=np.float64).reshape(-1) if np.asarray(value).dtype.kind in "fiu" else None
+    if arr is None or arr.shape != (3,) or not np.isfinite(arr).all():
+        raise _fail(name, f"is {np.asarray(value).tolist()}", f"expected 3 finite numbers ({unit})")
+    return arr.astype(np.float32)

@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 import warp as wp
 
-from ._validate import InputError, as_batch_array, cached_copy, resolve_device
+from ._validate import UNIT_QUAT_TOL, InputError, cached_copy, check_batch, resolve_device
 
 __all__ = ["JOINT_FIXED", "JOINT_REVOLUTE", "JOINT_PRISMATIC", "ChainData", "KinematicChain"]
 
@@ -147,7 +147,7 @@ class KinematicChain:
             raise InputError("a revolute or prismatic joint has a zero axis")
         joint_axis = np.where(movable[:, None], joint_axis / np.maximum(axis_norm, 1e-12)[:, None], joint_axis)
         quat_norm = np.linalg.norm(joint_X_p[:, 3:], axis=1)
-        if np.any(np.abs(quat_norm - 1.0) > 1e-4):
+        if np.any(np.abs(quat_norm - 1.0) > UNIT_QUAT_TOL):
             raise InputError("joint_X_p quaternions must be unit length (order x, y, z, w)")
         if joint_q_index is None:
             joint_q_index = np.where(movable, np.cumsum(movable) - 1, -1)
@@ -194,4 +194,4 @@ class KinematicChain:
 
     def check_q(self, name: str, q) -> wp.array:
         """Validate a (batch, dof) joint array (finite floats) and return it as float32 on the chain's device."""
-        return as_batch_array(name, q, self.dof, self.device)
+        return check_batch(name, q, self.dof, self.device)

@@ -8,7 +8,7 @@ import numpy as np
 import warp as wp
 
 from ._launch import launch_batched
-from ._validate import InputError
+from ._validate import InputError, check_output
 from .chain import JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
 
 __all__ = ["joint_transform", "chain_fk", "chain_jacobian", "eval_fk", "eval_jacobian"]
@@ -220,18 +220,6 @@ def _unrolled_jacobian(chain: KinematicChain, link: int):
     return jacobian_kernel
 
 
-def _output(arr, name: str, shape: tuple, dtype, device, requires_grad: bool = False) -> wp.array:
-    """A new output array, or the caller's after checking its shape, dtype and device."""
-    if arr is None:
-        return wp.empty(shape, dtype=dtype, device=device, requires_grad=requires_grad)
-    if tuple(arr.shape) != shape or arr.dtype != dtype or arr.device != device:
-        raise InputError(
-            f"{name} must be a {wp.types.type_repr(dtype)} array of shape {shape} on {device}, "
-            f"got {wp.types.type_repr(arr.dtype)} {tuple(arr.shape)} on {arr.device}"
-        )
-    return arr
-
-
 def _link_arg(chain: KinematicChain, link) -> int:
     """Index of `link`, a link name or index; the one link-argument check of the FK and IK launchers."""
     if isinstance(link, str):
@@ -257,7 +245,7 @@ def eval_fk(chain: KinematicChain, q, *, device=None, body_q: wp.array | None = 
     chain = chain.on(device)
     q = chain.check_q("q", q)
     batch = q.shape[0]
-    body_q = _output(body_q, "body_q", (batch, chain.link_count), wp.transform, chain.device, requires_grad=q.requires_grad)
+    body_q = check_output(body_q, "body_q", (batch, chain.link_count), wp.transform, chain.device, requires_grad=q.requires_grad)
     fk_kernel = _unrolled_fk(chain)
     launch_batched(fk_kernel, batch, params=[], batched=[q, body_q], device=chain.device, threads=threads)
     return body_q
@@ -296,8 +284,8 @@ def eval_jacobian(
         raise InputError(f"offset must be 3 finite numbers (m), got {offset.tolist()}")
     q = chain.check_q("q", q)
     batch = q.shape[0]
-    body_q = _output(body_q, "body_q", (batch, chain.link_count), wp.transform, chain.device)
-    J = _output(J, "J", (batch, 6, chain.dof), wp.float32, chain.device)
+    body_q = check_output(body_q, "body_q", (batch, chain.link_count), wp.transform, chain.device)
+    J = check_output(J, "J", (batch, 6, chain.dof), wp.float32, chain.device)
     jacobian_kernel = _unrolled_jacobian(chain, link)
     launch_batched(
         jacobian_kernel,
