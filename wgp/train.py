@@ -208,9 +208,10 @@ def _predict(model, blocks: dict, rows: np.ndarray, batch: int = 65536) -> np.nd
     return np.concatenate(out) if out else np.zeros((0, 2), np.float32)
 
 
-def _eval_loss(model, blocks, y, rows, weights) -> float:
-    p = torch.from_numpy(_predict(model, blocks, rows)).clamp(1e-7, 1 - 1e-7)
-    return float(_loss(torch.logit(p), torch.from_numpy(y[rows]), weights))
+def _loss_of_probabilities(p: np.ndarray, y: np.ndarray, weights) -> float:
+    """The training loss of (n, 2) head probabilities `p` (from `_predict`) against targets `y`."""
+    p = torch.from_numpy(p).clamp(1e-7, 1 - 1e-7)
+    return float(_loss(torch.logit(p), torch.from_numpy(y), weights))
 
 
 Progress = Callable[[dict], None]
@@ -260,8 +261,8 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
         sched.step()
         seconds = time.perf_counter() - t0
         model.eval()
-        val_loss = _eval_loss(model, blocks, y, split["val"], weights)
         p_val = _predict(model, blocks, split["val"])
+        val_loss = _loss_of_probabilities(p_val, y[split["val"]], weights)
         record = {"epoch": epoch + 1, "epochs": config.max_epochs, "lr": lr, "seconds": seconds, "train_loss": total / seen,
                   "val_loss": val_loss,
                   **{f"val_accuracy_{h}": head_metrics(p_val[:, k], y[split["val"], k])["accuracy"] for k, h in enumerate(HEADS)}}
