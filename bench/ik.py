@@ -23,9 +23,7 @@ import warp as wp
 
 wp.config.quiet = True
 
-from warp_kernels import eval_fk  # noqa: E402
-from warp_kernels import cpu_thread_count  # noqa: E402
-from warp_kernels.ik import IKConfig, solve_ik, solve_ik_path  # noqa: E402
+from warp_kernels import IKConfig, cpu_thread_count, eval_fk, solve_ik, solve_ik_path  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
 from wgp.transforms import pose_apply, quat_from_axis_angle, quat_mul  # noqa: E402
 
@@ -322,7 +320,7 @@ def main():
 
     def path_run():
         res_holder["r"] = solve_ik_path(chain, paths, link=robot.tool_link, offset=robot.tcp_offset)
-        return res_holder["r"].path_success
+        return res_holder["r"].path_success.numpy()
 
     t, ok = median_time(path_run, repeats)
     r = res_holder["r"]
@@ -331,7 +329,7 @@ def main():
     print(
         f"path tracking: {n_paths} top-down 10 cm approaches x {samples} samples (1 cm steps), warm-started: "
         f"{n_paths * samples / t:,.0f} samples/s ({n_paths / t:,.0f} paths/s), path success {100 * ok.mean():.2f} %, "
-        f"samples within tolerance (pk check) {100 * sample_ok.mean():.2f} %, median max joint jump {np.median(r.max_jump):.4f} rad"
+        f"samples within tolerance (pk check) {100 * sample_ok.mean():.2f} %, median max joint jump {np.median(r.max_jump.numpy()):.4f} rad"
     )
 
 

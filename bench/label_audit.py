@@ -62,7 +62,7 @@ def branch_search(ctx, samples, starts: int, rng_seed: int):
     import pytorch_kinematics as pk
     import torch
 
-    from warp_kernels.ik import IKConfig, solve_ik_path
+    from warp_kernels import IKConfig, solve_ik_path
 
     lc = ctx.labels
     pk_chain = pk.build_serial_chain_from_urdf(ctx.robot.urdf_path.read_bytes(), ctx.robot.tool_link).to(dtype=torch.float64)
@@ -77,7 +77,7 @@ def branch_search(ctx, samples, starts: int, rng_seed: int):
                        max_iters=lc.ik_max_iters, track_iters=lc.ik_track_iters, max_jump=lc.max_joint_jump)
         res = solve_ik_path(ctx.chain, path, link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset, config=cfg,
                             stop_on_failure=True, problem=todo)
-        ok = np.flatnonzero(res.path_success)
+        ok = np.flatnonzero(res.path_success.numpy())
         if ok.size:
             q = res.q.numpy()[ok].astype(np.float64)
             M = pk_chain.forward_kinematics(torch.tensor(q.reshape(-1, q.shape[-1]))).get_matrix().numpy()

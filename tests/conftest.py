@@ -1,6 +1,8 @@
 """Shared test fixtures: every kernel test runs on every available Warp device; the Panda chain and its
 pytorch-kinematics reference (for the FK, Jacobian and IK tests)."""
 
+import contextlib
+
 import numpy as np
 import pytest
 import warp as wp
@@ -15,6 +17,23 @@ DEVICES = [d.alias for d in wp.get_devices()]
 def device(request):
     """Each available Warp device in turn: always "cpu", plus "cuda:N" where present."""
     return request.param
+
+
+def _host_copy(self):
+    raise AssertionError("a launcher copied a device array to the host (wp.array.numpy)")
+
+
+@pytest.fixture
+def no_host_copy(monkeypatch):
+    """A context manager: inside `with no_host_copy():` any `wp.array.numpy()` (a host copy, a sync on CUDA) raises."""
+
+    @contextlib.contextmanager
+    def forbid():
+        with monkeypatch.context() as m:
+            m.setattr(wp.array, "numpy", _host_copy)
+            yield
+
+    return forbid
 
 
 @pytest.fixture(scope="session")

@@ -47,6 +47,20 @@ def test_home_and_high_configurations_are_free(checker):
     assert not checker.check(np.stack([HOME, HIGH])).any()
 
 
+def test_spheres_only_check_keeps_a_clearance_the_sweep_distances_allow(robot):
+    """HOME and HIGH keep > 8 cm from the scene and between links (spheres): free at clearances up to 2 cm.
+
+    A sphere query saturates at clearance + r; in float32 (c + r) - r can round below c, which used to count as
+    a hit: the spheres-only check called every configuration colliding at any clearance > 0.
+    """
+    spheres = CollisionChecker(robot, build_scene(), narrow_phase=False)
+    q = np.stack([HOME, HIGH])
+    res = spheres.sweep(q[:, None])
+    assert res.d_env.min() > 0.08 and res.d_self.min() > 0.08, (res.d_env, res.d_self)
+    for clearance in (0.005, 0.01, 0.015, 0.02):
+        assert not spheres.check(q, extra_clearance=clearance).any(), f"clearance {clearance} m"
+
+
 def test_arm_folded_into_pedestal_collides(checker):
     res = checker.sweep(DOWN[None, None])
     assert res.first_kind[0] == HIT_ROBOT_ENV and res.d_env[0, 0] < -0.02

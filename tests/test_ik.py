@@ -1,14 +1,35 @@
 """Batched IK and path tracking (`warp_kernels.ik`), residuals checked by independent FK (pytorch-kinematics)."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 import torch
+import warp as wp
 
 from conftest import random_q
-from warp_kernels import InputError, eval_fk, eval_jacobian
-from warp_kernels.ik import IKConfig, solve_ik, solve_ik_path
+from warp_kernels import (
+    IK_SEED_DETERMINISTIC,
+    IK_SELECT_NEAREST,
+    IKChainData,
+    IKConditioning,
+    IKConfig,
+    IKPathResult,
+    IKResult,
+    IKSettings,
+    InputError,
+    eval_conditioning,
+    eval_fk,
+    eval_jacobian,
+    ik_chain_data,
+    ik_lm_solve,
+    ik_multi_seed_solve,
+    solve_ik,
+    solve_ik_path,
+    vec_q,
+)
+from warp_kernels._validate import value_checks
 from wgp.transforms import pose_apply, pose_mul, quat_angle, quat_from_axis_angle, slerp
 
 POS_TOL = 1e-3  # m, IK success
@@ -219,14 +240,28 @@ def test_bad_input_errors(robot, chain):
     nan[0, 0] = np.nan
     with pytest.raises(InputError, match="NaN"):
         solve_ik(chain, nan, **kw)
-    with pytest.raises(InputError, match=r"shape \(batch, 7\)"):
+    with pytest.raises(InputError, match=r"^targets has shape \(2, 6\); expected \(batch, 7\)$"):
         solve_ik(chain, good[:, :6], **kw)
-    with pytest.raises(InputError, match=r"\(batch, samples, 7\)"):
+    with pytest.raises(InputError, match=r"^paths has shape \(2, 7\); expected \(batch, samples, 7\)$"):
         solve_ik_path(chain, good, **kw)
+    paths = np.repeat(good[:, None], 3, axis=1)
+    paths[1, 2, 3:] *= 0.5
+    with pytest.raises(InputError, match=r"^paths\[1, 2\] has a quaternion of norm 0\.500000; .*unit"):
+        solve_ik_path(chain, paths, **kw)
+    with pytest.raises(InputError, match=r"^targets is a float32 wp.array of shape \(2, 7\); expected transformf"):
+        solve_ik(chain, wp.array(good, dtype=wp.float32), **kw)
     with pytest.raises(InputError, match="unknown link"):
         solve_ik(chain, good, link="panda_nose", offset=robot.tcp_offset)
-    with pytest.raises(InputError, match="seeds must have shape"):
+    with pytest.raises(InputError, match=r"^seeds has shape \(3, 1, 7\); expected \(2, seeds, 7\) or \(2, 7\)$"):
         solve_ik(chain, good, seeds=np.zeros((3, 1, chain.dof)), **kw)
+    with pytest.raises(InputError, match=r"^seeds is a float32 wp.array of shape \(2, 1, 6\); expected float32 with shape \(2, seeds, 7\)$"):
+        solve_ik(chain, good, seeds=wp.zeros((2, 1, 6), dtype=float), **kw)
+    with pytest.raises(InputError, match=r"^problem has values in \[-1, 0\]; keys must be in \[0, 2\*\*31\)$"):
+        solve_ik(chain, good, problem=np.array([0, -1]), **kw)
+    with pytest.raises(InputError, match=r"^problem has shape \(3,\); expected \(2,\)$"):
+        solve_ik(chain, good, problem=np.arange(3), **kw)
+    with pytest.raises(InputError, match=r"^config is a dict; expected an IKConfig or None$"):
+        solve_ik(chain, good, config={"seed_count": 4}, **kw)
     with pytest.raises(InputError, match="offset"):
         solve_ik(chain, good, link=robot.tool_link, offset=(0.0, 0.1))
     with pytest.raises(InputError, match="IKConfig.pos_tol"):
@@ -340,3 +375,254 @@ def test_nan_seed_is_absent(device, robot, chain):
     assert r["success"].all() and np.all(r["seeds_tried"] == 1) and np.all(r["iters"] == 0)
     with pytest.raises(InputError, match="all NaN"):
         solve(robot, chain, targets, device, seeds=np.where(np.arange(7) == 2, np.nan, q))
+
+
+# ------------------------------------------------------------------------------ the library API of the IK
+
+
+def assert_path_summary(r, chain, max_jump):
+    """The kernel's per-path reductions against numpy over its per-sample outputs."""
+    np.testing.assert_array_equal(r["max_jump"], r["jump"].max(axis=1), err_msg="max_jump vs the largest jump")
+    within = np.all((r["q"] >= chain.q_lower) & (r["q"] <= chain.q_upper), axis=(1, 2))
+    np.testing.assert_array_equal(r["within_limits"], within, err_msg="within_limits vs the limits")
+    ok = r["success"].all(axis=1) & (r["max_jump"] <= np.float32(max_jump)) & within
+    np.testing.assert_array_equal(r["path_success"], ok, err_msg="path_success vs its definition")
+
+
+def test_path_summary_is_computed_on_the_device(device, robot, chain):
+    """max_jump, within_limits and path_success are wp.arrays filled by the kernel, with and without stop_on_failure."""
+    qa = random_q(chain, 40, seed=25)
+    qb = qa.copy()
+    qb[::2, 0] = np.where(qa[::2, 0] > 0, qa[::2, 0] - 1.5, qa[::2, 0] + 1.5)  # every other path jumps about the base
+    pa, pb = tcp_poses(robot, chain, qa), tcp_poses(robot, chain, qb)
+    paths = np.concatenate([np.repeat(pa[:, None], 3, axis=1), np.repeat(pb[:, None], 3, axis=1)], axis=1)
+    for stop in (False, True):
+        res = solve_ik_path(chain, paths, link=robot.tool_link, offset=robot.tcp_offset, seeds=qa, stop_on_failure=stop,
+                            device=device)
+        for name in ("max_jump", "within_limits", "path_success"):
+            assert isinstance(getattr(res, name), wp.array) and getattr(res, name).device == wp.get_device(device)
+        r = res.numpy()
+        assert_path_summary(r, chain, IKConfig().max_jump)
+        assert r["path_success"][1::2].mean() > 0.9 and not r["path_success"][::2].any(), "the case must have both outcomes"
+
+
+def test_config_is_frozen_and_replace_revalidates():
+    cfg = IKConfig(seed_count=4)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.seed_count = 8
+    assert dataclasses.replace(cfg, seed_offset=8).seed_offset == 8 and cfg.seed_offset == 0
+    with pytest.raises(InputError, match=r"^IKConfig.max_iters is 0; expected an integer >= 1$"):
+        dataclasses.replace(cfg, max_iters=0)
+    with pytest.raises(InputError, match=r"^IKConfig.seed_mode is 'sobol'; allowed: random, deterministic$"):
+        IKConfig(seed_mode="sobol")
+    with pytest.raises(InputError, match=r"^IKConfig.damping_down is 1.0; expected a number in \(0, 1\)$"):
+        IKConfig(damping_down=1.0)
+    with pytest.raises(InputError, match=r"^IKConfig.rng_seed is 2147483648; expected an integer in \[0, 2147483647\]$"):
+        IKConfig(rng_seed=2**31)
+    with pytest.raises(InputError, match=r"^IKConfig.active_set is 1; expected True or False$"):
+        IKConfig(active_set=1)
+    assert IKConfig(select="nearest").select.value == "nearest"
+
+
+def test_settings_hold_every_config_field():
+    """`IKConfig.settings()` fills the kernel struct, one field per config field with the same name."""
+    assert list(IKSettings.vars) == [f.name for f in dataclasses.fields(IKConfig)]
+    cfg = IKConfig(pos_tol=2e-3, max_iters=7, seed_count=3, seed_offset=5, select="nearest", seed_mode="deterministic",
+                   rng_seed=9, max_jump=0.3, track_iters=11, active_set=False, seed_spread=0.5)
+    s = cfg.settings()
+    for f in dataclasses.fields(IKConfig):
+        v = getattr(cfg, f.name)
+        if f.name == "select":
+            assert s.select == IK_SELECT_NEAREST
+        elif f.name == "seed_mode":
+            assert s.seed_mode == IK_SEED_DETERMINISTIC
+        elif isinstance(v, float):
+            assert getattr(s, f.name) == pytest.approx(v, rel=1e-7), f.name
+        else:
+            assert getattr(s, f.name) == v, f.name
+
+
+@wp.kernel(enable_backward=False)
+def user_multi_seed_kernel(
+    ik: IKChainData,
+    s: IKSettings,
+    given: int,
+    targets_in: wp.array[wp.transform],  # (batch,)
+    seeds_in: wp.array3d[float],  # (batch, given, dof)
+    problem_in: wp.array[wp.int32],  # (batch,)
+    # outputs
+    q_out: wp.array2d[float],  # (batch, dof)
+    success_out: wp.array[wp.bool],  # (batch,)
+    pos_err_out: wp.array[float],  # (batch,)
+    iters_out: wp.array[wp.int32],  # (batch,)
+):
+    b = wp.tid()
+    X = targets_in[b]
+    q, ok, pe, re, it, tried = ik_multi_seed_solve(
+        ik, s, wp.transform_get_translation(X), wp.normalize(wp.transform_get_rotation(X)), seeds_in, given, b, problem_in[b])
+    for j in range(ik.dof):
+        q_out[b, j] = q[j]
+    success_out[b] = ok
+    pos_err_out[b] = pe
+    iters_out[b] = it
+
+
+@wp.kernel(enable_backward=False)
+def user_lm_kernel(
+    ik: IKChainData,
+    s: IKSettings,
+    targets_in: wp.array[wp.transform],  # (batch,)
+    q_init_in: wp.array2d[float],  # (batch, dof)
+    # outputs
+    q_out: wp.array2d[float],  # (batch, dof)
+    pos_err_out: wp.array[float],  # (batch,)
+    rot_err_out: wp.array[float],  # (batch,)
+    iters_out: wp.array[wp.int32],  # (batch,)
+):
+    b = wp.tid()
+    q0 = vec_q()
+    for j in range(ik.dof):
+        q0[j] = q_init_in[b, j]
+    X = targets_in[b]
+    q, pe, re, it = ik_lm_solve(ik, s, wp.transform_get_translation(X), wp.normalize(wp.transform_get_rotation(X)), q0, s.max_iters)
+    for j in range(ik.dof):
+        q_out[b, j] = q[j]
+    pos_err_out[b] = pe
+    rot_err_out[b] = re
+    iters_out[b] = it
+
+
+def test_building_blocks_in_a_user_kernel_equal_solve_ik(device, robot, chain):
+    """`ik_multi_seed_solve` and `ik_lm_solve` in a user's own kernel, fed by the public builders, equal `solve_ik` bit for bit."""
+    n = 200
+    targets = tcp_poses(robot, chain, random_q(chain, n, seed=26))
+    seeds = random_q(chain, n, seed=27)
+    cfg = IKConfig(max_iters=8, seed_count=5, rng_seed=5)  # a short budget: many rows go through generated seeds
+    ik = ik_chain_data(chain.on(device), robot.tool_link, robot.tcp_offset)
+    X = wp.array(targets.astype(np.float32), dtype=wp.transform, device=device)
+    seeds3 = wp.array(seeds[:, None, :], dtype=float, device=device)
+    keys = wp.array(np.arange(100, 100 + n, dtype=np.int32), dtype=wp.int32, device=device)
+    q = wp.full((n, chain.dof), np.nan, dtype=float, device=device)
+    ok, pe, re = wp.zeros(n, dtype=wp.bool, device=device), wp.full(n, np.nan, dtype=float, device=device), wp.full(n, np.nan, dtype=float, device=device)
+    it = wp.full(n, -1, dtype=wp.int32, device=device)
+    wp.launch(user_multi_seed_kernel, dim=n, inputs=[ik, cfg.settings(), 1, X, seeds3, keys], outputs=[q, ok, pe, it], device=device)
+    ref = solve(robot, chain, targets, device, seeds=seeds, config=cfg, problem=np.arange(100, 100 + n))
+    assert (ref["seeds_tried"] > 2).sum() > 10, "the case must exercise the generated seeds"
+    for name, got in (("q", q), ("success", ok), ("pos_err", pe), ("iters", it)):
+        np.testing.assert_array_equal(got.numpy(), ref[name], err_msg=f"user multi-seed kernel: {name}")
+
+    one = IKConfig(max_iters=12, seed_count=0)
+    q_init = wp.array(seeds, dtype=float, device=device)
+    wp.launch(user_lm_kernel, dim=n, inputs=[ik, one.settings(), X, q_init], outputs=[q, pe, re, it], device=device)
+    ref = solve(robot, chain, targets, device, seeds=seeds, config=one)
+    for name, got in (("q", q), ("pos_err", pe), ("rot_err", re), ("iters", it)):
+        np.testing.assert_array_equal(got.numpy(), ref[name], err_msg=f"user LM kernel: {name}")
+
+
+def _device_inputs(robot, chain, device, n=48, samples=4, seed=28):
+    """Host and `wp.array` versions of targets, paths, seeds and keys on `device`."""
+    q = random_q(chain, n, seed=seed)
+    host = dict(targets=tcp_poses(robot, chain, q), paths=straight_paths(robot, chain, q, samples=samples),
+                seeds=np.stack([np.full_like(q, np.nan), q], axis=1), problem=np.arange(7, 7 + n, dtype=np.int32), q=q)
+    dev = dict(targets=wp.array(host["targets"].astype(np.float32), dtype=wp.transform, device=device),
+               paths=wp.array(host["paths"].astype(np.float32), dtype=wp.transform, device=device),
+               seeds=wp.array(host["seeds"], dtype=float, device=device),
+               problem=wp.array(host["problem"], dtype=wp.int32, device=device),
+               q=wp.array(q, dtype=float, device=device))
+    return host, dev
+
+
+def _assert_same(a: dict, b: dict, what: str):
+    assert a.keys() == b.keys()
+    for k in a:
+        if a[k] is None:
+            assert b[k] is None, f"{what}: {k}"
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{what}: {k}")
+
+
+def test_device_inputs_never_copy_to_the_host(device, robot, chain, monkeypatch):
+    """With wp.array inputs (and with caller-owned outputs) no launcher calls `.numpy()`; the results equal numpy inputs'."""
+    host, dev = _device_inputs(robot, chain, device)
+    kw = dict(link=robot.tool_link, offset=robot.tcp_offset, device=device, config=IKConfig(seed_count=4))
+    want = dict(ik=solve_ik(chain, host["targets"], seeds=host["seeds"], problem=host["problem"], conditioning=True, **kw).numpy(),
+                path=solve_ik_path(chain, host["paths"], seeds=host["seeds"][:, 1], problem=host["problem"], **kw).numpy(),
+                default=solve_ik_path(chain, host["paths"], **kw).numpy())
+    cond_kw = {k: kw[k] for k in ("link", "offset", "device")}
+    want_cond = eval_conditioning(chain, host["q"], **cond_kw).numpy()
+    out = IKResult(**{k: wp.empty_like(v) for k, v in vars(solve_ik(chain, dev["targets"], conditioning=True, **kw)).items()})
+
+    def no_host_copy(self):
+        raise AssertionError("a launcher copied a device array to the host")
+
+    monkeypatch.setattr(wp.array, "numpy", no_host_copy)
+    got = dict(ik=solve_ik(chain, dev["targets"], seeds=dev["seeds"], problem=dev["problem"], conditioning=True, out=out, **kw),
+               path=solve_ik_path(chain, dev["paths"], seeds=dev["seeds"][:, 1], problem=dev["problem"], **kw),
+               default=solve_ik_path(chain, dev["paths"], **kw))
+    cond = eval_conditioning(chain, dev["q"], **cond_kw)
+    with pytest.raises(AssertionError, match="copied"), value_checks():
+        solve_ik(chain, dev["targets"], **kw)  # the patch bites: opt-in value checks read their flag back
+    monkeypatch.undo()
+    assert got["ik"].q is out.q and got["ik"].cond is out.cond
+    for name in want:
+        _assert_same(got[name].numpy(), want[name], f"{name}: device vs host inputs")
+    assert isinstance(cond, IKConditioning) and cond.cond.device == wp.get_device(device)
+    _assert_same(cond.numpy(), want_cond, "eval_conditioning: device vs host inputs")
+    np.testing.assert_array_equal(want_cond["cond"], want["ik"]["cond"], err_msg="eval_conditioning vs solve_ik conditioning")
+
+
+def test_caller_owned_outputs_are_filled_and_checked(device, robot, chain):
+    """Outputs pre-filled with NaN / -1 come back fully written and equal to fresh ones; wrong ones are rejected."""
+    host, dev = _device_inputs(robot, chain, device, n=16, samples=3, seed=29)
+    kw = dict(link=robot.tool_link, offset=robot.tcp_offset, device=device)
+    fresh = solve_ik_path(chain, dev["paths"], seeds=dev["seeds"], conditioning=True, **kw)
+
+    def prefilled(a):
+        """An array like `a` whose every entry differs from `a`'s: NaN, -1 or the negated bool."""
+        if a.dtype == wp.bool:
+            return wp.array(~a.numpy(), dtype=wp.bool, device=a.device)
+        return wp.full(a.shape, -1 if a.dtype == wp.int32 else np.nan, dtype=a.dtype, device=a.device)
+
+    out = IKPathResult(**{k: prefilled(v) for k, v in vars(fresh).items()})
+    got = solve_ik_path(chain, dev["paths"], seeds=dev["seeds"], conditioning=True, out=out, **kw)
+    assert all(getattr(got, k) is getattr(out, k) for k in vars(fresh))
+    _assert_same(got.numpy(), fresh.numpy(), "caller-owned path outputs vs fresh")
+    partial = IKPathResult(**{**{k: None for k in vars(fresh)}, "q": prefilled(fresh.q)})  # None fields are allocated
+    got = solve_ik_path(chain, dev["paths"], seeds=dev["seeds"], conditioning=True, out=partial, **kw)
+    assert got.q is partial.q
+    _assert_same(got.numpy(), fresh.numpy(), "partly caller-owned path outputs vs fresh")
+
+    res = solve_ik(chain, dev["targets"], **kw)
+    bad = dataclasses.replace(res, q=wp.empty((16, 6), dtype=float, device=device))
+    with pytest.raises(InputError, match=rf"^out.q is float32 \(16, 6\) on {device}; expected a float32 wp.array of shape \(16, 7\) on {device}$"):
+        solve_ik(chain, dev["targets"], out=bad, **kw)
+    bad = dataclasses.replace(res, success=wp.empty(16, dtype=wp.int32, device=device))
+    with pytest.raises(InputError, match=r"^out.success is int32 \(16,\) on .*; expected a bool wp.array of shape \(16,\)"):
+        solve_ik(chain, dev["targets"], out=bad, **kw)
+    with pytest.raises(InputError, match=r"^out.pos_err is ndarray; expected a float32 wp.array"):
+        solve_ik(chain, dev["targets"], out=dataclasses.replace(res, pos_err=np.zeros(16, np.float32)), **kw)
+    with pytest.raises(InputError, match=r"^out has type IKPathResult; expected IKResult or None$"):
+        solve_ik(chain, dev["targets"], out=fresh, **kw)
+    with pytest.raises(InputError, match=r"^out.cond is float32 \(8,\)"):
+        eval_conditioning(chain, dev["q"], out=IKConditioning(cond=wp.empty(8, dtype=float, device=device),
+                                                              manipulability=wp.empty(16, dtype=float, device=device)), **kw)
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graph capture needs a CUDA device; none is available here")
+def test_solve_ik_and_path_capture_in_a_cuda_graph(robot, chain):
+    """Captured once, a graph of solve_ik + solve_ik_path replays on new inputs (written into the same arrays) like direct calls."""
+    device = "cuda:0"
+    host, dev = _device_inputs(robot, chain, device, n=64, samples=5, seed=30)
+    kw = dict(link=robot.tool_link, offset=robot.tcp_offset, device=device, config=IKConfig(seed_count=4), conditioning=True)
+    args = dict(seeds=dev["seeds"], problem=dev["problem"])
+    res = solve_ik(chain, dev["targets"], **args, **kw)  # first calls load the modules and build the chain data
+    path = solve_ik_path(chain, dev["paths"], **args, **kw)
+    with wp.ScopedCapture(device=device) as capture:
+        solve_ik(chain, dev["targets"], out=res, **args, **kw)
+        solve_ik_path(chain, dev["paths"], out=path, **args, **kw)
+    new, _ = _device_inputs(robot, chain, "cpu", n=64, samples=5, seed=31)
+    wp.copy(dev["targets"], wp.array(new["targets"].astype(np.float32), dtype=wp.transform, device=device))
+    wp.copy(dev["paths"], wp.array(new["paths"].astype(np.float32), dtype=wp.transform, device=device))
+    wp.capture_launch(capture.graph)
+    _assert_same(res.numpy(), solve_ik(chain, new["targets"], **args, **kw).numpy(), "graph replay vs solve_ik")
+    _assert_same(path.numpy(), solve_ik_path(chain, new["paths"], **args, **kw).numpy(), "graph replay vs solve_ik_path")

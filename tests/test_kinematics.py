@@ -8,7 +8,6 @@ import warp as wp
 from conftest import random_q
 from warp_kernels import InputError, KinematicChain, eval_fk, eval_jacobian
 from warp_kernels._launch import MIN_CHUNK_LIGHT
-from warp_kernels.fk import eval_fk_kernel, eval_jacobian_kernel
 from wgp.transforms import quat_to_matrix
 
 POS_TOL = 1e-5  # m
@@ -42,16 +41,22 @@ def test_jacobian_matches_pytorch_kinematics(device, robot, chain, pk_chain):
 def test_jacobian_matches_finite_differences(device, robot, chain):
     q = random_q(chain, 64, seed=2).astype(np.float64)
     link = chain.link_index(robot.tool_link)
-    J, body_q = eval_jacobian(chain, q.astype(np.float32), link, robot.tcp_offset, device=device)
+    J, X = eval_jacobian(chain, q.astype(np.float32), link, robot.tcp_offset, device=device)
     h = 1e-3
     fd = np.zeros((q.shape[0], 6, chain.dof))
-    R0 = quat_to_matrix(body_q.numpy()[:, link, 3:])
+    R0 = quat_to_matrix(X.numpy()[:, 3:])
+
+    def tcp(X):
+        return X[:, :3] + np.einsum("bij,j->bi", quat_to_matrix(X[:, 3:]), robot.tcp_offset)
+
+    X_link = eval_fk(chain, q.astype(np.float32), device=device).numpy()[:, link]
+    assert_close(X.numpy()[:, :3], tcp(X_link), POS_TOL, "the Jacobian's point vs FK")
+    assert_close(R0, quat_to_matrix(X_link[:, 3:]), ROT_TOL, "the Jacobian's frame vs FK")
     for j in range(chain.dof):
         dq = np.zeros(chain.dof)
         dq[j] = h
         Xp = eval_fk(chain, (q + dq).astype(np.float32), device=device).numpy()[:, link]
         Xm = eval_fk(chain, (q - dq).astype(np.float32), device=device).numpy()[:, link]
-        tcp = lambda X: X[:, :3] + np.einsum("bij,j->bi", quat_to_matrix(X[:, 3:]), robot.tcp_offset)
         fd[:, :3, j] = (tcp(Xp) - tcp(Xm)) / (2 * h)
         dR = (quat_to_matrix(Xp[:, 3:]) - quat_to_matrix(Xm[:, 3:])) / (2 * h)
         W = dR @ np.transpose(R0, (0, 2, 1))  # skew(omega)
@@ -114,30 +119,15 @@ def test_threaded_launch_equals_single_launch(robot, chain):
     np.testing.assert_array_equal(J3.numpy(), J1.numpy())
 
 
-def test_unrolled_kernels_equal_building_block_kernels(device, robot, chain):
-    chain_d = chain.on(device)
-    q = wp.array(random_q(chain, 300, seed=6), dtype=float, device=device)
-    link = chain.link_index(robot.tool_link)
-    offset = wp.vec3(*robot.tcp_offset)
-    body_ref = wp.empty((300, chain.link_count), dtype=wp.transform, device=device)
-    J_ref = wp.empty((300, 6, chain.dof), dtype=float, device=device)
-    wp.launch(eval_jacobian_kernel, dim=300, inputs=[chain_d.data, link, offset, q, body_ref, J_ref], device=device)
-    J, body_q = eval_jacobian(chain, q, link, robot.tcp_offset, device=device)
-    assert_close(body_q.numpy(), body_ref.numpy(), 1e-6, "unrolled FK vs chain_fk")
-    assert_close(J.numpy(), J_ref.numpy(), 1e-6, "unrolled Jacobian vs chain_jacobian")
-    wp.launch(eval_fk_kernel, dim=300, inputs=[chain_d.data, q, body_ref], device=device)
-    assert_close(eval_fk(chain, q, device=device).numpy(), body_ref.numpy(), 1e-6, "unrolled FK vs eval_fk_kernel")
-
-
 def test_every_output_entry_is_written(device, robot, chain):
     q = random_q(chain, 500, seed=7)
     body_q = wp.array(np.full((500, chain.link_count, 7), np.nan, np.float32), dtype=wp.transform, device=device)
     J = wp.array(np.full((500, 6, chain.dof), np.nan, np.float32), dtype=float, device=device)
     eval_fk(chain, q, device=device, body_q=body_q)
     assert np.isfinite(body_q.numpy()).all()
-    body_q.fill_(wp.transform(wp.vec3(np.nan), wp.quat(np.nan, np.nan, np.nan, np.nan)))
-    eval_jacobian(chain, q, "panda_link4", device=device, J=J, body_q=body_q)  # columns 4..6 must be zeroed
-    assert np.isfinite(body_q.numpy()).all() and np.isfinite(J.numpy()).all()
+    X = wp.full(500, wp.transform(wp.vec3(np.nan), wp.quat(np.nan, np.nan, np.nan, np.nan)), dtype=wp.transform, device=device)
+    eval_jacobian(chain, q, "panda_link4", device=device, J=J, X=X)  # columns 4..6 must be zeroed
+    assert np.isfinite(X.numpy()).all() and np.isfinite(J.numpy()).all()
     assert not J.numpy()[:, :, 4:].any()
 
 
@@ -168,6 +158,38 @@ def test_planar_two_link_chain_from_plain_arrays(device):
     )
     assert_close(J.numpy()[:, :2], Jxy, POS_TOL, "planar 2R Jacobian")
     assert_close(J.numpy()[:, 5], np.ones((2, 2)), POS_TOL, "planar 2R angular rows")
+
+
+def test_branching_tree_from_plain_arrays(device):
+    """A planar tree: link 1 turns by a about z; link 2 is fixed at (l1, 0) on it; link 3 hangs from link 1 (not from
+    link 2) at (0, l2) and turns by b; link 4 is fixed at (l3, 0) on link 3. Known tips, and the Jacobians of both branches."""
+    l1, l2, l3 = 0.5, 0.3, 0.2
+    chain = KinematicChain.from_arrays(
+        parent=[-1, 0, 1, 1, 3],
+        joint_type=[0, 1, 0, 1, 0],
+        joint_axis=[[0, 0, 1]] * 5,
+        joint_X_p=[[0, 0, 0, 0, 0, 0, 1], [0, 0, 0, 0, 0, 0, 1], [l1, 0, 0, 0, 0, 0, 1], [0, l2, 0, 0, 0, 0, 1], [l3, 0, 0, 0, 0, 0, 1]],
+        q_lower=[-np.pi, -np.pi],
+        q_upper=[np.pi, np.pi],
+        device=device,
+    )
+    q = np.array([[0.3, 0.9], [-1.2, 0.4], [2.0, -2.5]], np.float32)
+    a, b = q[:, 0].astype(np.float64), q[:, 1].astype(np.float64)
+    body_q = eval_fk(chain, q).numpy()
+    tip2 = np.stack([l1 * np.cos(a), l1 * np.sin(a), 0 * a], 1)
+    tip4 = np.stack([-l2 * np.sin(a) + l3 * np.cos(a + b), l2 * np.cos(a) + l3 * np.sin(a + b), 0 * a], 1)
+    assert_close(body_q[:, 2, :3], tip2, POS_TOL, "tree: fixed child of link 1")
+    assert_close(body_q[:, 4, :3], tip4, POS_TOL, "tree: tip of the branch from link 1")
+    yaw4 = 2 * np.arctan2(body_q[:, 4, 5], body_q[:, 4, 6])
+    assert_close(np.angle(np.exp(1j * (yaw4 - a - b))), 0 * a, ROT_TOL, "tree: orientation of the branch tip")
+    J2, _ = eval_jacobian(chain, q, 2)
+    assert_close(J2.numpy()[:, :2, 0], np.stack([-tip2[:, 1], tip2[:, 0]], 1), POS_TOL, "tree: Jacobian of link 2")
+    assert not J2.numpy()[:, :, 1].any(), "joint 3 does not move link 2"
+    J4, _ = eval_jacobian(chain, q, 4)
+    elbow = np.stack([-l2 * np.sin(a), l2 * np.cos(a)], 1)
+    assert_close(J4.numpy()[:, :2, 0], np.stack([-tip4[:, 1], tip4[:, 0]], 1), POS_TOL, "tree: Jacobian of link 4, joint 1")
+    assert_close(J4.numpy()[:, :2, 1], np.stack([-(tip4[:, 1] - elbow[:, 1]), tip4[:, 0] - elbow[:, 0]], 1), POS_TOL,
+                 "tree: Jacobian of link 4, joint 3")
 
 
 @pytest.mark.parametrize(

@@ -166,7 +166,7 @@ def test_ik_negatives_have_no_branch_and_the_waypoint_chain_is_real(ctx, scene, 
     found = np.zeros(neg.size, bool)
     for k in range(48):
         cfg = IKConfig(seed_count=1, seed_offset=1 + k, rng_seed=777, max_iters=16, track_iters=30, max_jump=0.5)
-        found |= solve_ik_path(ctx.chain, place.samples, config=cfg, stop_on_failure=True, **tool).path_success
+        found |= solve_ik_path(ctx.chain, place.samples, config=cfg, stop_on_failure=True, **tool).path_success.numpy()
     assert found.sum() <= max(1, 0.1 * neg.size), f"{found.sum()} of {neg.size} y_ik = 0 rows have a branch"
 
     W = template_waypoints(T_W_Oi, T_W_Of, T_O_G, TemplateConfig(), "full")

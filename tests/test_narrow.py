@@ -5,6 +5,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import warp as wp
 from scipy.spatial.transform import Rotation
 
 from fcl_reference import FclReference, near_contact_configs
@@ -45,7 +46,7 @@ def _cube_cases():
 def test_cube_hull_against_box_known_contacts(device):
     hulls = LinkHulls.from_parts(1, [0], [_CUBE], device=device)
     for name, X, clearance, expected in _cube_cases():
-        hit = eval_hull_box_within(hulls, 0, X[None], np.zeros(3), _BOX_HALF, clearance=clearance)
+        hit = eval_hull_box_within(hulls, 0, X[None], np.zeros(3), _BOX_HALF, clearance=clearance).numpy() == 1
         assert hit[0] == expected, f"{name}: pose {X[:3]}, clearance {clearance}: expected {expected}"
 
 
@@ -54,13 +55,59 @@ def test_two_box_hulls_known_contacts(device):
     box = _CUBE * 2.0
     hulls = LinkHulls.from_parts(2, [0, 1], [_CUBE, box], device=device)
     for name, X, clearance, expected in _cube_cases():
-        hit = eval_hulls_within(hulls, 0, 1, X[None], clearance=clearance)
+        hit = eval_hulls_within(hulls, 0, 1, X[None], clearance=clearance).numpy() == 1
         assert hit[0] == expected, f"{name}: pose {X[:3]}, clearance {clearance}: expected {expected}"
     # a part of several: link 0 gets a second cube far away, which changes nothing; and an empty link never hits
     two = LinkHulls.from_parts(3, [0, 0, 1], [_CUBE, _CUBE + [5.0, 0, 0], box], device=device)
     X = np.array([case[1] for case in _cube_cases()])
-    np.testing.assert_array_equal(eval_hulls_within(two, 0, 1, X), eval_hulls_within(hulls, 0, 1, X))
-    assert not eval_hulls_within(two, 2, 1, X).any()
+    np.testing.assert_array_equal(eval_hulls_within(two, 0, 1, X).numpy(), eval_hulls_within(hulls, 0, 1, X).numpy())
+    assert not eval_hulls_within(two, 2, 1, X).numpy().any()
+
+
+def test_device_inputs_and_caller_outputs_never_copy_to_the_host(device, no_host_copy):
+    """wp.array poses / boxes and caller-owned outputs pre-filled with -7: no `.numpy()`, the same answers as numpy inputs."""
+    hulls = LinkHulls.from_parts(2, [0, 1], [_CUBE, _CUBE * 2.0], device=device)
+    X = np.array([case[1] for case in _cube_cases()], np.float32)
+    n = len(X)
+    ref_box = eval_hull_box_within(hulls, 0, X, np.zeros(3), _BOX_HALF).numpy()
+    ref_pair = eval_hulls_within(hulls, 0, 1, X).numpy()
+    assert 0 < ref_box.sum() < n, "the cases must hold hits and misses"
+    X_wp = wp.array(X, dtype=wp.transform, device=device)
+    center = wp.zeros(n, dtype=wp.vec3, device=device)
+    half = wp.array(np.tile(_BOX_HALF, (n, 1)).astype(np.float32), dtype=wp.vec3, device=device)
+    hit_box, hit_pair = (wp.full(n, -7, dtype=wp.int32, device=device) for _ in range(2))
+    with no_host_copy():
+        got_box = eval_hull_box_within(hulls, 0, X_wp, center, half, hit=hit_box)
+        got_pair = eval_hulls_within(hulls, 0, 1, X_wp, hit=hit_pair)
+    assert got_box is hit_box and got_pair is hit_pair
+    np.testing.assert_array_equal(hit_box.numpy(), ref_box)
+    np.testing.assert_array_equal(hit_pair.numpy(), ref_pair)
+
+
+_HULLS = LinkHulls.from_parts(2, [0, 1], [_CUBE, _CUBE])
+_X = np.array([[0.3, 0, 0, 0, 0, 0, 1.0]] * 2)
+_BAD = [  # (launcher, keywords, message pattern: "<name> <what is wrong>; <what is allowed>")
+    ("box", dict(X=[[0, 0, 0, 0, 0, 0, 2.0]]), r"^X\[0\] has a quaternion of norm 2\.000000; quaternions \[qx, qy, qz, qw\] must be unit \(±0\.001\)$"),
+    ("box", dict(X=np.zeros((2, 6))), r"^X has shape \(2, 6\); expected \(batch, 7\)$"),
+    ("box", dict(center=np.zeros((3, 3))), r"^center has shape \(3, 3\); expected \(2, 3\)$"),
+    ("box", dict(half=[0.1, -0.1, 0.1]), r"^half has value -0\.1; expected values >= 0$"),
+    ("box", dict(link=2), r"^link is 2; expected a link index in \[0, 2\)$"),
+    ("box", dict(clearance=-0.001), r"^clearance is -0\.001; expected a finite number in \[0, inf\] m$"),
+    ("box", dict(hit=wp.zeros(2, dtype=float)), r"^hit is float32 \(2,\) on cpu; expected a int32 wp\.array of shape \(2,\) on cpu$"),
+    ("pair", dict(X_b_a=[[0, 0, np.nan, 0, 0, 0, 1.0]]), r"^X_b_a contains NaN or inf; all values must be finite$"),
+    ("pair", dict(link_b="panda_hand"), r"^link_b is 'panda_hand'; expected a link index in \[0, 2\)$"),
+    ("pair", dict(tol=np.inf), r"^tol is inf; expected a finite number in \[0, inf\] m$"),
+    ("pair", dict(hulls=None), r"^hulls is a NoneType; expected LinkHulls$"),
+]
+
+
+@pytest.mark.parametrize("launcher, change, pattern", _BAD, ids=[f"{c[0]}-{'-'.join(c[1])}" for c in _BAD])
+def test_bad_launcher_inputs_raise_one_line_errors(launcher, change, pattern):
+    fn, args = {"box": (eval_hull_box_within, dict(hulls=_HULLS, link=0, X=_X, center=np.zeros(3), half=_BOX_HALF)),
+                "pair": (eval_hulls_within, dict(hulls=_HULLS, link_a=0, link_b=1, X_b_a=_X))}[launcher]
+    kw = args | change
+    with pytest.raises(InputError, match=pattern):
+        fn(*[kw.pop(k) for k in args], **kw)
 
 
 @pytest.mark.parametrize("link", ["panda_hand", "panda_link5", "panda_leftfinger"])
@@ -74,7 +121,7 @@ def test_rotated_link_hull_above_a_box_top(robot, device, link):
     for gap, expected in ((-0.001, True), (0.001, False), (3 * DEFAULT_NARROW_TOL, False)):
         lowest = np.array([(r.apply(verts))[:, 2].min() for r in rots])
         X = np.hstack([np.column_stack([np.zeros((20, 2)), gap - lowest]), rots.as_quat()])
-        hit = eval_hull_box_within(hulls, chain.link_index(link), X, [0, 0, -0.1], top_half)
+        hit = eval_hull_box_within(hulls, chain.link_index(link), X, [0, 0, -0.1], top_half).numpy() == 1
         assert np.all(hit == expected), f"{link}, gap {gap}: {hit}"
 
 
@@ -143,5 +190,5 @@ def test_checker_matches_fcl_reference(robot, device, fcl_sets, name):
 def test_narrow_tol_is_validated(robot):
     with pytest.raises(ConfigError, match="narrow_tol"):
         CollisionChecker(robot, build_scene(), narrow_tol=-1e-3)
-    with pytest.raises(InputError, match="part_link"):
+    with pytest.raises(InputError, match=r"^part_link has a value outside \[0, 2\); expected link indices$"):
         LinkHulls.from_parts(2, [0, 5], [_CUBE, _CUBE])

@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
+import warp as wp
 
-from warp_kernels import InputError
-from warp_kernels.sdf import BoxEnvironment, MeshEnvironment, box_mesh, eval_sdf
+from warp_kernels import InputError, value_checks
+from warp_kernels.sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry, box_mesh, eval_sdf
 
 _TOL = 1e-5  # m, float32 distance tolerance
 
@@ -47,8 +48,8 @@ def test_mesh_sdf_of_box_equals_analytic_box(device):
     box = BoxEnvironment.from_boxes(c, h, plane_z=None, device=device)
     mesh = MeshEnvironment.from_boxes(c, h, plane_z=None, max_dist=2.0, device=device)
     p = np.vstack([rng.uniform(-0.4, 0.7, (3000, 3)), c + rng.uniform(-1, 1, (1000, 3)) * h])
-    d_box = eval_sdf(box, p, cutoff=10.0)
-    d_mesh = eval_sdf(mesh, p, cutoff=2.0)
+    d_box = eval_sdf(box, p, cutoff=10.0).numpy()
+    d_mesh = eval_sdf(mesh, p, cutoff=2.0).numpy()
     d_ref = np.linalg.norm(np.maximum(np.abs(p - c) - h, 0), axis=1) + np.minimum(np.max(np.abs(p - c) - h, axis=1), 0)
     assert_close(d_box, d_ref, "analytic box SDF vs numpy")
     assert_close(d_mesh, d_ref, "mesh SDF (winding number) vs analytic box")
@@ -61,7 +62,7 @@ def test_bvh_closest_point_equals_brute_force(device):
     v, f = box_mesh(c[:6], h[:6])
     mesh = MeshEnvironment.from_mesh(v, f, max_dist=5.0, device=device)
     p = rng.uniform([-0.3, -0.7, -0.2], [0.5, 0.3, 0.4], (600, 3))
-    d = np.abs(eval_sdf(mesh, p, cutoff=5.0))
+    d = np.abs(eval_sdf(mesh, p, cutoff=5.0).numpy())
     assert_close(d, _point_triangle_distance(p, v[f]), "BVH closest-point distance vs brute force over all triangles")
 
 
@@ -73,7 +74,7 @@ def test_grid_fast_path_equals_plain_box_list(device):
     assert grid.grid_box_count == len(c) and plain.grid_box_count == 0
     p = rng.uniform([-0.6, -1.0, -0.1], [1.2, 1.0, 0.5], (20000, 3))
     for cutoff in (0.2, 0.05, 0.01):
-        assert_close(eval_sdf(grid, p, cutoff=cutoff), np.minimum(eval_sdf(plain, p, cutoff=10.0), cutoff), f"grid vs list, cutoff {cutoff}")
+        assert_close(eval_sdf(grid, p, cutoff=cutoff).numpy(), np.minimum(eval_sdf(plain, p, cutoff=10.0).numpy(), cutoff), f"grid vs list, cutoff {cutoff}")
 
 
 def test_mesh_environment_agrees_with_boxes_outside_and_in_sign(device):
@@ -82,16 +83,54 @@ def test_mesh_environment_agrees_with_boxes_outside_and_in_sign(device):
     box = BoxEnvironment.from_boxes(c, h, plane_z=0.0, device=device)
     mesh = MeshEnvironment.from_boxes(c, h, plane_z=0.0, max_dist=0.2, device=device)
     p = rng.uniform([-0.4, -0.8, -0.05], [1.0, 0.8, 0.4], (5000, 3))
-    d_box, d_mesh = eval_sdf(box, p), eval_sdf(mesh, p)
+    d_box, d_mesh = eval_sdf(box, p).numpy(), eval_sdf(mesh, p).numpy()
     out = d_box > 1e-4
     assert_close(d_mesh[out], d_box[out], "outside distances")
     assert np.array_equal(d_mesh[d_box < -1e-4] < 0, np.ones((d_box < -1e-4).sum(), bool)), "inside points must be negative"
 
 
-def test_bad_inputs_raise_one_line_errors():
-    with pytest.raises(InputError, match="NaN"):
-        eval_sdf(BoxEnvironment.from_boxes([[0, 0, 0]], [[1, 1, 1]]), [[np.nan, 0, 0]])
-    with pytest.raises(InputError, match=r"\(n, 3\)"):
-        eval_sdf(BoxEnvironment.from_boxes([[0, 0, 0]], [[1, 1, 1]]), np.zeros((4, 2)))
-    with pytest.raises(InputError, match="half_extents"):
+def test_device_points_and_caller_output_never_copy_to_the_host(device, no_host_copy):
+    """wp.vec3 points and a caller-owned output pre-filled with NaN: no `.numpy()`, the same bits as numpy points."""
+    c, h = _pedestal_grid()
+    p = np.random.default_rng(4).uniform([-0.4, -0.8, -0.05], [1.0, 0.8, 0.4], (500, 3)).astype(np.float32)
+    for env in (BoxEnvironment.from_boxes(c, h, device=device), MeshEnvironment.from_boxes(c, h, device=device)):
+        ref = eval_sdf(env, p).numpy()
+        p_wp = wp.array(p, dtype=wp.vec3, device=device)
+        d = wp.full(len(p), np.nan, dtype=float, device=device)
+        with no_host_copy():
+            got = eval_sdf(env, p_wp, d=d)
+        assert got is d
+        np.testing.assert_array_equal(d.numpy(), ref)
+
+
+_ENV = BoxEnvironment.from_boxes([[0, 0, 0]], [[1, 1, 1]])
+_BAD = [  # (env, points, keywords, message pattern: "<name> <what is wrong>; <what is allowed>")
+    (_ENV, [[np.nan, 0, 0]], {}, r"^points contains NaN or inf; all values must be finite$"),
+    (_ENV, np.zeros((4, 2)), {}, r"^points has shape \(4, 2\); expected \(batch, 3\)$"),
+    (_ENV, wp.zeros(4, dtype=float), {}, r"^points is a float32 wp\.array of shape \(4,\); expected vec3f with shape \(batch,\)$"),
+    (_ENV, np.zeros((4, 3)), dict(cutoff=0.0), r"^cutoff is 0\.0; expected a finite number in \(0, inf\] m$"),
+    (_ENV, np.zeros((4, 3)), dict(d=wp.zeros(3, dtype=float)), r"^d is float32 \(3,\) on cpu; expected a float32 wp\.array of shape \(4,\) on cpu$"),
+    ("boxes", np.zeros((4, 3)), {}, r"^env is a str; expected a BoxEnvironment or MeshEnvironment$"),
+]
+
+
+@pytest.mark.parametrize("env, points, kw, pattern", _BAD)
+def test_bad_inputs_raise_one_line_errors(env, points, kw, pattern):
+    with pytest.raises(InputError, match=pattern):
+        eval_sdf(env, points, **kw)
+
+
+def test_device_nan_points_are_checked_only_when_asked():
+    p = wp.array(np.array([[0.0, 0.0, 2.0], [np.nan, 0.0, 0.0]], np.float32), dtype=wp.vec3)
+    assert eval_sdf(_ENV, p).numpy()[0] == pytest.approx(0.2), "unchecked: runs (the first point saturates)"
+    with value_checks(), pytest.raises(InputError, match=r"^points contains NaN or inf; all values must be finite$"):
+        eval_sdf(_ENV, p)
+
+
+def test_bad_environments_raise_one_line_errors():
+    with pytest.raises(InputError, match=r"^half_extents has value -1; expected values > 0 \(m\)$"):
         BoxEnvironment.from_boxes([[0, 0, 0]], [[1, -1, 1]])
+    with pytest.raises(InputError, match=r"^max_cutoff is 0; expected a finite number in \(0, inf\] m$"):
+        BoxEnvironment.from_boxes([[0, 0, 0]], [[1, 1, 1]], max_cutoff=0)
+    with pytest.raises(InputError, match=r"^size is \[0.1, 0.0, 0.1\]; expected 3 finite edge lengths > 0 \(m\)$"):
+        ObjectGeometry.cuboid([0.1, 0.0, 0.1])

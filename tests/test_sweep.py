@@ -1,12 +1,16 @@
-"""Sweep kernels on a hand-made 2-link chain and plain-array environments: known distances, consistency, errors."""
+"""Sweep kernels on a hand-made 2-link chain and plain-array environments: known distances, consistency, the launcher contract
+(device inputs, caller-owned outputs, no host copies, one error format, CUDA graph capture)."""
+
+import dataclasses
 
 import numpy as np
 import pytest
+import warp as wp
 
-from warp_kernels import InputError, KinematicChain
+from warp_kernels import InputError, KinematicChain, LinkHulls, value_checks
 from warp_kernels.sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry
 from warp_kernels.sweep import (
-    HIT_NONE, HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD, SphereModel,
+    HIT_NONE, HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD, SphereModel, SweepResult,
     check_collisions, sweep_collisions,
 )
 
@@ -32,7 +36,7 @@ def test_distances_match_hand_computed_values(device):
     # link1 sphere (0.3, 0, 0.5), r 0.05, is 0.3 above the box top: 0.25 at both samples
     q = np.zeros((1, 2, 2))
     q[0, 1] = [0.0, np.pi]  # link2 folded back: its sphere at x = 0.4 - 0.35 = 0.05 meets the base sphere at (0, 0, 0.45)
-    res = sweep_collisions(model, env, q, segment=[[3, 4]])
+    res = sweep_collisions(model, env, q, segment=[[3, 4]]).numpy()
     np.testing.assert_allclose(res.d_env[0], [0.25, 0.25], atol=_TOL)
     np.testing.assert_allclose(res.d_self[0], [np.hypot(0.5, 0.05) - 0.14, np.hypot(0.05, 0.05) - 0.14], atol=_TOL)
     assert res.first_sample[0] == 1 and res.first_segment[0] == 4 and res.first_kind[0] == HIT_SELF
@@ -45,14 +49,14 @@ def test_first_hit_sample_segment_and_link(device):
     q = np.zeros((2, 4, 2))
     q[0, :, 0] = [np.pi / 2, np.pi / 4, 0.0, 0.0]  # reaches the post at the third sample
     q[1, :, 0] = np.pi / 2
-    res = sweep_collisions(model, env, q, segment=[[0, 0, 1, 2], [0, 0, 0, 0]])
+    res = sweep_collisions(model, env, q, segment=[[0, 0, 1, 2], [0, 0, 0, 0]]).numpy()
     assert res.first_sample.tolist() == [2, -1] and res.first_segment.tolist() == [1, -1]
     assert res.first_link[0] == 1 and res.first_kind[0] == HIT_ROBOT_ENV
     np.testing.assert_allclose(res.d_env[0, 2], 0.5 - 0.47 - 0.05, atol=_TOL)
     hits = check_collisions(model, env, q.reshape(-1, 2)).numpy()
     assert np.array_equal(hits != 0, res.hit_kind.reshape(-1) != 0), "boolean check == sweep"
     mesh = MeshEnvironment.from_boxes([[0.35, 0.0, 0.25]], [[0.05, 0.05, 0.22]], plane_z=0.0, device=device)
-    res_m = sweep_collisions(model, mesh, q)
+    res_m = sweep_collisions(model, mesh, q).numpy()
     np.testing.assert_allclose(res_m.d_env, np.minimum(res.d_env, mesh.max_dist), atol=_TOL)
 
 
@@ -67,18 +71,18 @@ def test_held_object_support_tolerance_and_gripper_contact(device):
     for i, (push, tol, kind) in enumerate([(0.0, 0.002, HIT_NONE), (0.001, 0.002, HIT_NONE), (0.004, 0.002, HIT_OBJECT_ENV)]):
         top = bottom + push
         env = BoxEnvironment.from_boxes([[0.7, 0, 0.5 * top]], [[0.2, 0.2, 0.5 * top]], plane_z=None, device=device)
-        res = sweep_collisions(model, env, q[i : i + 1], object=obj, object_mode=OBJECT_HELD, T_G_O=T_G_O, object_tol=tol)
+        res = sweep_collisions(model, env, q[i : i + 1], object=obj, object_mode=OBJECT_HELD, T_G_O=T_G_O, object_tol=tol).numpy()
         assert res.first_kind[0] == kind, (push, res.d_object_env)
         np.testing.assert_allclose(res.d_object_env[0, 0], -push, atol=_TOL)
         mesh = MeshEnvironment.from_boxes([[0.7, 0, 0.5 * top]], [[0.2, 0.2, 0.5 * top]], plane_z=None, device=device)
-        res_m = sweep_collisions(model, mesh, q[i : i + 1], object=obj, object_mode=OBJECT_HELD, T_G_O=T_G_O, object_tol=tol)
+        res_m = sweep_collisions(model, mesh, q[i : i + 1], object=obj, object_mode=OBJECT_HELD, T_G_O=T_G_O, object_tol=tol).numpy()
         assert res_m.first_kind[0] == kind
     # the gripper link touches the object by design, held or resting; another link touching it collides
     far = BoxEnvironment.from_boxes([[5, 5, 0.1]], [[0.1, 0.1, 0.1]], plane_z=None, device=device)
     T_on_tool = [0, 0, 0, 0, 0, 0, 1.0]
-    held = sweep_collisions(model, far, q[:1], object=obj, object_mode=OBJECT_HELD, T_G_O=T_on_tool)
-    at_gripper = sweep_collisions(model, far, q[:1], object=obj, object_mode=OBJECT_FIXED, T_W_O=[0.7, 0, 0.5, 0, 0, 0, 1.0])
-    at_link1 = sweep_collisions(model, far, q[:1], object=obj, object_mode=OBJECT_FIXED, T_W_O=[0.25, 0, 0.5, 0, 0, 0, 1.0])
+    held = sweep_collisions(model, far, q[:1], object=obj, object_mode=OBJECT_HELD, T_G_O=T_on_tool).numpy()
+    at_gripper = sweep_collisions(model, far, q[:1], object=obj, object_mode=OBJECT_FIXED, T_W_O=[0.7, 0, 0.5, 0, 0, 0, 1.0]).numpy()
+    at_link1 = sweep_collisions(model, far, q[:1], object=obj, object_mode=OBJECT_FIXED, T_W_O=[0.25, 0, 0.5, 0, 0, 0, 1.0]).numpy()
     assert held.first_kind[0] == HIT_NONE and at_gripper.first_kind[0] == HIT_NONE
     assert at_link1.first_kind[0] == HIT_ROBOT_OBJECT and at_link1.first_link[0] == 1
 
@@ -88,26 +92,13 @@ def test_self_collision_and_batched_equals_loop(device):
     env = BoxEnvironment.from_boxes([[5, 5, 0.1]], [[0.1, 0.1, 0.1]], plane_z=0.0, device=device)
     rng = np.random.default_rng(0)
     q = rng.uniform(-3.1, 3.1, (64, 3, 2))
-    res = sweep_collisions(model, env, q)
+    res = sweep_collisions(model, env, q).numpy()
     for b in range(0, 64, 9):
-        one = sweep_collisions(model, env, q[b : b + 1])
+        one = sweep_collisions(model, env, q[b : b + 1]).numpy()
         np.testing.assert_allclose(one.d_self, res.d_self[b : b + 1], atol=_TOL)
         assert one.first_sample[0] == res.first_sample[b]
-    folded = sweep_collisions(model, env, np.array([[[0.0, np.pi]]]))
+    folded = sweep_collisions(model, env, np.array([[[0.0, np.pi]]])).numpy()
     assert folded.first_kind[0] == HIT_SELF and folded.hit_other[0, 0] == 2
-
-
-def test_bad_inputs_raise():
-    model = _model("cpu")
-    env = BoxEnvironment.from_boxes([[0, 0, 0]], [[0.1, 0.1, 0.1]])
-    with pytest.raises(InputError, match="batch, samples"):
-        sweep_collisions(model, env, np.zeros((3, 2)))
-    with pytest.raises(InputError, match="finite"):
-        sweep_collisions(model, env, np.full((1, 1, 2), np.nan))
-    with pytest.raises(InputError, match="object_mode"):
-        check_collisions(model, env, np.zeros((2, 2)), object_mode=[0, 5])
-    with pytest.raises(InputError, match="non-unit"):
-        check_collisions(model, env, np.zeros((2, 2)), object_mode=1, T_G_O=[0, 0, 0, 0, 0, 0, 2.0])
 
 
 def test_boolean_check_equals_sweep_with_objects(device):
@@ -121,7 +112,7 @@ def test_boolean_check_equals_sweep_with_objects(device):
     mode = rng.integers(0, 3, (n, 1)).astype(np.int32)
     T_G_O = [0, 0, -0.1, 0, 0, 0, 1.0]
     T_W_O = [0.3, 0.3, 0.5, 0, 0, 0, 1.0]
-    res = sweep_collisions(model, env, q, object=obj, object_mode=mode, T_G_O=T_G_O, T_W_O=T_W_O)
+    res = sweep_collisions(model, env, q, object=obj, object_mode=mode, T_G_O=T_G_O, T_W_O=T_W_O).numpy()
     hits = check_collisions(model, env, q[:, 0], object=obj, object_mode=mode[:, 0], T_G_O=T_G_O, T_W_O=T_W_O).numpy()
     assert np.array_equal(hits != 0, res.hit_kind[:, 0] != 0), "boolean check == sweep"
     assert 0 < np.mean(hits != 0) < 1, "the sample must hold free and colliding configurations"
@@ -133,3 +124,173 @@ def test_device_copies_are_cached(device):
     env = BoxEnvironment.from_boxes([[0, 0, 0]], [[0.1, 0.1, 0.1]])
     assert model.on("cpu") is model and env.on("cpu") is env
     assert model.on(device) is model.on(device) and env.on(device) is env.on(device)
+
+
+# ------------------------------------------------------------------------------------------- launcher contract
+
+
+def _scene(device):
+    """The test model, a post it can hit, a cuboid, and 2 paths x 4 samples (object none / held / resting) as numpy inputs."""
+    model = _model(device)
+    env = BoxEnvironment.from_boxes([[0.35, 0.0, 0.25]], [[0.05, 0.05, 0.22]], plane_z=0.0, device=device)
+    obj = ObjectGeometry.cuboid([0.1, 0.08, 0.06], device=device)
+    q = np.zeros((2, 4, 2), np.float32)
+    q[0, :, 0] = [np.pi / 2, np.pi / 4, 0.0, 0.0]
+    q[1, :, 0] = np.pi / 2
+    q[1, 2] = [np.pi, np.pi]  # folded away from the post: a self hit (sample 3 of this path is skipped)
+    inputs = dict(
+        segment=np.array([[0, 0, 1, 2], [0, 1, 1, 1]], np.int32), object_mode=np.array([[0, 1, 1, 2], [1, 1, 0, 0]], np.int32),
+        T_G_O=np.array([[0, 0, -0.1, 0, 0, 0, 1.0]] * 2, np.float32), T_W_O=np.array([[0.3, 0.3, 0.5, 0, 0, 0, 1.0]] * 2, np.float32),
+        object_tol=np.full((2, 4), 0.002, np.float32), sample_count=np.array([4, 3], np.int32),
+    )
+    return model, env, obj, q, inputs
+
+
+def _on_device(a: np.ndarray, device) -> wp.array:
+    """An input of `_scene` as a `wp.array`: int32 stays int32, (n, 7) poses become `wp.transform`s, the rest float32."""
+    if a.dtype == np.int32:
+        return wp.array(a, dtype=wp.int32, device=device)
+    return wp.array(a, dtype=wp.transform if a.ndim == 2 and a.shape[1] == 7 else float, device=device)
+
+
+def _check_inputs(inputs, q):
+    """The sweep inputs as check_collisions inputs: every sample of the batch as one configuration."""
+    n = q.shape[0] * q.shape[1]
+    rows = np.repeat(np.arange(q.shape[0]), q.shape[1])
+    return q.reshape(n, -1), dict(object_mode=inputs["object_mode"].reshape(-1), T_G_O=inputs["T_G_O"][rows],
+                                  T_W_O=inputs["T_W_O"][rows], object_tol=inputs["object_tol"].reshape(-1))
+
+
+def _assert_same(a: SweepResult, b: SweepResult):
+    for f in dataclasses.fields(SweepResult):
+        np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name), err_msg=f.name)
+
+
+def test_device_inputs_and_caller_outputs_never_copy_to_the_host(device, no_host_copy):
+    """wp.array inputs and caller-owned outputs (pre-filled with NaN / -7): no `.numpy()`, same bits as numpy inputs."""
+    model, env, obj, q, inputs = _scene(device)
+    ref = sweep_collisions(model, env, q, object=obj, **inputs).numpy()
+    q_check, check_kw = _check_inputs(inputs, q)
+    ref_hit = check_collisions(model, env, q_check, object=obj, **check_kw).numpy()
+    assert {HIT_ROBOT_ENV, HIT_SELF} <= set(ref.first_kind.tolist()) | set(ref_hit.tolist()), "the case must hold hits"
+    B, S = q.shape[:2]
+    out = SweepResult(**{f.name: wp.full((B,) if f.name.startswith("first_") else (B, S), np.nan if f.name.startswith("d_") else -7,
+                                         dtype=float if f.name.startswith("d_") else wp.int32, device=device)
+                         for f in dataclasses.fields(SweepResult)})
+    hit = wp.full(len(q_check), -7, dtype=wp.int32, device=device)
+    body_q = wp.empty((len(q_check), model.chain.link_count), dtype=wp.transform, device=device)
+    q_wp, q_check_wp = wp.array(q, dtype=float, device=device), wp.array(q_check, dtype=float, device=device)
+    inputs_wp = {k: _on_device(v, device) for k, v in inputs.items()}
+    check_wp = {k: _on_device(v, device) for k, v in check_kw.items()}
+    with no_host_copy():
+        with pytest.raises(AssertionError, match="host"):
+            q_wp.numpy()  # the guard is live
+        res = sweep_collisions(model, env, q_wp, object=obj, out=out, **inputs_wp)
+        got_hit = check_collisions(model, env, q_check_wp, object=obj, hit=hit, body_q=body_q, **check_wp)
+        defaults = sweep_collisions(model, env, q_wp), check_collisions(model, env, q_check_wp)  # device-filled defaults
+    assert res is out and got_hit is hit
+    _assert_same(res.numpy(), ref)
+    np.testing.assert_array_equal(got_hit.numpy(), ref_hit)
+    _assert_same(defaults[0].numpy(), sweep_collisions(model, env, q).numpy())
+    np.testing.assert_array_equal(defaults[1].numpy(), check_collisions(model, env, q_check).numpy())
+
+
+_OUT_FORMAT = r"^{name} is {got}; expected a {dtype} wp\.array of shape \({shape}\) on cpu$"
+
+
+def test_wrong_caller_outputs_are_rejected():
+    model, env, obj, q, inputs = _scene("cpu")
+    good = sweep_collisions(model, env, q)
+    cases = [
+        (dataclasses.replace(good, d_self=wp.zeros((2, 3), dtype=float)), "out.d_self", r"float32 \(2, 3\) on cpu", "float32", "2, 4"),
+        (dataclasses.replace(good, first_kind=wp.zeros(2, dtype=float)), "out.first_kind", r"float32 \(2,\) on cpu", "int32", "2,"),
+        (dataclasses.replace(good, hit_link=np.zeros((2, 4), np.int32)), "out.hit_link", "ndarray", "int32", "2, 4"),
+    ]
+    for out, name, got, dtype, shape in cases:
+        with pytest.raises(InputError, match=_OUT_FORMAT.format(name=name, got=got, dtype=dtype, shape=shape)):
+            sweep_collisions(model, env, q, out=out)
+    with pytest.raises(InputError, match=r"^out is a dict; expected a SweepResult of wp\.arrays$"):
+        sweep_collisions(model, env, q, out={})
+    with pytest.raises(InputError, match=_OUT_FORMAT.format(name="hit", got=r"int32 \(3,\) on cpu", dtype="int32", shape="8,")):
+        check_collisions(model, env, q.reshape(8, 2), hit=wp.zeros(3, dtype=wp.int32))
+    with pytest.raises(InputError, match=_OUT_FORMAT.format(name="body_q", got=r"transformf \(8, 3\) on cpu", dtype="transformf",
+                                                            shape="8, 4")):
+        check_collisions(model, env, q.reshape(8, 2), body_q=wp.zeros((8, 3), dtype=wp.transform))
+
+
+_BAD_INPUTS = [  # (launcher, keyword changes, message pattern: "<name> <what is wrong>; <what is allowed>")
+    ("sweep", dict(q=np.zeros((3, 2))), r"^q has shape \(3, 2\); expected \(batch, samples, 2\)$"),
+    ("sweep", dict(q=np.full((1, 1, 2), np.nan)), r"^q contains NaN or inf; all values must be finite$"),
+    ("sweep", dict(q=wp.zeros((2, 4), dtype=float)), r"^q is a float32 wp\.array of shape \(2, 4\); expected float32 with shape \(batch, samples, 2\)$"),
+    ("check", dict(q=np.zeros((2, 3))), r"^q has shape \(2, 3\); expected \(batch, 2\)$"),
+    ("check", dict(object_mode=[0, 5]), r"^object_mode has value 5; allowed: 0 \(none\), 1 \(held\), 2 \(fixed\)$"),
+    ("sweep", dict(object_mode=0.5), r"^object_mode has dtype float64; expected 0 \(none\), 1 \(held\), 2 \(fixed\)$"),
+    ("check", dict(object_mode=1, T_G_O=[0, 0, 0, 0, 0, 0, 2.0]), r"^T_G_O\[0\] has a quaternion of norm 2\.000000; quaternions \[qx, qy, qz, qw\] must be unit \(±0\.001\)$"),
+    ("sweep", dict(T_W_O=np.zeros((2, 6))), r"^T_W_O has shape \(2, 6\); expected \(2, 7\)$"),
+    ("sweep", dict(T_G_O=[0, np.nan, 0, 0, 0, 0, 1.0]), r"^T_G_O contains NaN or inf; all values must be finite$"),
+    ("sweep", dict(object_tol=-0.001), r"^object_tol has value -0\.001; expected values >= 0$"),
+    ("check", dict(object_tol=[0.0, np.inf]), r"^object_tol contains NaN or inf; all values must be finite$"),
+    ("sweep", dict(segment=[[0.5, 0, 0, 0]] * 2), r"^segment has dtype float64; expected integers$"),
+    ("sweep", dict(sample_count=[1, 2, 3]), r"^sample_count has shape \(3,\); expected \(2,\)$"),
+    ("sweep", dict(cutoff=0.5), r"^cutoff is 0\.5; expected a finite number in \(0, 0\.2\] m$"),
+    ("sweep", dict(cutoff=0.01, clearance=0.02), r"^cutoff is 0\.01; expected a finite number in \(0\.02, 0\.2\] m$"),
+    ("sweep", dict(cutoff=0.1, contact_cutoff=0.15), r"^contact_cutoff is 0\.15; expected a finite number in \(0, 0\.1\] m$"),
+    ("sweep", dict(cutoff=np.nan), r"^cutoff is nan; expected a finite number in \(0, 0\.2\] m$"),
+    ("check", dict(clearance=np.nan), r"^clearance is nan; expected a finite number in \[-inf, inf\] m$"),
+    ("check", dict(narrow_tol=-1e-3), r"^narrow_tol is -0\.001; expected a finite number in \[0, inf\] m$"),
+    ("check", dict(env="boxes"), r"^env is a str; expected a BoxEnvironment or MeshEnvironment$"),
+    ("sweep", dict(object="cuboid"), r"^object is a str; expected an ObjectGeometry or None$"),
+    ("check", dict(hulls=LinkHulls.empty(2)), r"^hulls is LinkHulls of 2 links; expected LinkHulls for the chain's 4 links or None$"),
+]
+
+
+@pytest.mark.parametrize("launcher, change, pattern", _BAD_INPUTS, ids=[f"{c[0]}-{'-'.join(c[1])}" for c in _BAD_INPUTS])
+def test_bad_inputs_raise_one_line_errors(launcher, change, pattern):
+    model, env, obj, q, _ = _scene("cpu")
+    kw = dict(env=env, q=q if launcher == "sweep" else q[:, 0], object=obj) | change
+    fn = sweep_collisions if launcher == "sweep" else check_collisions
+    with pytest.raises(InputError, match=pattern) as err:
+        fn(model, kw.pop("env"), kw.pop("q"), **kw)
+    assert "\n" not in str(err.value)
+
+
+def test_device_input_values_are_checked_only_when_asked():
+    """NaN q, a non-unit T_G_O and a negative object_tol in wp.arrays: no check (no sync) by default, an error under value_checks()."""
+    model, env, obj, q, _ = _scene("cpu")
+    bad_q = q.copy()
+    bad_q[1, 2, 0] = np.nan
+    cases = [
+        (dict(q=wp.array(bad_q, dtype=float)), r"^q contains NaN or inf; all values must be finite$"),
+        (dict(T_G_O=wp.array(np.array([[0, 0, 0, 0, 0, 0, 1.0], [0, 0, 0, 0, 0, 0.5, 1.0]], np.float32), dtype=wp.transform)),
+         r"^T_G_O contains NaN, inf or a non-unit quaternion; poses must be finite with unit quaternions \(±0\.001\)$"),
+        (dict(object_tol=wp.array(np.full((2, 4), -1.0, np.float32), dtype=float)), r"^object_tol has a value below 0; expected values >= 0$"),
+    ]
+    for change, pattern in cases:
+        kw = dict(q=q, object=obj, object_mode=1) | change
+        sweep_collisions(model, env, kw.pop("q"), **kw)  # unchecked: runs
+        kw = dict(q=q, object=obj, object_mode=1) | change
+        with value_checks(), pytest.raises(InputError, match=pattern):
+            sweep_collisions(model, env, kw.pop("q"), **kw)
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA graph capture needs a CUDA device; none here")
+def test_check_and_sweep_capture_in_a_cuda_graph():
+    """Both launchers with device inputs and outputs captured once, replayed on new q: equal to a direct launch."""
+    device = "cuda:0"
+    model, env, obj, q, inputs = _scene(device)
+    q_wp = wp.array(q, dtype=float, device=device)
+    inputs_wp = {k: _on_device(v, device) for k, v in inputs.items()}
+    q_check, check_kw = _check_inputs(inputs, q)
+    q_check_wp = wp.array(q_check, dtype=float, device=device)
+    check_wp = {k: _on_device(v, device) for k, v in check_kw.items()}
+    out = sweep_collisions(model, env, q_wp, object=obj, **inputs_wp)  # compiles and loads the modules before the capture
+    hit = check_collisions(model, env, q_check_wp, object=obj, **check_wp)
+    with wp.ScopedCapture(device) as capture:
+        sweep_collisions(model, env, q_wp, object=obj, out=out, **inputs_wp)
+        check_collisions(model, env, q_check_wp, object=obj, hit=hit, **check_wp)
+    q2 = np.random.default_rng(5).uniform(-3.1, 3.1, q.shape).astype(np.float32)
+    q_wp.assign(q2)
+    q_check_wp.assign(q2.reshape(q_check.shape))
+    wp.capture_launch(capture.graph)
+    _assert_same(out.numpy(), sweep_collisions(model, env, q2, object=obj, **inputs).numpy())
+    np.testing.assert_array_equal(hit.numpy(), check_collisions(model, env, q2.reshape(q_check.shape), object=obj, **check_kw).numpy())

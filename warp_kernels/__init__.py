@@ -4,12 +4,48 @@ Imports only warp and numpy, so any Warp project can `import warp_kernels`.
 """
 
 from ._launch import cpu_thread_count
-from ._validate import InputError
-from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain
-from .fk import chain_fk, chain_jacobian, eval_fk, eval_jacobian, joint_transform
-from .ik import IKConfig, IKPathResult, IKResult, IKSeedMode, IKSelect, eval_conditioning, solve_ik, solve_ik_path
+from ._validate import InputError, value_checks
+from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain, joint_transform
+from .fk import eval_fk, eval_jacobian
+from .functions import ChainFunctions, chain_functions
+from .ik import IKConditioning, IKPathResult, IKResult, eval_conditioning, solve_ik, solve_ik_path
+from .ik_lm import (
+    IK_SEED_DETERMINISTIC,
+    IK_SEED_RANDOM,
+    IK_SELECT_FIRST,
+    IK_SELECT_NEAREST,
+    IKConfig,
+    IKSeedMode,
+    IKSelect,
+    IKSettings,
+    ik_lm_solve,
+    ik_multi_seed_solve,
+)
+from .ik_math import (
+    IK_MAX_DOF,
+    IKChainData,
+    cholesky6_solve,
+    ik_chain_data,
+    ik_conditioning,
+    ik_tip_fk,
+    ik_tip_fk_jacobian,
+    mat_J,
+    pose_error,
+    vec_q,
+)
 from .narrow import DEFAULT_NARROW_TOL, LinkHulls
-from .sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry, box_sdf, env_distance, env_object_distance, eval_sdf
+from .sdf import (
+    BoxEnvData,
+    BoxEnvironment,
+    MeshEnvData,
+    MeshEnvironment,
+    ObjectData,
+    ObjectGeometry,
+    box_sdf,
+    env_distance,
+    env_object_distance,
+    eval_sdf,
+)
 from .sweep import (
     HIT_NONE,
     HIT_OBJECT_ENV,
@@ -20,6 +56,7 @@ from .sweep import (
     OBJECT_HELD,
     OBJECT_NONE,
     SphereModel,
+    SphereModelData,
     SweepResult,
     check_collisions,
     sweep_collisions,
@@ -36,10 +73,14 @@ __all__ = [
     "OBJECT_FIXED",
     "OBJECT_HELD",
     "OBJECT_NONE",
+    "BoxEnvData",
     "BoxEnvironment",
+    "MeshEnvData",
     "MeshEnvironment",
+    "ObjectData",
     "ObjectGeometry",
     "SphereModel",
+    "SphereModelData",
     "SweepResult",
     "box_sdf",
     "check_collisions",
@@ -50,6 +91,7 @@ __all__ = [
     "eval_sdf",
     "sweep_collisions",
     "InputError",
+    "value_checks",
     "JOINT_FIXED",
     "JOINT_PRISMATIC",
     "JOINT_REVOLUTE",
@@ -60,11 +102,29 @@ __all__ = [
     "IKSeedMode",
     "IKSelect",
     "KinematicChain",
-    "chain_fk",
-    "chain_jacobian",
+    "ChainFunctions",
+    "chain_functions",
     "eval_fk",
     "eval_jacobian",
     "joint_transform",
     "solve_ik",
     "solve_ik_path",
+    "IK_MAX_DOF",
+    "IK_SEED_DETERMINISTIC",
+    "IK_SEED_RANDOM",
+    "IK_SELECT_FIRST",
+    "IK_SELECT_NEAREST",
+    "IKChainData",
+    "IKConditioning",
+    "IKSettings",
+    "cholesky6_solve",
+    "ik_chain_data",
+    "ik_conditioning",
+    "ik_lm_solve",
+    "ik_multi_seed_solve",
+    "ik_tip_fk",
+    "ik_tip_fk_jacobian",
+    "mat_J",
+    "pose_error",
+    "vec_q",
 ]

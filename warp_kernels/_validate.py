@@ -90,6 +90,13 @@ def _count_nonfinite(a: wp.array[float], flag: wp.array[wp.int32]):
 
 
 @wp.kernel
+def _count_below(a: wp.array[float], lo: float, flag: wp.array[wp.int32]):
+    i = wp.tid()
+    if a[i] < lo:
+        wp.atomic_add(flag, 0, 1)
+
+
+@wp.kernel
 def _count_bad_poses(a: wp.array[wp.transform], tol: float, flag: wp.array[wp.int32]):
     i = wp.tid()
     X = a[i]
@@ -123,16 +130,17 @@ def _shape_text(shape) -> str:
 
 
 def _shape_ok(shape, expected) -> bool:
-    return len(shape) == len(expected) and all(e is None or s == e for s, e in zip(shape, expected))
+    return len(shape) == len(expected) and all(e is None or isinstance(e, str) or s == e for s, e in zip(shape, expected))
 
 
-def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, finite: bool = True, broadcast: bool = False) -> wp.array:
-    """Check a float array of `shape` (None = any length, at least 1) and return it as a contiguous `wp.array` on `device`.
+def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, finite: bool = True, broadcast: bool = False,
+                lo: float | None = None) -> wp.array:
+    """Check a float array of `shape` (None or an axis name = any length) and return it as a contiguous `wp.array` on `device`.
 
     `dtype` is a float scalar or vector/transform type whose components fill the trailing axes of a
     host input (e.g. `wp.transform`: host shape (n, 7) for `shape` (n,)). A host input may broadcast to
     `shape` when `broadcast`. A `wp.array` must already have `dtype` and `shape` and is moved only if it
-    lives on another device.
+    lives on another device. `lo`: every value must be >= lo.
     """
     device = resolve_device(device)
     width = 0 if wp.types.type_is_scalar(dtype) else wp.types.type_size(dtype)
@@ -142,13 +150,15 @@ def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, fin
                         f"expected {wp.types.type_repr(dtype)} with shape {_shape_text(shape)}")
         if finite and _value_checks and not _device_values_ok(_count_nonfinite, _flat(value)):
             raise _fail(name, "contains NaN or inf", "all values must be finite")
+        if lo is not None and _value_checks and not _device_values_ok(_count_below, _flat(value), float(lo)):
+            raise _fail(name, f"has a value below {lo:g}", f"expected values >= {lo:g}")
         return value if value.device == device else value.to(device)
     arr = np.asarray(value)
     if arr.dtype.kind not in "fiub":
         raise _fail(name, f"has dtype {arr.dtype}", "expected real numbers")
     host_shape = tuple(shape) + ((width,) if width else ())
     if broadcast and not _shape_ok(arr.shape, host_shape):
-        target = tuple(s if s is not None else (arr.shape[0] if arr.ndim == len(host_shape) else 1) for s in host_shape)
+        target = tuple(s if not (s is None or isinstance(s, str)) else (arr.shape[0] if arr.ndim == len(host_shape) else 1) for s in host_shape)
         try:
             arr = np.broadcast_to(arr, target)
         except ValueError:
@@ -159,6 +169,8 @@ def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, fin
         raise _fail(name, "is empty", "the batch needs at least one row")
     if finite and not np.isfinite(arr).all():
         raise _fail(name, "contains NaN or inf", "all values must be finite")
+    if lo is not None and np.any(arr < lo):
+        raise _fail(name, f"has value {arr[arr < lo].flat[0]:g}", f"expected values >= {lo:g}")
     return wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=dtype, device=device)
 
 
@@ -171,24 +183,28 @@ def check_batch(name: str, value, width: int, device, *, finite: bool = True) ->
     return check_array(name, value, (None, width), device, finite=finite)
 
 
-def check_poses(name: str, value, n: int | None, device) -> wp.array:
+def check_poses(name: str, value, n: int | None | tuple, device) -> wp.array:
     """Check poses [x, y, z, qx, qy, qz, qw] (m) with unit quaternions and return a (n,) `wp.array[wp.transform]`.
 
     A host input is (n, 7), or (7,) for one pose used n times; `n` None takes the batch from the input.
+    `n` may also be a shape tuple as in `check_array`, e.g. (None, "samples"): host input (batch, samples, 7).
     """
+    shape = n if isinstance(n, tuple) else (n,)
     if isinstance(value, wp.array):
-        poses = check_array(name, value, (n,), device, dtype=wp.transform, finite=False)
-        if _value_checks and not _device_values_ok(_count_bad_poses, poses, UNIT_QUAT_TOL):
+        poses = check_array(name, value, shape, device, dtype=wp.transform, finite=False)
+        flat = (poses if poses.is_contiguous else wp.clone(poses)).flatten() if _value_checks else None
+        if flat is not None and not _device_values_ok(_count_bad_poses, flat, UNIT_QUAT_TOL):
             raise _fail(name, "contains NaN, inf or a non-unit quaternion", f"poses must be finite with unit quaternions (±{UNIT_QUAT_TOL})")
         return poses
     arr = np.asarray(value, dtype=np.float64) if np.asarray(value).dtype.kind in "fiu" else np.asarray(value)
-    if arr.ndim == 1 and arr.shape == (7,):
+    if len(shape) == 1 and arr.shape == (7,):
         arr = np.broadcast_to(arr, (1 if n is None else n, 7))
-    poses = check_array(name, arr, (n,), device, dtype=wp.transform)
-    norms = np.linalg.norm(arr[:, 3:], axis=1)
-    bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_QUAT_TOL)
+    poses = check_array(name, arr, shape, device, dtype=wp.transform)
+    norms = np.linalg.norm(arr[..., 3:], axis=-1)
+    bad = np.argwhere(np.abs(norms - 1.0) > UNIT_QUAT_TOL)
     if bad.size:
-        raise _fail(f"{name}[{bad[0]}]", f"has a quaternion of norm {norms[bad[0]]:.6f}",
+        idx = tuple(int(i) for i in bad[0])
+        raise _fail(f"{name}[{', '.join(map(str, idx))}]", f"has a quaternion of norm {norms[idx]:.6f}",
                     f"quaternions [qx, qy, qz, qw] must be unit (±{UNIT_QUAT_TOL})")
     return poses
 
@@ -224,8 +240,11 @@ def check_output(arr, name: str, shape: tuple, dtype, device, *, requires_grad: 
     if arr is None:
         return wp.empty(shape, dtype=dtype, device=device, requires_grad=requires_grad)
     if not isinstance(arr, wp.array) or tuple(arr.shape) != tuple(shape) or arr.dtype != dtype or arr.device != device:
-        got = f"{wp.types.type_repr(arr.dtype)} {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array) else type(arr).__name__
-        raise _fail(name, f"is {got}", f"expected a {wp.types.type_repr(dtype)} wp.array of shape {tuple(shape)} on {device}")
+        def text(t):  # type_repr spells wp.bool as its module path
+            return "bool" if t is wp.bool else wp.types.type_repr(t)
+
+        got = f"{text(arr.dtype)} {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array) else type(arr).__name__
+        raise _fail(name, f"is {got}", f"expected a {text(dtype)} wp.array of shape {tuple(shape)} on {device}")
     return arr
 
 

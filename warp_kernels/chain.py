@@ -5,6 +5,9 @@ link `parent[i]` (-1 for a root) through joint `i`, whose origin `X_p[i]` is exp
 frame. A revolute joint rotates about `axis[i]` by q, a prismatic one slides along it; a fixed joint
 has no coordinate. The joint's child frame is `X_p[i] * motion(q)`, so its axis passes through the
 child frame origin and has the same coordinates in parent-origin and child frames.
+
+Building block (`@wp.func`): `joint_transform`, that motion. `chain_functions` (functions.py) compiles
+it into per-chain forward kinematics.
 """
 
 import hashlib
@@ -16,11 +19,28 @@ import warp as wp
 
 from ._validate import UNIT_QUAT_TOL, InputError, cached_copy, check_batch, resolve_device
 
-__all__ = ["JOINT_FIXED", "JOINT_REVOLUTE", "JOINT_PRISMATIC", "ChainData", "KinematicChain"]
+__all__ = ["JOINT_FIXED", "JOINT_REVOLUTE", "JOINT_PRISMATIC", "ChainData", "KinematicChain", "joint_transform"]
 
 JOINT_FIXED = wp.constant(0)
 JOINT_REVOLUTE = wp.constant(1)
 JOINT_PRISMATIC = wp.constant(2)
+
+
+@wp.func
+def _axis_quat(axis: wp.vec3, angle: float) -> wp.quat:
+    """Rotation by `angle` (rad) about the unit `axis`."""
+    h = 0.5 * angle
+    return wp.quat(axis * wp.sin(h), wp.cos(h))
+
+
+@wp.func
+def joint_transform(joint_type: int, axis: wp.vec3, X_p: wp.transform, q: float) -> wp.transform:
+    """Child frame of a joint in its parent frame: the origin `X_p` followed by the joint motion for q (rad or m)."""
+    if joint_type == JOINT_REVOLUTE:
+        return wp.transform(wp.transform_get_translation(X_p), wp.transform_get_rotation(X_p) * _axis_quat(axis, q))
+    if joint_type == JOINT_PRISMATIC:
+        return wp.transform(wp.transform_point(X_p, axis * q), wp.transform_get_rotation(X_p))
+    return X_p
 
 
 @wp.struct
@@ -195,3 +215,12 @@ class KinematicChain:
     def check_q(self, name: str, q) -> wp.array:
         """Validate a (batch, dof) joint array (finite floats) and return it as float32 on the chain's device."""
         return check_batch(name, q, self.dof, self.device)
+
+
+def _link_arg(chain: KinematicChain, link) -> int:
+    """Index of `link`, a link name or index: the one link-argument check of the launchers and `chain_functions`."""
+    if isinstance(link, str):
+        return chain.link_index(link)
+    if not isinstance(link, (int, np.integer)) or not 0 <= int(link) < chain.link_count:
+        raise InputError(f"link must be a link name or an index in [0, {chain.link_count}), got {link!r}")
+    return int(link)

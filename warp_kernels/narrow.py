@@ -21,8 +21,8 @@ The half-space test is exact: the lowest hull vertex.
 Building blocks (`@wp.func`): `convex_within` (generic over `HullShape` / `BoxShape`),
 `hull_env_within` (a link's parts vs an environment), `hull_box_within` (vs a box in the frame of
 the link pose), `hulls_within` (link vs link). Launchers (for tests and tools): `eval_hull_box_within`,
-`eval_hulls_within`. `link_has_hulls` says whether a link has parts; the
-callers keep the sphere answer for links without.
+`eval_hulls_within` (`wp.array` or numpy in, an int32 `wp.array` out, no host copy for device inputs).
+`link_has_hulls` says whether a link has parts; the callers keep the sphere answer for links without.
 
 Mesh environments (`MeshEnvData`): the link's parts are not tested against a general mesh;
 `hull_env_within` answers 1 there, so the conservative sphere broad phase decides.
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._validate import InputError, cached_copy, resolve_device
+from ._validate import InputError, cached_copy, check_array, check_output, check_poses, check_scalar, resolve_device
 from .sdf import BoxEnvData, MeshEnvData, box_sdf, env_distance
 
 __all__ = [
@@ -408,11 +408,11 @@ class LinkHulls:
         links = np.asarray(part_link, dtype=np.int64).reshape(-1)
         verts = [np.asarray(v, dtype=np.float64).reshape(-1, 3) for v in part_vertices]
         if len(links) != len(verts):
-            raise InputError(f"part_link ({len(links)}) and part_vertices ({len(verts)}) must describe the same parts")
+            raise InputError(f"part_link ({len(links)}) and part_vertices ({len(verts)}) disagree; expected one link per part")
         if len(links) and (links.min() < 0 or links.max() >= link_count):
-            raise InputError(f"part_link values must be link indices in [0, {link_count})")
+            raise InputError(f"part_link has a value outside [0, {link_count}); expected link indices")
         if any(len(v) == 0 or not np.isfinite(v).all() for v in verts):
-            raise InputError("every part needs at least one finite vertex (m)")
+            raise InputError("part_vertices has an empty part or a NaN/inf; every part needs at least one finite vertex (m)")
         order = np.argsort(links, kind="stable")
         links, verts = links[order], [verts[i] for i in order]
         counts = np.array([len(v) for v in verts], dtype=np.int64)
@@ -471,47 +471,70 @@ def eval_hulls_kernel(
     hit_out[i] = hulls_within(hulls, link_a, link_b, X_b_a_in[i], clearance, tol)
 
 
-def _pose_array(name, X, device):
-    a = np.asarray(X, dtype=np.float64).reshape(-1, 7)
-    if not np.isfinite(a).all() or np.any(np.abs(np.linalg.norm(a[:, 3:], axis=1) - 1.0) > 1e-3):
-        raise InputError(f"{name} must be finite (n, 7) poses [x, y, z, qx, qy, qz, qw] with unit quaternions")
-    return wp.array(a.astype(np.float32), dtype=wp.transform, device=device)
+def _link_arg(hulls: LinkHulls, name: str, link) -> int:
+    if not isinstance(link, (int, np.integer)) or not 0 <= int(link) < hulls.link_count:
+        raise InputError(f"{name} is {link!r}; expected a link index in [0, {hulls.link_count})")
+    return int(link)
+
+
+def _hulls_on(hulls, device) -> LinkHulls:
+    if not isinstance(hulls, LinkHulls):
+        raise InputError(f"hulls is a {type(hulls).__name__}; expected LinkHulls")
+    return hulls.on(device)
+
+
+def _bands(clearance, tol) -> tuple[float, float]:
+    return check_scalar("clearance", clearance, lo=0.0, unit="m"), check_scalar("tol", tol, lo=0.0, unit="m")
 
 
 def eval_hull_box_within(hulls: LinkHulls, link: int, X, center, half, *, clearance: float = 0.0,
-                         tol: float = DEFAULT_NARROW_TOL, device=None) -> np.ndarray:
+                         tol: float = DEFAULT_NARROW_TOL, device=None, hit: wp.array | None = None) -> wp.array:
     """Whether link `link`'s convex parts, posed by X, may be within `clearance` of axis-aligned boxes (`hull_box_within`).
 
     Args:
         hulls: the links' convex parts.
         link: link index.
-        X: (n, 7) link poses in the common (box) frame.
-        center, half: (n, 3) box centres and half extents, m.
+        X: (n,) `wp.transform`s, or (n, 7) / (7,) link poses in the common (box) frame.
+        center, half: (n,) `wp.vec3`s, or (n, 3) / (3,) box centres and half extents, m.
         clearance, tol: m, >= 0 (see `convex_within`).
         device: Warp device (default: the hulls').
+        hit: optional (n,) int32 output array to fill.
 
     Returns:
-        (n,) bool.
+        `hit`: (n,) int32 `wp.array`, 1 = within, 0 = apart.
     """
-    hulls = hulls.on(device if device is not None else hulls.device)
-    Xa = _pose_array("X", X, hulls.device)
+    hulls = _hulls_on(hulls, device)
+    link = _link_arg(hulls, "link", link)
+    Xa = check_poses("X", X, None, hulls.device)
     n = Xa.shape[0]
-    c, h = (wp.array(np.broadcast_to(np.asarray(v, np.float32), (n, 3)).copy(), dtype=wp.vec3, device=hulls.device) for v in (center, half))
-    hit = wp.full(n, -1, dtype=wp.int32, device=hulls.device)
-    wp.launch(eval_hull_box_kernel, dim=n, inputs=[hulls.data, int(link), float(clearance), float(tol), Xa, c, h], outputs=[hit], device=hulls.device)
-    return hit.numpy() == 1
+    c = check_array("center", center, (n,), hulls.device, dtype=wp.vec3, broadcast=True)
+    h = check_array("half", half, (n,), hulls.device, dtype=wp.vec3, broadcast=True, lo=0.0)
+    clearance, tol = _bands(clearance, tol)
+    hit = check_output(hit, "hit", (n,), wp.int32, hulls.device)
+    wp.launch(eval_hull_box_kernel, dim=n, inputs=[hulls.data, link, clearance, tol, Xa, c, h], outputs=[hit], device=hulls.device)
+    return hit
 
 
 def eval_hulls_within(hulls: LinkHulls, link_a: int, link_b: int, X_b_a, *, clearance: float = 0.0,
-                      tol: float = DEFAULT_NARROW_TOL, device=None) -> np.ndarray:
-    """Whether link a's parts, posed by `X_b_a` (n, 7) in link b's frame, may be within `clearance` of link b's (`hulls_within`).
+                      tol: float = DEFAULT_NARROW_TOL, device=None, hit: wp.array | None = None) -> wp.array:
+    """Whether link a's parts, posed by `X_b_a` in link b's frame, may be within `clearance` of link b's (`hulls_within`).
+
+    Args:
+        hulls: the links' convex parts.
+        link_a, link_b: link indices.
+        X_b_a: (n,) `wp.transform`s, or (n, 7) / (7,) poses of link a in link b's frame.
+        clearance, tol: m, >= 0 (see `convex_within`).
+        device: Warp device (default: the hulls').
+        hit: optional (n,) int32 output array to fill.
 
     Returns:
-        (n,) bool.
+        `hit`: (n,) int32 `wp.array`, 1 = within, 0 = apart.
     """
-    hulls = hulls.on(device if device is not None else hulls.device)
-    Xa = _pose_array("X_b_a", X_b_a, hulls.device)
-    hit = wp.full(Xa.shape[0], -1, dtype=wp.int32, device=hulls.device)
-    wp.launch(eval_hulls_kernel, dim=Xa.shape[0], inputs=[hulls.data, int(link_a), int(link_b), float(clearance), float(tol), Xa],
-              outputs=[hit], device=hulls.device)
-    return hit.numpy() == 1
+    hulls = _hulls_on(hulls, device)
+    link_a, link_b = _link_arg(hulls, "link_a", link_a), _link_arg(hulls, "link_b", link_b)
+    Xa = check_poses("X_b_a", X_b_a, None, hulls.device)
+    clearance, tol = _bands(clearance, tol)
+    hit = check_output(hit, "hit", Xa.shape, wp.int32, hulls.device)
+    wp.launch(eval_hulls_kernel, dim=Xa.shape[0], inputs=[hulls.data, link_a, link_b, clearance, tol, Xa], outputs=[hit],
+              device=hulls.device)
+    return hit

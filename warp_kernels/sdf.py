@@ -20,7 +20,8 @@ when p is more than r above the grid top). Each environment has a default satura
 run against either.
 
 Building blocks (`@wp.func`): `box_sdf`, `obb_box_separation`, `env_distance`,
-`env_object_distance`. Launchers: `eval_sdf`. Helpers: `box_mesh`.
+`env_object_distance`. Launchers: `eval_sdf` (`wp.array` or numpy points in, a `wp.array` out, no host
+copy for device inputs). Helpers: `box_mesh`, `check_env`.
 """
 
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ._validate import InputError, cached_copy, resolve_device
+from ._validate import InputError, cached_copy, check_array, check_output, check_scalar, resolve_device
 
 __all__ = [
     "BoxEnvData",
@@ -42,6 +43,7 @@ __all__ = [
     "obb_box_separation",
     "env_distance",
     "env_object_distance",
+    "check_env",
     "eval_sdf",
     "box_mesh",
 ]
@@ -243,11 +245,11 @@ def _as_boxes(centers, half_extents) -> tuple[np.ndarray, np.ndarray]:
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3) if np.size(centers) else np.zeros((0, 3))
     h = np.asarray(half_extents, dtype=np.float64).reshape(-1, 3) if np.size(half_extents) else np.zeros((0, 3))
     if c.shape != h.shape:
-        raise InputError(f"box centers {c.shape} and half_extents {h.shape} must both have shape (B, 3)")
+        raise InputError(f"centers {c.shape} and half_extents {h.shape} disagree; expected both of shape (B, 3)")
     if not (np.isfinite(c).all() and np.isfinite(h).all()):
-        raise InputError("box centers and half_extents must be finite")
+        raise InputError("centers or half_extents contains NaN or inf; all values must be finite")
     if np.any(h <= 0):
-        raise InputError("box half_extents must be > 0 (m)")
+        raise InputError(f"half_extents has value {h[h <= 0][0]:g}; expected values > 0 (m)")
     return c, h
 
 
@@ -314,8 +316,7 @@ class BoxEnvironment:
         """
         device = resolve_device(device)
         c, h = _as_boxes(centers, half_extents)
-        if plane_z is not None and not np.isfinite(plane_z):
-            raise InputError(f"plane_z must be finite (m) or None, got {plane_z}")
+        plane_z = None if plane_z is None else check_scalar("plane_z", plane_z, unit="m")
         grid, rest = _detect_grid(c, h) if use_grid else (None, np.arange(len(c)))
         data = BoxEnvData()
         data.plane_z = float(plane_z) if plane_z is not None else 0.0
@@ -335,8 +336,7 @@ class BoxEnvironment:
             data.grid_nx, data.grid_ny = occ.shape
             data.grid_origin, data.grid_cell = wp.vec3(*origin.astype(np.float32)), wp.vec3(*cell.astype(np.float32))
             grid_count = int(occ.sum())
-        if not (np.isfinite(max_cutoff) and max_cutoff > 0):
-            raise InputError(f"max_cutoff must be > 0 (m), got {max_cutoff}")
+        max_cutoff = check_scalar("max_cutoff", max_cutoff, lo=0.0, lo_open=True, unit="m")
         return BoxEnvironment(
             centers=c, half_extents=h, plane_z=plane_z, grid_box_count=grid_count, max_cutoff=float(max_cutoff),
             device=device, data=data,
@@ -388,11 +388,10 @@ class MeshEnvironment:
         v = np.asarray(vertices, dtype=np.float64)
         f = np.asarray(faces)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.isfinite(v).all():
-            raise InputError(f"vertices must be a finite (V >= 3, 3) array, got shape {v.shape}")
+            raise InputError(f"vertices has shape {v.shape} or a NaN/inf; expected a finite (V >= 3, 3) array (m)")
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or f.dtype.kind not in "iu" or f.min() < 0 or f.max() >= len(v):
-            raise InputError(f"faces must be a (F, 3) integer array of vertex indices in [0, {len(v)})")
-        if not (np.isfinite(max_dist) and max_dist > 0):
-            raise InputError(f"max_dist must be > 0 (m), got {max_dist}")
+            raise InputError(f"faces has shape {f.shape} and dtype {f.dtype}; expected a (F >= 1, 3) integer array of vertex indices in [0, {len(v)})")
+        max_dist = check_scalar("max_dist", max_dist, lo=0.0, lo_open=True, unit="m")
         mesh = wp.Mesh(
             points=wp.array(v.astype(np.float32), dtype=wp.vec3, device=device),
             indices=wp.array(f.astype(np.int32).reshape(-1), dtype=wp.int32, device=device),
@@ -422,7 +421,7 @@ class MeshEnvironment:
             c = np.vstack([c, [0.0, 0.0, plane_z - 0.5 * plane_depth]])
             h = np.vstack([h, [plane_half_size, plane_half_size, 0.5 * plane_depth]])
         if len(c) == 0:
-            raise InputError("a mesh environment needs at least one box or a plane")
+            raise InputError("centers is empty and plane_z is None; a mesh environment needs at least one box or a plane")
         v, f = box_mesh(c, h)
         return MeshEnvironment.from_mesh(v, f, max_dist=max_dist, device=device)
 
@@ -443,6 +442,7 @@ class ObjectGeometry:
     points: np.ndarray  # (N, 3) m, surface points in the object frame (corners included)
     device: wp.Device
     data: ObjectData = field(repr=False)
+    _copies: dict = field(default_factory=dict, repr=False)
 
     @staticmethod
     def cuboid(size, *, point_spacing: float = 0.01, device=None) -> "ObjectGeometry":
@@ -457,9 +457,8 @@ class ObjectGeometry:
         device = resolve_device(device)
         s = np.asarray(size, dtype=np.float64).reshape(-1)
         if s.shape != (3,) or not np.isfinite(s).all() or np.any(s <= 0):
-            raise InputError(f"size must be 3 positive edge lengths (m), got {np.asarray(size).tolist()}")
-        if not (np.isfinite(point_spacing) and point_spacing > 0):
-            raise InputError(f"point_spacing must be > 0 (m), got {point_spacing}")
+            raise InputError(f"size is {np.asarray(size).tolist()}; expected 3 finite edge lengths > 0 (m)")
+        point_spacing = check_scalar("point_spacing", point_spacing, lo=0.0, lo_open=True, unit="m")
         axes = [np.linspace(-0.5 * v, 0.5 * v, max(2, int(np.ceil(v / point_spacing)) + 1)) for v in s]
         pts = []
         for k in range(3):
@@ -483,8 +482,8 @@ class ObjectGeometry:
         return ObjectGeometry(size=size, points=pts, device=device, data=data)
 
     def on(self, device) -> "ObjectGeometry":
-        device = resolve_device(device)
-        return self if device == self.device else ObjectGeometry._build(self.size, self.points, device)
+        """This cuboid on `device`; copies are cached."""
+        return cached_copy(self, device, lambda d: ObjectGeometry._build(self.size, self.points, d))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -503,35 +502,32 @@ def eval_sdf_kernel(
     d_out[i] = env_distance(env, p_in[i], cutoff)
 
 
-def _check_points(name, points) -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim == 1 and p.shape[0] == 3:
-        p = p[None]
-    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-        raise InputError(f"{name} must have shape (n, 3), got {p.shape}")
-    if not np.isfinite(p).all():
-        raise InputError(f"{name} contains NaN or inf; all values must be finite")
-    return p
+def check_env(env, device) -> "BoxEnvironment | MeshEnvironment":
+    """`env` on `device` (a cached copy), or an `InputError` if it is not an environment."""
+    if not isinstance(env, (BoxEnvironment, MeshEnvironment)):
+        raise InputError(f"env is a {type(env).__name__}; expected a BoxEnvironment or MeshEnvironment")
+    return env.on(device)
 
 
-def eval_sdf(env: "BoxEnvironment | MeshEnvironment", points, *, cutoff: float | None = None, device=None) -> np.ndarray:
+def eval_sdf(env: "BoxEnvironment | MeshEnvironment", points, *, cutoff: float | None = None, device=None,
+             d: wp.array | None = None) -> wp.array:
     """Signed distances (m) from points to an environment, saturated at `cutoff`.
 
     Args:
         env: a `BoxEnvironment` or `MeshEnvironment`.
-        points: (n, 3) world points, m.
-        cutoff: saturation distance, m; default `env.max_cutoff` (for a mesh, at most max_dist + 0.15).
+        points: (n,) `wp.vec3` array, or (n, 3) / (3,) world points, m, finite.
+        cutoff: saturation distance, m, > 0; default `env.max_cutoff` (for a mesh, at most max_dist + 0.15).
         device: Warp device (default: the environment's).
+        d: optional (n,) float32 output array to fill.
 
     Returns:
-        (n,) float32 numpy array, min(signed distance, cutoff), negative inside.
+        `d`: (n,) float32 `wp.array` on the device, min(signed distance, cutoff), negative inside.
     """
-    env = env.on(device if device is not None else env.device)
-    p = _check_points("points", points)
-    cut = env.max_cutoff if cutoff is None else float(cutoff)
-    if not cut > 0:
-        raise InputError(f"cutoff must be > 0 (m), got {cutoff}")
-    p_wp = wp.array(p.astype(np.float32), dtype=wp.vec3, device=env.device)
-    d = wp.full(len(p), np.nan, dtype=float, device=env.device)
-    wp.launch(eval_sdf_kernel, dim=len(p), inputs=[env.data, cut, p_wp], outputs=[d], device=env.device)
-    return d.numpy()
+    env = check_env(env, device)
+    if not isinstance(points, wp.array) and np.ndim(points) == 1:
+        points = np.asarray(points)[None]
+    p = check_array("points", points, (None,), env.device, dtype=wp.vec3)
+    cut = env.max_cutoff if cutoff is None else check_scalar("cutoff", cutoff, lo=0.0, lo_open=True, unit="m")
+    d = check_output(d, "d", p.shape, wp.float32, env.device)
+    wp.launch(eval_sdf_kernel, dim=p.shape[0], inputs=[env.data, cut, p], outputs=[d], device=env.device)
+    return d

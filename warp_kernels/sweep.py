@@ -41,27 +41,33 @@ not apply.
 Building blocks (`@wp.func`): `link_bound_centers` (world bounding-sphere centres, computed once per
 configuration and passed to the others), `links_env_distance`, `self_distance`,
 `robot_object_distance` (sphere distances), `links_env_hit`, `self_hit`, `robot_object_hit`
-(sphere hits confirmed by the narrow phase), `sample_collision`. Launchers: `sweep_collisions` (per-sample distances + first hit per path),
-`check_collisions` (one boolean per configuration, early exit). The launch kernels are built per
-chain with its FK unrolled in (`_kernels`); the building blocks stay data-driven.
+(sphere hits confirmed by the narrow phase), `sample_collision`. Launchers: `sweep_collisions`
+(per-sample distances + first hit per path, both reduced on the device: a `SweepResult` of
+`wp.array`s), `check_collisions` (one collision kind per configuration, early exit). They take
+`wp.array` (or numpy) inputs and optional caller-owned outputs and never copy device arrays to the
+host, so they can be captured in a CUDA graph; the values of device inputs are checked only under
+`_validate.value_checks()`. The launch kernels are built per chain with its FK unrolled in
+(`_kernels`, cached by `_launch.chain_kernels`); the building blocks stay data-driven.
 
 Culling: a link's spheres are visited only when its bounding sphere can beat the current best
 (environment and object), a self pair only when the two bounding spheres can, and a sphere of the
 first link only when it can beat the best against the second link's bounding sphere.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 import warp as wp
 
-from ._launch import MIN_CHUNK_HEAVY, launch_batched
-from ._validate import InputError, cached_copy, resolve_device
+from ._launch import MIN_CHUNK_HEAVY, chain_kernels, launch_batched
+from ._validate import (
+    UNIT_QUAT_TOL, InputError, cached_copy, check_array, check_int_array, check_output, check_poses, check_scalar, resolve_device,
+)
 from .chain import KinematicChain
-from .fk import _fk_func
+from .functions import chain_functions
 from .narrow import DEFAULT_NARROW_TOL, HullData, LinkHulls, hull_box_within, hull_env_within, hulls_within, link_has_hulls
-from .sdf import BoxEnvironment, MeshEnvironment, ObjectData, ObjectGeometry, env_distance, env_object_distance
+from .sdf import ObjectData, ObjectGeometry, check_env, env_distance, env_object_distance
 
 __all__ = [
     "OBJECT_NONE",
@@ -95,7 +101,6 @@ HIT_ROBOT_ENV = wp.constant(1)
 HIT_OBJECT_ENV = wp.constant(2)
 HIT_SELF = wp.constant(3)
 HIT_ROBOT_OBJECT = wp.constant(4)
-_BIG = 1.0e6
 
 
 @wp.struct
@@ -132,8 +137,10 @@ def _link_spheres_distance(
 ):
     """Smallest signed distance (m) of link l's spheres, posed by `X`, to `geom` (environment or cuboid), started at `best`.
 
-    Returns (distance, 1 if it came below `best` else 0). Skips the spheres when the link's bounding
-    sphere cannot beat `best`; stops as soon as the distance is below `stop_below`.
+    Returns (distance, 1 if a sphere came within `best` else 0). Skips the spheres when the link's
+    bounding sphere cannot beat `best`; stops as soon as a sphere within is below `stop_below`. A
+    saturated query (the sphere is farther than `best`) is no hit, even where (best + r) - r rounds
+    below `best` (that rounding may lower the distance by an ulp, as it always has).
     """
     rb = model.link_bound_radius[l]
     if env_distance(geom, c, best + rb) - rb >= best:
@@ -143,12 +150,15 @@ def _link_spheres_distance(
     hit = int(0)
     for k in range(model.link_sphere_start[l], model.link_sphere_start[l + 1]):
         r = model.sphere_radius[k]
-        d = env_distance(geom, R * model.sphere_center[k] + t, best + r) - r
+        reach = best + r
+        e = env_distance(geom, R * model.sphere_center[k] + t, reach)
+        d = e - r
         if d < best:
             best = d
-            hit = 1
-            if best < stop_below:
-                return best, hit
+            if e < reach:  # else saturated: (best + r) - r rounded below best, which is no hit
+                hit = 1
+                if best < stop_below:
+                    return best, hit
     return best, hit
 
 
@@ -406,19 +416,16 @@ def sample_collision(
 # kernels
 
 
-_KERNELS: dict = {}
-
-
 def _kernels(chain: KinematicChain):
-    """(check kernel, sweep kernel) with the chain's FK unrolled in (`fk._fk_func`, ~1.7x the FK speed of `chain_fk`).
+    """(check kernel, sweep kernel) with the chain's FK unrolled in (`chain_functions(chain).fk_links`).
 
-    Cached per chain structure, so device copies share them. Warp does not hash `wp.static` closure
-    values, so every chain gets its own module name.
+    Built once per chain structure (`_launch.chain_kernels`), so device copies share them.
     """
-    module = f"warp_kernels.sweep_{chain.digest}"
-    if module in _KERNELS:
-        return _KERNELS[module]
-    fk = _fk_func(chain, module)
+    return chain_kernels("sweep", chain, lambda module: _build_kernels(chain, module))
+
+
+def _build_kernels(chain: KinematicChain, module: str):
+    fk_links = chain_functions(chain).fk_links
 
     @wp.kernel(module=module)
     def check_kernel(
@@ -441,8 +448,8 @@ def _kernels(chain: KinematicChain):
         hit_out: wp.array[wp.int32],  # (n,) HIT_* kind, 0 = free
     ):
         b = wp.tid()
-        fk(q_in, b, body_q_out)
         body_q = body_q_out[b]
+        fk_links(q_in[b], body_q)
         bound_c = bound_c_out[b]
         link_bound_centers(model, body_q, bound_c)
         hit_out[b] = sample_collision(
@@ -488,9 +495,8 @@ def _kernels(chain: KinematicChain):
             hit_link_out[b, s] = -1
             hit_other_out[b, s] = -1
             return
-        body_q_b = body_q_out[b]
-        fk(q_in[b], s, body_q_b)
-        body_q = body_q_b[s]
+        body_q = body_q_out[b, s]
+        fk_links(q_in[b, s], body_q)
         bound_c = bound_c_out[b, s]
         link_bound_centers(model, body_q, bound_c)
         mode = object_mode_in[b, s]
@@ -531,8 +537,7 @@ def _kernels(chain: KinematicChain):
         hit_link_out[b, s] = link
         hit_other_out[b, s] = other
 
-    _KERNELS[module] = (check_kernel, sweep_kernel)
-    return _KERNELS[module]
+    return check_kernel, sweep_kernel
 
 
 @wp.kernel
@@ -541,21 +546,24 @@ def first_hit_kernel(
     hit_link_in: wp.array2d[wp.int32],  # (batch, samples)
     segment_in: wp.array2d[wp.int32],  # (batch, samples)
     # outputs
-    first_out: wp.array2d[wp.int32],  # (batch, 4) sample, segment, link, kind; -1 (kind 0) if free
+    first_sample_out: wp.array[wp.int32],  # (batch,) first colliding sample, -1 if free
+    first_segment_out: wp.array[wp.int32],  # (batch,) its segment, -1 if free
+    first_link_out: wp.array[wp.int32],  # (batch,) its link, -1 if free
+    first_kind_out: wp.array[wp.int32],  # (batch,) its HIT_* kind, HIT_NONE if free
 ):
     b = wp.tid()
     for s in range(hit_kind_in.shape[1]):
         k = hit_kind_in[b, s]
         if k != HIT_NONE:
-            first_out[b, 0] = s
-            first_out[b, 1] = segment_in[b, s]
-            first_out[b, 2] = hit_link_in[b, s]
-            first_out[b, 3] = k
+            first_sample_out[b] = s
+            first_segment_out[b] = segment_in[b, s]
+            first_link_out[b] = hit_link_in[b, s]
+            first_kind_out[b] = k
             return
-    first_out[b, 0] = -1
-    first_out[b, 1] = -1
-    first_out[b, 2] = -1
-    first_out[b, 3] = HIT_NONE
+    first_sample_out[b] = -1
+    first_segment_out[b] = -1
+    first_link_out[b] = -1
+    first_kind_out[b] = HIT_NONE
 
 
 # ---------------------------------------------------------------------------------------------
@@ -628,13 +636,12 @@ class SphereModel:
         centers = np.asarray(sphere_center, dtype=np.float64).reshape(-1, 3)
         radii = np.asarray(sphere_radius, dtype=np.float64).reshape(-1)
         if not (len(links) == len(centers) == len(radii)) or len(links) == 0:
-            raise InputError(
-                f"sphere_link {links.shape}, sphere_center {centers.shape}, sphere_radius {radii.shape} must describe the same S >= 1 spheres"
-            )
+            raise InputError(f"sphere_link {links.shape}, sphere_center {centers.shape}, sphere_radius {radii.shape} disagree; "
+                             "expected the same S >= 1 spheres")
         if np.any(links < 0) or np.any(links >= L):
-            raise InputError(f"sphere_link values must be link indices in [0, {L})")
+            raise InputError(f"sphere_link has a value outside [0, {L}); expected link indices")
         if not (np.isfinite(centers).all() and np.isfinite(radii).all()) or np.any(radii <= 0):
-            raise InputError("sphere centres must be finite and radii finite and > 0 (m)")
+            raise InputError("sphere_center or sphere_radius has a non-finite or non-positive value; expected finite centres and radii > 0 (m)")
         order = np.argsort(links, kind="stable")
         links, centers, radii = links[order], centers[order], radii[order]
         start = np.searchsorted(links, np.arange(L + 1)).astype(np.int32)
@@ -649,18 +656,19 @@ class SphereModel:
         pairs = [(idx(a), idx(b)) for a, b in (self_pairs if len(self_pairs) else [])]
         pairs = np.array(pairs, dtype=np.int32).reshape(-1, 2)
         if len(pairs) and (pairs.min() < 0 or pairs.max() >= L or np.any(pairs[:, 0] == pairs[:, 1])):
-            raise InputError(f"self_pairs must be pairs of distinct link indices in [0, {L})")
+            raise InputError(f"self_pairs has an invalid pair; expected pairs of distinct link indices in [0, {L})")
         has = br > 0
         env = has.copy() if env_links is None else np.isin(np.arange(L), [idx(v) for v in env_links]) & has
         grip = np.isin(np.arange(L), [idx(v) for v in gripper_links])
         tool = L - 1 if tool_link is None else idx(tool_link)
         if not 0 <= tool < L:
-            raise InputError(f"tool_link must be a link of the chain, got {tool_link!r}")
+            raise InputError(f"tool_link is {tool_link!r}; expected a link of the chain (index in [0, {L}) or name)")
         off = np.asarray(tool_offset, dtype=np.float64).reshape(-1)
         if off.shape == (3,):
             off = np.concatenate([off, [0, 0, 0, 1.0]])
-        if off.shape != (7,) or not np.isfinite(off).all() or abs(np.linalg.norm(off[3:]) - 1) > 1e-4:
-            raise InputError("tool_offset must be (3,) m or a (7,) pose [x, y, z, qx, qy, qz, qw] with a unit quaternion")
+        if off.shape != (7,) or not np.isfinite(off).all() or abs(np.linalg.norm(off[3:]) - 1) > UNIT_QUAT_TOL:
+            raise InputError(f"tool_offset is {np.asarray(tool_offset).tolist()}; expected (3,) m or a finite (7,) pose "
+                             f"[x, y, z, qx, qy, qz, qw] with a unit quaternion (±{UNIT_QUAT_TOL})")
         dev = chain.device
         data = SphereModelData()
         data.sphere_center = wp.array(centers.astype(np.float32), dtype=wp.vec3, device=dev)
@@ -693,118 +701,86 @@ class SphereModel:
 class SweepResult:
     """Per-sample distances (m, +inf where a test does not apply, saturated at the cutoff) and per-path first hits.
 
-    The robot distances are the spheres': <= the true mesh distance, >= it minus the sphere margin.
-    `hit_kind` is the narrow phase's answer (exact up to `narrow_tol`) where hulls were given.
+    `sweep_collisions` returns the fields as `wp.array`s on the model's device; `.numpy()` returns a
+    `SweepResult` of numpy arrays. The robot distances are the spheres': <= the true mesh distance,
+    >= it minus the sphere margin. `hit_kind` is the narrow phase's answer (exact up to `narrow_tol`)
+    where hulls were given.
     """
 
-    d_env: np.ndarray  # (batch, samples) robot ↔ environment, spheres (lower bound)
-    d_object_env: np.ndarray  # (batch, samples) held object ↔ environment, exact separation
-    d_self: np.ndarray  # (batch, samples) self, over the checked pairs, spheres (lower bound)
-    d_robot_object: np.ndarray  # (batch, samples) robot ↔ object, spheres (lower bound)
-    hit_kind: np.ndarray  # (batch, samples) int32 HIT_* (0 = free), the first kind found in the order env, object–env, robot–object, self
-    hit_link: np.ndarray  # (batch, samples) int32 robot link of the hit, -1 if none / the object
-    hit_other: np.ndarray  # (batch, samples) int32 second link of a self hit, else -1
-    first_sample: np.ndarray  # (batch,) int32 first colliding sample, -1 if the path is free
-    first_segment: np.ndarray  # (batch,) int32 its segment id, -1 if free
-    first_link: np.ndarray  # (batch,) int32 its link, -1 if free or the object hit the environment
-    first_kind: np.ndarray  # (batch,) int32 its HIT_* kind, 0 if free
+    d_env: wp.array  # (batch, samples) float32 robot ↔ environment, spheres (lower bound)
+    d_object_env: wp.array  # (batch, samples) float32 held object ↔ environment, exact separation
+    d_self: wp.array  # (batch, samples) float32 self, over the checked pairs, spheres (lower bound)
+    d_robot_object: wp.array  # (batch, samples) float32 robot ↔ object, spheres (lower bound)
+    hit_kind: wp.array  # (batch, samples) int32 HIT_* (0 = free), the first kind found in the order env, object–env, robot–object, self
+    hit_link: wp.array  # (batch, samples) int32 robot link of the hit, -1 if none / the object
+    hit_other: wp.array  # (batch, samples) int32 second link of a self hit, else -1
+    first_sample: wp.array  # (batch,) int32 first colliding sample, -1 if the path is free
+    first_segment: wp.array  # (batch,) int32 its segment id, -1 if free
+    first_link: wp.array  # (batch,) int32 its link, -1 if free or the object hit the environment
+    first_kind: wp.array  # (batch,) int32 its HIT_* kind, 0 if free
 
-    @property
-    def colliding(self) -> np.ndarray:
-        """(batch,) bool, True where some sample collides."""
-        return self.first_sample >= 0
-
-
-def _env_on(env, device):
-    if not isinstance(env, (BoxEnvironment, MeshEnvironment)):
-        raise InputError(f"env must be a BoxEnvironment or MeshEnvironment, got {type(env).__name__}")
-    return env.on(device)
+    def numpy(self) -> "SweepResult":
+        """The same result with numpy arrays (a host copy: a sync on CUDA)."""
+        return SweepResult(**{f.name: getattr(self, f.name).numpy() for f in fields(self)})
 
 
-def _array(name, value, shape, dtype, device, *, finite=True):
-    if isinstance(value, wp.array) and value.shape == shape and value.device == device:
-        return value
-    a = np.asarray(value.numpy() if isinstance(value, wp.array) else value)
-    if a.shape != shape:
-        try:
-            a = np.broadcast_to(a, shape)
-        except ValueError:
-            raise InputError(f"{name} must have shape {shape} (or broadcast to it), got {a.shape}") from None
-    if finite and a.dtype.kind == "f" and not np.isfinite(a).all():
-        raise InputError(f"{name} contains NaN or inf; all values must be finite")
-    return wp.array(np.ascontiguousarray(a, dtype=np.float32 if dtype in (float, wp.transform) else np.int32), dtype=dtype, device=device)
+_SWEEP_FLOATS = ("d_env", "d_object_env", "d_self", "d_robot_object")  # the float32 fields of `SweepResult`
+_OBJECT_MODES = {OBJECT_NONE: "none", OBJECT_HELD: "held", OBJECT_FIXED: "fixed"}
+_DEFAULTS: dict = {}  # (what, device alias, ...) -> the stand-in hulls / object of a launch without them
 
 
-def _poses(name, value, n, device):
-    if value is None:
-        value = np.array([0, 0, 0, 0, 0, 0, 1.0])
-    if isinstance(value, wp.array) and value.dtype == wp.transform and value.shape == (n,) and value.device == device:
-        return value
-    a = np.asarray(value, dtype=np.float64)
-    a = np.broadcast_to(a, (n, 7)) if a.shape in ((7,), (1, 7)) else a
-    if a.shape != (n, 7):
-        raise InputError(f"{name} must have shape ({n}, 7) [x, y, z, qx, qy, qz, qw] or (7,), got {a.shape}")
-    if not np.isfinite(a).all():
-        raise InputError(f"{name} contains NaN or inf; poses must be finite")
-    if np.any(np.abs(np.linalg.norm(a[:, 3:], axis=1) - 1.0) > 1e-3):
-        raise InputError(f"{name} has a non-unit quaternion; quaternions (x, y, z, w) must have norm 1")
-    return wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=wp.transform, device=device)
-
-
-def _modes(value, shape, device):
-    if value is None:
-        value = 0
-    a = value if isinstance(value, wp.array) else np.asarray(value)
-    if not isinstance(a, wp.array):
-        if a.dtype.kind == "b":
-            a = a.astype(np.int32)
-        if a.dtype.kind not in "iu":
-            raise InputError(f"object_mode must be integers 0 (none), 1 (held) or 2 (fixed), got dtype {a.dtype}")
-        if a.size and (a.min() < 0 or a.max() > 2):
-            raise InputError("object_mode values must be 0 (none), 1 (held) or 2 (fixed)")
-    return _array("object_mode", a, shape, wp.int32, device)
-
-
-def _cut(env, clearance, self_clearance, cutoff=None):
-    for name, v in (("clearance", clearance), ("self_clearance", self_clearance)):
-        if not np.isfinite(v):
-            raise InputError(f"{name} must be finite (m), got {v}")
-    if cutoff is None:
-        return float(env.max_cutoff)
-    lo = max(clearance, self_clearance)
-    if not (np.isfinite(cutoff) and lo < cutoff <= env.max_cutoff):
-        raise InputError(f"cutoff must be in ({lo:g}, {env.max_cutoff:g}] m, got {cutoff}")
-    return float(cutoff)
-
-
-def _object(obj, device):
-    if obj is None:
-        obj = ObjectGeometry.cuboid((1e-3, 1e-3, 1e-3), point_spacing=1.0)
-    if not isinstance(obj, ObjectGeometry):
-        raise InputError(f"object must be an ObjectGeometry, got {type(obj).__name__}")
-    return obj.on(device)
-
-
-_NO_HULLS: dict = {}  # (link_count, device alias) -> LinkHulls.empty
+def _sweep_outputs(out, batch: int, samples: int, device) -> SweepResult:
+    """The caller's `out` after checking each array, or new arrays (written in full by the kernels)."""
+    if out is not None and not isinstance(out, SweepResult):
+        raise InputError(f"out is a {type(out).__name__}; expected a SweepResult of wp.arrays")
+    arrays = {}
+    for f in fields(SweepResult):
+        shape = (batch,) if f.name.startswith("first_") else (batch, samples)
+        dtype = wp.float32 if f.name in _SWEEP_FLOATS else wp.int32
+        arrays[f.name] = check_output(None if out is None else getattr(out, f.name), f"out.{f.name}", shape, dtype, device)
+    return SweepResult(**arrays) if out is None else out
 
 
 def _hulls(hulls, model) -> HullData:
     """The narrow-phase data for a launch: `hulls` on the model's device, or no parts (spheres only) for None."""
     L, device = model.chain.link_count, model.device
     if hulls is None:
-        key = (L, device.alias)
-        if key not in _NO_HULLS:
-            _NO_HULLS[key] = LinkHulls.empty(L, device=device)
-        return _NO_HULLS[key].data
+        key = ("hulls", device.alias, L)
+        if key not in _DEFAULTS:
+            _DEFAULTS[key] = LinkHulls.empty(L, device=device)
+        return _DEFAULTS[key].data
     if not isinstance(hulls, LinkHulls) or hulls.link_count != L:
-        raise InputError(f"hulls must be LinkHulls for the chain's {L} links")
+        got = f"LinkHulls of {hulls.link_count} links" if isinstance(hulls, LinkHulls) else f"a {type(hulls).__name__}"
+        raise InputError(f"hulls is {got}; expected LinkHulls for the chain's {L} links or None")
     return hulls.on(device).data
 
 
-def _narrow_tol(tol) -> float:
-    if not (np.isfinite(tol) and tol >= 0):
-        raise InputError(f"narrow_tol must be >= 0 (m), got {tol}")
-    return float(tol)
+def _object_inputs(obj, object_mode, T_G_O, T_W_O, object_tol, shape: tuple, device):
+    """(object data, mode, T_G_O, T_W_O, object_tol) of a launch over `shape` = (n,) or (batch, samples), checked.
+
+    Omitted inputs are filled on the device (no object, identity poses, no tolerance): no upload,
+    so a launch with device inputs can be captured in a CUDA graph.
+    """
+    if obj is None:
+        key = ("object", device.alias)
+        if key not in _DEFAULTS:
+            _DEFAULTS[key] = ObjectGeometry.cuboid((1e-3, 1e-3, 1e-3), point_spacing=1.0, device=device)
+        obj = _DEFAULTS[key]
+    if not isinstance(obj, ObjectGeometry):
+        raise InputError(f"object is a {type(obj).__name__}; expected an ObjectGeometry or None")
+    n = shape[0]
+    identity = wp.transform_identity()
+    mode = wp.zeros(shape, dtype=wp.int32, device=device) if object_mode is None else check_int_array(
+        "object_mode", object_mode, shape, device, allowed=_OBJECT_MODES)
+    tgo = wp.full(n, identity, dtype=wp.transform, device=device) if T_G_O is None else check_poses("T_G_O", T_G_O, n, device)
+    two = wp.full(n, identity, dtype=wp.transform, device=device) if T_W_O is None else check_poses("T_W_O", T_W_O, n, device)
+    tol = wp.zeros(shape, dtype=float, device=device) if object_tol is None else check_array(
+        "object_tol", object_tol, shape, device, broadcast=True, lo=0.0)
+    return obj.on(device).data, mode, tgo, two, tol
+
+
+def _clearances(clearance, self_clearance) -> tuple[float, float]:
+    return check_scalar("clearance", clearance, unit="m"), check_scalar("self_clearance", self_clearance, unit="m")
 
 
 def check_collisions(
@@ -816,59 +792,59 @@ def check_collisions(
     object_mode=None,
     T_G_O=None,
     T_W_O=None,
-    object_tol=0.0,
+    object_tol=None,
     clearance: float = 0.0,
     self_clearance: float = 0.0,
     hulls: LinkHulls | None = None,
     narrow_tol: float = DEFAULT_NARROW_TOL,
     device=None,
     threads: int | None = None,
+    hit: wp.array | None = None,
     body_q: wp.array | None = None,
 ) -> wp.array:
     """Collision kind of each configuration, stopping at the first collision found (fast boolean check).
 
+    Array inputs are numpy or `wp.array`s (moved to the device if elsewhere); with device inputs the
+    launch does no host copy or sync.
+
     Args:
         model: the robot sphere model.
         env: `BoxEnvironment` or `MeshEnvironment`.
-        q: (n, dof) joint positions, rad, finite.
+        q: (n, dof) joint positions, rad, finite (`wp.array2d[float]` or numpy).
         object: the cuboid (`ObjectGeometry`); needed where object_mode != 0.
-        object_mode: (n,) or scalar OBJECT_NONE / OBJECT_HELD / OBJECT_FIXED; default none.
-        T_G_O: (n, 7) or (7,) object pose in the tool frame (held mode).
-        T_W_O: (n, 7) or (7,) object pose in the world (fixed mode).
-        object_tol: (n,) or scalar allowed object ↔ environment penetration, m.
+        object_mode: (n,) int32 or scalar OBJECT_NONE / OBJECT_HELD / OBJECT_FIXED; default none.
+        T_G_O: (n,) `wp.transform`s, or (n, 7) / (7,) object poses in the tool frame (held mode); default identity.
+        T_W_O: the same for the object pose in the world (fixed mode).
+        object_tol: (n,) or scalar allowed object ↔ environment penetration, m, >= 0; default 0.
         clearance: distance below which robot/object ↔ environment counts as a collision, m.
         self_clearance: the same for self-collision, m.
         hulls: the links' convex parts (`LinkHulls`) for the exact narrow phase; None: spheres only.
         narrow_tol: m, >= 0, band above a clearance in which the narrow phase may report a hit.
         device: Warp device (default: the model's).
         threads: CPU threads (default: all cores).
-        body_q: optional (n, link_count) `wp.transform` scratch array to reuse.
+        hit: optional (n,) int32 output array to fill.
+        body_q: optional (n, link_count) `wp.transform` scratch array to reuse (the link poses).
 
     Returns:
-        (n,) int32 `wp.array`: 0 free, else the HIT_* kind of the first collision found
+        `hit`: (n,) int32 `wp.array`, 0 free, else the HIT_* kind of the first collision found
         (checked in the order robot–env, self, object–env, robot–object).
     """
     device = resolve_device(device) if device is not None else model.device
     model = model.on(device)
-    env = _env_on(env, device)
+    env = check_env(env, device)
     chain = model.chain
     qa = chain.check_q("q", q)
     n = qa.shape[0]
-    obj = _object(object, device)
-    mode = _modes(object_mode, (n,), device)
-    tgo = _poses("T_G_O", T_G_O, n, device)
-    two = _poses("T_W_O", T_W_O, n, device)
-    tol = _array("object_tol", object_tol, (n,), float, device)
-    cutoff = _cut(env, clearance, self_clearance)
-    if body_q is None or body_q.shape != (n, chain.link_count):
-        body_q = wp.empty((n, chain.link_count), dtype=wp.transform, device=device)
+    obj, mode, tgo, two, tol = _object_inputs(object, object_mode, T_G_O, T_W_O, object_tol, (n,), device)
+    clearance, self_clearance = _clearances(clearance, self_clearance)
+    narrow_tol = check_scalar("narrow_tol", narrow_tol, lo=0.0, unit="m")
+    hit = check_output(hit, "hit", (n,), wp.int32, device)
+    body_q = check_output(body_q, "body_q", (n, chain.link_count), wp.transform, device)
     bound_c = wp.empty((n, chain.link_count), dtype=wp.vec3, device=device)
-    hit = wp.empty(n, dtype=wp.int32, device=device)
     launch_batched(
         _kernels(chain)[0],
         n,
-        params=[model.data, _hulls(hulls, model), env.data, obj.data, cutoff, float(clearance), float(self_clearance),
-                _narrow_tol(narrow_tol)],
+        params=[model.data, _hulls(hulls, model), env.data, obj, env.max_cutoff, clearance, self_clearance, narrow_tol],
         batched=[qa, mode, tgo, two, tol, body_q, bound_c, hit],
         device=device,
         threads=threads, min_chunk=MIN_CHUNK_HEAVY)
@@ -885,7 +861,7 @@ def sweep_collisions(
     object_mode=None,
     T_G_O=None,
     T_W_O=None,
-    object_tol=0.0,
+    object_tol=None,
     clearance: float = 0.0,
     self_clearance: float = 0.0,
     hulls: LinkHulls | None = None,
@@ -895,20 +871,25 @@ def sweep_collisions(
     sample_count=None,
     device=None,
     threads: int | None = None,
+    out: SweepResult | None = None,
 ) -> SweepResult:
     """Per-sample collision distances along a batch of joint paths, and the first hit of each path.
+
+    Array inputs are numpy or `wp.array`s (moved to the device if elsewhere); with device inputs the
+    launches do no host copy or sync.
 
     Args:
         model: the robot sphere model.
         env: `BoxEnvironment` or `MeshEnvironment`.
-        q: (batch, samples, dof) joint paths, rad, finite.
-        segment: (batch, samples) int segment id of each sample (reported for the first hit); default 0.
+        q: (batch, samples, dof) joint paths, rad, finite (`wp.array3d[float]` or numpy).
+        segment: (batch, samples) int32 segment id of each sample (reported for the first hit); default 0.
         object: the cuboid (`ObjectGeometry`); needed where object_mode != 0.
-        object_mode: (batch, samples), (batch, 1) or scalar OBJECT_NONE / OBJECT_HELD / OBJECT_FIXED.
-        T_G_O: (batch, 7) or (7,) object pose in the tool frame (held samples), m.
-        T_W_O: (batch, 7) or (7,) resting object pose in the world (fixed samples), m.
-        object_tol: (batch, samples) or broadcastable, allowed object ↔ environment penetration, m
-            (small at the pick-grasp and place-release samples where the object rests on its support).
+        object_mode: (batch, samples), (batch, 1) or scalar OBJECT_NONE / OBJECT_HELD / OBJECT_FIXED; default none.
+        T_G_O: (batch,) `wp.transform`s, or (batch, 7) / (7,) object poses in the tool frame (held samples), m;
+            default identity.
+        T_W_O: the same for the resting object pose in the world (fixed samples).
+        object_tol: (batch, samples) or broadcastable, allowed object ↔ environment penetration, m, >= 0
+            (small at the pick-grasp and place-release samples where the object rests on its support); default 0.
         clearance, self_clearance: collision thresholds, m.
         hulls: the links' convex parts (`LinkHulls`) for the exact narrow phase; None: spheres only.
         narrow_tol: m, >= 0, band above a clearance in which the narrow phase may report a hit.
@@ -918,57 +899,43 @@ def sweep_collisions(
             (max(clearance, self_clearance), cutoff]; default `cutoff`. Just above the clearances,
             those two tests only find hits (their distances then read `contact_cutoff` when free),
             which is much cheaper.
-        sample_count: (batch,) int samples to check per path (e.g. up to its first IK failure);
+        sample_count: (batch,) int32 samples to check per path (e.g. up to its first IK failure);
             later samples are skipped (distances +inf, no hit). Default: all.
         device: Warp device (default: the model's).
         threads: CPU threads (default: all cores).
+        out: optional `SweepResult` of output arrays to fill (e.g. a previous call's).
 
     Returns:
-        `SweepResult` (numpy arrays).
+        `out`: a `SweepResult` of `wp.array`s on the device (`.numpy()` for numpy).
     """
     device = resolve_device(device) if device is not None else model.device
     model = model.on(device)
-    env = _env_on(env, device)
+    env = check_env(env, device)
     chain = model.chain
-    qn = q.numpy() if isinstance(q, wp.array) else np.asarray(q)
-    if qn.ndim != 3 or qn.shape[2] != chain.dof or qn.shape[0] == 0 or qn.shape[1] == 0:
-        raise InputError(f"q must have shape (batch, samples, {chain.dof}), got {qn.shape}")
-    if qn.dtype.kind not in "fiu" or not np.isfinite(qn).all():
-        raise InputError("q must hold finite real numbers (rad)")
-    B, S = qn.shape[:2]
-    qa = wp.array(np.ascontiguousarray(qn, dtype=np.float32), dtype=float, device=device)
-    seg = _array("segment", 0 if segment is None else segment, (B, S), wp.int32, device)
-    obj = _object(object, device)
-    mode = _modes(object_mode, (B, S), device)
-    tgo = _poses("T_G_O", T_G_O, B, device)
-    two = _poses("T_W_O", T_W_O, B, device)
-    tol = _array("object_tol", object_tol, (B, S), float, device)
-    if np.any(tol.numpy() < 0):
-        raise InputError("object_tol must be >= 0 (m)")
-    cutoff = _cut(env, clearance, self_clearance, cutoff)
-    contact_cutoff = cutoff if contact_cutoff is None else _cut(env, clearance, self_clearance, contact_cutoff)
-    if contact_cutoff > cutoff:
-        raise InputError(f"contact_cutoff must be <= cutoff ({cutoff:g} m), got {contact_cutoff}")
-    count = _array("sample_count", S if sample_count is None else sample_count, (B,), wp.int32, device)
+    qa = check_array("q", q, ("batch", "samples", chain.dof), device)
+    B, S = qa.shape[:2]
+    seg = wp.zeros((B, S), dtype=wp.int32, device=device) if segment is None else check_int_array("segment", segment, (B, S), device)
+    obj, mode, tgo, two, tol = _object_inputs(object, object_mode, T_G_O, T_W_O, object_tol, (B, S), device)
+    clearance, self_clearance = _clearances(clearance, self_clearance)
+    lo = max(clearance, self_clearance)
+    cutoff = env.max_cutoff if cutoff is None else check_scalar("cutoff", cutoff, lo=lo, hi=env.max_cutoff, lo_open=True, unit="m")
+    contact_cutoff = cutoff if contact_cutoff is None else check_scalar(
+        "contact_cutoff", contact_cutoff, lo=lo, hi=cutoff, lo_open=True, unit="m")
+    narrow_tol = check_scalar("narrow_tol", narrow_tol, lo=0.0, unit="m")
+    count = wp.full(B, S, dtype=wp.int32, device=device) if sample_count is None else check_int_array(
+        "sample_count", sample_count, (B,), device)
+    out = _sweep_outputs(out, B, S, device)
     body_q = wp.empty((B, S, chain.link_count), dtype=wp.transform, device=device)
     bound_c = wp.empty((B, S, chain.link_count), dtype=wp.vec3, device=device)
-    outs_f = [wp.full((B, S), np.nan, dtype=float, device=device) for _ in range(4)]
-    outs_i = [wp.full((B, S), -7, dtype=wp.int32, device=device) for _ in range(3)]
     launch_batched(
         _kernels(chain)[1],
         B,
-        params=[model.data, _hulls(hulls, model), env.data, obj.data, cutoff, contact_cutoff, float(clearance),
-                float(self_clearance), _narrow_tol(narrow_tol)],
-        batched=[qa, mode, tgo, two, tol, count, body_q, bound_c, *outs_f, *outs_i],
+        params=[model.data, _hulls(hulls, model), env.data, obj, cutoff, contact_cutoff, clearance, self_clearance, narrow_tol],
+        batched=[qa, mode, tgo, two, tol, count, body_q, bound_c, out.d_env, out.d_object_env, out.d_self, out.d_robot_object,
+                 out.hit_kind, out.hit_link, out.hit_other],
         extra_dim=(S,),
         device=device,
         threads=threads, min_chunk=MIN_CHUNK_HEAVY)
-    first = wp.full((B, 4), -7, dtype=wp.int32, device=device)
-    wp.launch(first_hit_kernel, dim=B, inputs=[outs_i[0], outs_i[1], seg], outputs=[first], device=device)
-    f = first.numpy()
-    d_env, d_obj, d_self, d_ro = (a.numpy() for a in outs_f)
-    kind, link, other = (a.numpy() for a in outs_i)
-    return SweepResult(
-        d_env=d_env, d_object_env=d_obj, d_self=d_self, d_robot_object=d_ro, hit_kind=kind, hit_link=link,
-        hit_other=other, first_sample=f[:, 0], first_segment=f[:, 1], first_link=f[:, 2], first_kind=f[:, 3],
-    )
+    wp.launch(first_hit_kernel, dim=B, inputs=[out.hit_kind, out.hit_link, seg],
+              outputs=[out.first_sample, out.first_segment, out.first_link, out.first_kind], device=device)
+    return out

@@ -337,7 +337,7 @@ class CollisionChecker:
     def sweep(self, q, *, segment=None, T_O_G=None, object_mode=None, T_W_O=None, object_tol=None,
               cutoff: float | None = None, contact_cutoff: float | None = None, sample_count=None,
               use_mesh: bool = False, threads=None) -> SweepResult:
-        """Per-sample distances and first hits along joint paths (see `warp_kernels.sweep_collisions`).
+        """Per-sample distances and first hits along joint paths (see `warp_kernels.sweep_collisions`), as numpy arrays.
 
         Args:
             q: (batch, samples, 7) joint paths, rad.
@@ -363,7 +363,7 @@ class CollisionChecker:
             T_G_O=self._T_G_O(T_O_G), T_W_O=T_W_O, object_tol=object_tol, clearance=self.clearance, hulls=self.hulls,
             narrow_tol=self.narrow_tol, cutoff=cutoff,
             contact_cutoff=contact_cutoff, sample_count=sample_count, threads=threads,
-        )
+        ).numpy()
 
     def is_valid(self, q) -> bool:
         """One configuration (7,) is collision-free (robot only): a state validity checker for planners."""

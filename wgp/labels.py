@@ -230,7 +230,7 @@ def _conditioning(ctx: LabelContext, q: np.ndarray, ok: np.ndarray) -> np.ndarra
     """Condition numbers of the tool Jacobian at configurations q (..., dof); NaN where `ok` is False."""
     t0 = time.perf_counter()
     q = np.where(ok[..., None], q, 0.0)
-    cond, _ = eval_conditioning(ctx.chain, q.reshape(-1, q.shape[-1]), link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset)
+    cond = eval_conditioning(ctx.chain, q.reshape(-1, q.shape[-1]), link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset).cond.numpy()
     ctx.timings["ik"] += time.perf_counter() - t0
     return np.where(ok, cond.reshape(q.shape[:-1]), np.nan)
 
