@@ -98,8 +98,11 @@ def evaluate(
     json_out: Path = typer.Option(None, "--json", help="Also write the metrics here as JSON."),
 ):
     """Per-head metrics of a trained model on a dataset's split: a table, plus JSON."""
+    from wgp.errors import InputError
     from wgp.train import evaluate as run_evaluate
 
+    if json_out is not None and (json_out.is_dir() or not json_out.parent.is_dir()):
+        raise InputError(f"--json {json_out} must be a file in an existing folder")
     metrics = run_evaluate(ckpt, data, split=split)
     Console().print(_metrics_table(f"{ckpt} on {data} ({split})", metrics))
     text = json.dumps(metrics, indent=1)

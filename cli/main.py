@@ -1,17 +1,48 @@
 """The `wgp` command line: thin typer commands over library functions."""
 
+import contextlib
 import functools
 import sys
 
 import typer
-import warp as wp
 
-wp.config.log_level = wp.LOG_ERROR  # no Warp start-up banner between our own lines (set before Warp initialises)
+try:  # typer >= 0.29 vendors click
+    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+except ImportError:
+    from click.exceptions import NoArgsIsHelpError, UsageError
 
-from warp_kernels import InputError as KernelInputError  # noqa: E402
-from wgp.errors import WgpError  # noqa: E402
+from warp_kernels import InputError as KernelInputError
+from warp_kernels._validate import resolve_device
+from wgp._warp import init_warp
+from wgp.errors import WgpError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Grasp-dependent placement feasibility labels for a Franka Panda.")
+
+class _OneLineUsageErrors(typer.core.TyperGroup):
+    """A usage error (an option value out of range, an unknown option or command) is one line on stderr and exit code 2."""
+
+    def parse_args(self, ctx, args):
+        with _one_line_usage_error():
+            return super().parse_args(ctx, args)
+
+    def invoke(self, ctx):
+        with _one_line_usage_error():
+            return super().invoke(ctx)
+
+
+@contextlib.contextmanager
+def _one_line_usage_error():
+    try:
+        yield
+    except NoArgsIsHelpError:
+        raise
+    except UsageError as e:
+        hint = f" (see {e.ctx.command_path} --help)" if e.ctx is not None else ""
+        typer.echo(f"error: {' '.join(e.format_message().split())}{hint}", err=True)
+        raise typer.Exit(code=2) from None
+
+
+app = typer.Typer(cls=_OneLineUsageErrors, add_completion=False, no_args_is_help=True,
+                  help="Grasp-dependent placement feasibility labels for a Franka Panda.")
 
 
 @app.callback()
@@ -24,11 +55,17 @@ _SIM_EXTRA = {"newton", "mujoco", "mujoco_warp", "ompl", "meshcat", "matplotlib"
 
 
 def fail_cleanly(fn):
-    """Turn a WgpError (or a kernel input error, or a missing `sim` extra) into one line on stderr and exit code 2."""
+    """Turn a WgpError (or a kernel input error, or a missing `sim` extra) into one line on stderr and exit code 2.
+
+    Warp starts quietly first, and a `device` option is checked before the command draws or writes anything.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
+            init_warp()
+            if "device" in kwargs:
+                resolve_device(kwargs["device"])
             return fn(*args, **kwargs)
         except (WgpError, KernelInputError) as e:
             typer.echo(f"error: {e}", err=True)

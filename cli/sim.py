@@ -1,5 +1,6 @@
 """`wgp exec-sim`, `wgp compare`: the executed simulation (Newton, OMPL and mujoco are imported by `sims` only when run)."""
 
+import importlib.util
 import math
 from pathlib import Path
 
@@ -7,6 +8,13 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
+
+
+def _check_sim_extra() -> None:
+    """Before anything is drawn or written: Newton (the `sim` extra) is installed, else a ModuleNotFoundError that
+    `fail_cleanly` words. Found, not imported: importing it takes seconds, and the workers import it when they run."""
+    if importlib.util.find_spec("newton") is None:
+        raise ModuleNotFoundError("No module named 'newton'", name="newton")
 
 
 def _progress_bar(console: Console, description: str, unit: str):
@@ -66,7 +74,7 @@ def exec_sim(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run with other settings in --out."),
 ):
     """Execute held-out candidates: IK gate, RRT-Connect transit, Newton physics with a friction grasp."""
-    import newton  # noqa: F401 - the sim extra, checked before anything is drawn or written
+    _check_sim_extra()
     from sims.execute import load_exec_config
     from sims.exec_sim import run_exec_sim
     from wgp.shards import check_backend
@@ -95,7 +103,7 @@ def compare(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a comparison with other settings in --out."),
 ):
     """Rank-then-plan with the model vs the random per-face baseline on identical trials (Table 1)."""
-    import newton  # noqa: F401 - the sim extra, checked before anything is drawn or written
+    _check_sim_extra()
     from sims.compare import run_compare
     from sims.execute import load_exec_config
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from wgp._fields import integer
 from wgp.config import RunConfig, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, atomic_file, file_sha256, open_dataset
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
@@ -207,7 +207,7 @@ def table1(res: dict, *, trials: int, attempts: int) -> list[dict]:
 
 def _write_table1(out: Path, rows: list[dict], attempts: int) -> None:
     keys = list(rows[0])
-    with open(out / "table1.csv", "w", newline="") as f:
+    with atomic_file(out / "table1.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
@@ -222,5 +222,6 @@ def _write_table1(out: Path, rows: list[dict], attempts: int) -> None:
         if attempts == 3:
             p = PAPER_TABLE1[r["method"]]
             lines.append(f"| {r['method']} (paper) | {p[0]} % | {p[1]} % | {p[2]} % | {p[3]} % | | | | | |")
-    (out / "table1.md").write_text("Table 1 analogue: share of trials first solved at attempt k (same pool, gate, "
-                                   "planner and budget).\n\n" + "\n".join(lines) + "\n")
+    with atomic_file(out / "table1.md") as tmp:
+        tmp.write_text("Table 1 analogue: share of trials first solved at attempt k (same pool, gate, planner and "
+                       "budget).\n\n" + "\n".join(lines) + "\n")

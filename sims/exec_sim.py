@@ -39,6 +39,7 @@ from wgp.errors import InputError
 from wgp.labels import make_label_context, seed_keys
 from wgp.scene import build_scene
 from wgp.shards import check_backend
+from wgp.transforms import check_poses
 
 from .execute import FAILURES, RECORD_TYPES, ExecConfig, Executor
 from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
@@ -129,6 +130,8 @@ def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 
         raise InputError(f"--n {n} is more than the {take.size} candidates available in {data}"
                          + (" (test routes)" if split else ""))
     rows = {k: v[take] for k, v in cols.items()}
+    for k in ("T_W_Oi", "T_Oi_G", "T_W_Of"):  # a bad pose is an error before anything is drawn or written
+        check_poses(f"{data} column {k}", rows[k])
     shard_rows = [min(shard_size, n - s) for s in range(0, n, shard_size)]
     identity = {
         "format": EXEC_FORMAT,

@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from wgp._versions import package_versions
-from wgp.dataset import write_json_atomic, write_table_atomic
+from wgp.dataset import remove_temp_files, write_json_atomic, write_table_atomic
 from wgp.errors import DatasetError, InputError
 from wgp.shards import check_backend, map_shards, verified_shards
 
@@ -60,12 +60,13 @@ class RunDir:
                 if manifest.get("format") != self.format or diff:
                     raise DatasetError(f"--out {out} holds a run with other settings ({', '.join(diff) or 'format'} differ); "
                                        f"pass --overwrite to replace it or choose another directory")
-                for sub in _FOLDERS:
-                    for tmp in (out / sub).glob(".*.tmp") if (out / sub).is_dir() else ():
-                        tmp.unlink()
+                self._remove_temp_files()
                 self.done = verified_shards(out, manifest.get("shards", []), self.identity["shard_rows"])
-        out.mkdir(parents=True, exist_ok=True)
         self.write_manifest()
+
+    def _remove_temp_files(self) -> None:
+        for sub in _FOLDERS:
+            remove_temp_files(self.out / sub)
 
     def write_manifest(self) -> None:
         write_json_atomic(self.out / self.manifest_name, {
@@ -118,6 +119,7 @@ class RunDir:
         try:
             map_shards(todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
                        on_result=finish, what=what, backend=backend, address=address)
+            self._remove_temp_files()  # left by a worker killed mid-write (its shard was rerun)
         except BaseException:
             if created and not self.done:  # failed before any shard: leave nothing behind
                 self._remove()

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wgp.dataset import atomic_file
 from wgp.errors import DatasetError, InputError, WgpError
 
 from .runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
@@ -206,9 +207,8 @@ class LocalMeshcat:
         """Write the scene (animations included) as one self-contained HTML file, atomically; returns the path."""
         path = check_html_path(path)
         html = self.vis.static_html()
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(html, encoding="utf-8")
-        os.replace(tmp, path)
+        with atomic_file(path) as tmp:
+            tmp.write_text(html, encoding="utf-8")
         return path
 
     def close(self) -> None:
@@ -277,7 +277,7 @@ def load_candidate(data, candidate_id: int) -> Candidate:
     from wgp.config import run_config_from_dict
     from wgp.dataset import LabelDataset, open_dataset
 
-    ds = open_dataset(data, verify=False)
+    ds = open_dataset(data)
     index = ds.to_numpy(["candidate_id", "grasp_id", "y_ik", "y_col", *_POSE_KEYS])
     hit = np.flatnonzero(index["candidate_id"] == int(candidate_id))
     if hit.size == 0:

@@ -175,7 +175,7 @@ def test_write_is_atomic_on_failure(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(pq, "write_table", boom)
-    with pytest.raises(OSError):
+    with pytest.raises(DatasetError, match=r"cannot write .*shard-00000\.parquet: disk full; free disk space"):
         write_shard(tmp_path, 0, _columns(5, 9))
     assert (tmp_path / "shards" / "shard-00000.parquet").read_bytes() == before
     assert [p.name for p in (tmp_path / "shards").iterdir()] == ["shard-00000.parquet"]

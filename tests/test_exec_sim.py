@@ -1,5 +1,6 @@
 """The executed simulation end to end: hand-made candidates with known outcomes, then `wgp exec-sim` and
-`wgp compare` through the real CLI on a tiny real dataset (kill and resume, bad input, Table 1)."""
+`wgp compare` through the real CLI on a tiny real dataset (kill and resume, a missing sim extra, Table 1;
+bad input: tests/test_bad_input.py)."""
 
 import csv
 import json
@@ -178,6 +179,8 @@ def test_exec_sim_kill_and_resume_equals_an_uninterrupted_run(data, tmp_path):
     assert r.returncode == 0, r.stderr
     a, b = _rows(killed), _rows(full)
     _same(a, b)  # nothing lost or duplicated, same outcome whatever the worker count
+    traj_sha = [{e["index"]: e["extra"] for e in json.loads((o / EXEC_MANIFEST).read_text())["shards"]} for o in (killed, full)]
+    assert traj_sha[0] == traj_sha[1], "a trajectory shard differs from the uninterrupted run's (results hold wall times)"
     assert len(np.unique(a["candidate_id"])) == len(a["candidate_id"]) == 4
     traj = pq.read_table(killed / "trajectories").to_pydict()
     ran = a["candidate_id"][a["plan"]]
@@ -193,30 +196,6 @@ def test_exec_sim_kill_and_resume_equals_an_uninterrupted_run(data, tmp_path):
     # the agreement table compares each label set with the outcomes it predicts
     agree = {row["label_set"]: row for row in label_agreement(read_exec_results(killed))}
     assert set(agree) == {"paper", "gt", "full"} and all(0 <= agree[s]["ik_accuracy"] <= 1 for s in agree)
-
-
-@pytest.mark.parametrize("case", ["not_a_dataset", "other_settings", "too_many", "out_is_file", "bad_config"])
-def test_exec_sim_bad_input_is_one_line_exit_2_and_writes_nothing(case, data, tmp_path):
-    out = tmp_path / "out"
-    args = ["exec-sim", "--data", str(data), "--n", "2", "--out", str(out)]
-    if case == "not_a_dataset":
-        args[2] = str(tmp_path)
-    elif case == "other_settings":
-        out.mkdir()
-        (out / EXEC_MANIFEST).write_text(json.dumps({"format": "wgp-exec-sim", "identity": {"n": 99}, "shards": []}))
-    elif case == "too_many":
-        args[4] = "100000"
-    elif case == "out_is_file":
-        out.write_text("x")
-    elif case == "bad_config":
-        (tmp_path / "bad.toml").write_text("[sim]\ndt = -1\n")
-        args += ["--config", str(tmp_path / "bad.toml")]
-    before = sorted(p.name for p in tmp_path.rglob("*"))
-    r = _run_cli(*args, timeout=120)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in r.stderr, r.stderr
-    assert sorted(p.name for p in tmp_path.rglob("*")) == before
 
 
 def test_a_missing_sim_extra_is_one_line_and_exit_2(data, tmp_path):

@@ -1,4 +1,5 @@
-"""The label pipeline and `wgp label`: determinism across worker counts, kill-and-resume, bad config, no silent overwrite.
+"""The label pipeline and `wgp label`: determinism across worker counts, resume, bad config, no silent overwrite
+(killed workers and runs, changed shards, a full disk: tests/test_faults.py; bad CLI input: tests/test_bad_input.py).
 
 These tests label with a stand-in labeller defined here (this module is importable as
 `test_pipeline` in spawned workers and in the CLI subprocess), so they test the pipeline, not the
@@ -7,9 +8,6 @@ labels; `test_real_labeller_smoke` runs the real `wgp.labels` once on a tiny run
 
 import json
 import os
-import signal
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,8 +24,6 @@ from wgp.grasps import generate_grasps
 from wgp.pipeline import plan_run, run_label, shard_inputs
 from wgp.scene import build_scene
 
-TESTS = Path(__file__).resolve().parent
-REPO = TESTS.parent
 STUB = "test_pipeline"
 
 TINY_TOML = """
@@ -93,21 +89,6 @@ def tiny_toml(tmp_path) -> Path:
     path = tmp_path / "tiny.toml"
     path.write_text(TINY_TOML)
     return path
-
-
-def _cli(*args, env_extra=None, **kw) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO), os.environ.get("PYTHONPATH", "")])}
-    env.update(env_extra or {})
-    wgp = Path(sys.executable).with_name("wgp")
-    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
-    return subprocess.Popen([*cmd, "label", *args], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True, **kw)
-
-
-def _run_cli(*args, env_extra=None, timeout=120) -> subprocess.CompletedProcess:
-    p = _cli(*args, env_extra=env_extra)
-    out, err = p.communicate(timeout=timeout)
-    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
 
 def _shard_digests(out: Path) -> dict:
@@ -281,82 +262,6 @@ def test_failure_before_the_first_shard_leaves_nothing(tiny_toml, tmp_path):
     with pytest.raises(ConfigError, match="workers"):
         run_label(load_run_config(tiny_toml), tmp_path / "o", labeller=STUB, workers=0)
     assert not (tmp_path / "o").exists()
-
-
-def test_corrupt_finished_shard_is_redone(tiny_toml, tmp_path):
-    out = tmp_path / "o"
-    run_label(load_run_config(tiny_toml), out, labeller=STUB)
-    before = _tree(out)
-    shard = out / "shards" / "shard-00001.parquet"
-    shard.write_bytes(shard.read_bytes()[:-10])
-    with pytest.raises(DatasetError, match="corrupt"):
-        open_dataset(out)
-    s = run_label(load_run_config(tiny_toml), out, labeller=STUB)
-    assert s.shards_skipped == s.shards - 1
-    assert _tree(out) == before
-
-
-# ---- the CLI --------------------------------------------------------------------------------------
-
-def test_cli_bad_config_exit_2_and_nothing_written(tmp_path):
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[pairing]\nreuse_cap = 0\n")
-    out = tmp_path / "o"
-    r = _run_cli("--out", str(out), "--config", str(bad), "--labeller", STUB)
-    assert r.returncode == 2, r.stderr
-    assert "pairing.reuse_cap" in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    assert not out.exists()
-
-
-def test_cli_existing_output_not_overwritten(tiny_toml, tmp_path):
-    out = tmp_path / "o"
-    assert _run_cli("--out", str(out), "--config", str(tiny_toml), "--labeller", STUB).returncode == 0
-    before = _tree(out)
-    r = _run_cli("--out", str(out), "--config", str(tiny_toml), "--seed", "3", "--labeller", STUB)
-    assert r.returncode == 2 and "--overwrite" in r.stderr
-    assert _tree(out) == before
-
-
-def test_cli_kill_and_resume_equals_uninterrupted(tiny_toml, tmp_path):
-    full, killed = tmp_path / "full", tmp_path / "killed"
-    args = ("--config", str(tiny_toml), "--workers", "2", "--labeller", STUB)
-    r = _run_cli("--out", str(full), *args)
-    assert r.returncode == 0, r.stderr
-    assert "positive rates" in r.stdout
-    total = len(open_dataset(full))
-
-    p = _cli("--out", str(killed), *args, env_extra={"WGP_STUB_SLEEP": "0.7"})
-    try:
-        deadline = time.time() + 90
-        while time.time() < deadline:
-            manifest = killed / MANIFEST_NAME
-            if manifest.is_file():
-                try:
-                    n = len(json.loads(manifest.read_text())["shards"])
-                except ValueError:
-                    n = 0
-                if n >= 1:
-                    break
-            time.sleep(0.05)
-        else:
-            pytest.fail("no shard finished in time")
-    finally:
-        os.killpg(p.pid, signal.SIGKILL)
-        p.communicate()
-    part = json.loads((killed / MANIFEST_NAME).read_text())
-    assert not part["complete"] and 1 <= len(part["shards"]) < part["shards_total"]
-    with pytest.raises(DatasetError, match="incomplete"):
-        open_dataset(killed)
-
-    r = _run_cli("--out", str(killed), *args)
-    assert r.returncode == 0, r.stderr
-    assert _shard_digests(killed) == _shard_digests(full)
-    a = open_dataset(killed).read()
-    b = open_dataset(full).read()
-    assert a.num_rows == b.num_rows == total and a.equals(b)
-    ids = a.column("candidate_id").to_numpy()
-    assert len(np.unique(ids)) == len(ids) == total, "lost or duplicated rows"
-    assert not list((killed / "shards").glob(".*.tmp"))
 
 
 REAL_TOML = TINY_TOML.replace("spin_count = 1", "spin_count = 2").replace("max_grasps = 6", "max_grasps = 12")  # 864 candidates

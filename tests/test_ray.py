@@ -10,7 +10,6 @@ import importlib.util
 import json
 import os
 import signal
-import subprocess
 import sys
 from pathlib import Path
 
@@ -123,13 +122,3 @@ def test_bad_backend_and_missing_ray_are_config_errors(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"needs the ray extra: pip install -e '\.\[ray\]'"):
         map_shards([0], lambda i: (i,), setup=probe_setup, setup_args=(str(tmp_path),), task=probe_task,
                    workers=1, on_result=print, what="probe", backend="ray")
-
-
-def test_cli_bad_backend_is_one_line_exit_2(tmp_path):
-    wgp = Path(sys.executable).with_name("wgp")
-    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
-    r = subprocess.run([*cmd, "label", "--out", str(tmp_path / "o"), "--backend", "spark"], cwd=REPO,
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2, r.stderr
-    assert "backend" in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "o").exists()

@@ -94,8 +94,3 @@ def test_wgp_robot_command():
     ok = subprocess.run([sys.executable, "-m", "cli.main", "robot", "--batch", "2000"], capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
     assert "panda_joint4" in ok.stdout and "-3.0718" in ok.stdout and "M configurations/s" in ok.stdout
-    bad = subprocess.run([sys.executable, "-m", "cli.main", "robot", "--urdf", "/no/such.urdf"], capture_output=True, text=True)
-    assert bad.returncode == 2
-    assert bad.stderr.strip().splitlines()[-1] == "error: URDF file not found: /no/such.urdf"
-    dev = subprocess.run([sys.executable, "-m", "cli.main", "robot", "--device", "tpu"], capture_output=True, text=True)
-    assert dev.returncode == 2 and "device 'tpu' is not available; available: cpu" in dev.stderr

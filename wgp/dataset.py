@@ -8,8 +8,9 @@ Layout of a dataset directory::
 
 `pandas.read_parquet(DIR / "shards")` and `polars.read_parquet(DIR / "shards" / "*.parquet")`
 read it directly; `open_dataset(DIR)` checks every shard's sha256 and row count against the
-manifest first. Shards and the manifest are written atomically (a hidden temporary file in the same
-folder, fsync, `os.replace`), so a killed run never leaves a half-written file under its final name.
+manifest first. Shards and the manifest are written atomically (`atomic_file`: a hidden temporary file
+in the same folder, fsync, `os.replace`), so a killed run never leaves a half-written file under its
+final name, and a full disk leaves the files already there untouched.
 
 Schema (version `SCHEMA_VERSION`), one row per grasp–place candidate. Poses are
 ``fixed_size_list<float32, 7>`` ``[x, y, z, qx, qy, qz, qw]`` (m; unit quaternion, Warp order);
@@ -72,6 +73,7 @@ rows whose targets are unknown when asked: ``to_numpy(..., known_only=("y_col",)
 import hashlib
 import json
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -95,6 +97,9 @@ __all__ = [
     "shard_name",
     "build_table",
     "write_shard",
+    "TEMP_GLOB",
+    "atomic_file",
+    "remove_temp_files",
     "write_table_atomic",
     "write_json_atomic",
     "read_manifest",
@@ -245,23 +250,52 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def _replace_atomic(tmp: Path, final: Path) -> None:
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, final)
+TEMP_GLOB = ".*.tmp"
+"""Names of the temporary files `atomic_file` writes (a killed writer may leave one behind)."""
+
+
+@contextmanager
+def atomic_file(path) -> Iterator[Path]:
+    """A hidden temporary path next to `path` to write to; on success it is fsynced and renamed onto `path`.
+
+    Datasets, run directories, checkpoints, tables and viewer pages are written through here, so a killed
+    run never leaves a half-written file under its final name. The parent folders are created. An OSError (a full disk, a read-only or unwritable
+    folder) becomes a one-line DatasetError and the temporary file is removed; `path` is untouched.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        yield tmp
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        folder = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(folder)  # the rename itself survives a power loss
+        finally:
+            os.close(folder)
+    except OSError as e:
+        reason = os.strerror(e.errno) if e.errno else str(e)
+        raise DatasetError(f"cannot write {path}: {reason}; free disk space or choose a writable directory, "
+                           f"then rerun the same command") from None
+    finally:
+        if tmp.exists():  # not unlink(missing_ok=True): on a read-only filesystem that raises
+            tmp.unlink()
+
+
+def remove_temp_files(folder) -> None:
+    """Delete the temporary files (`TEMP_GLOB`) that killed writers left in `folder`, if it exists."""
+    folder = Path(folder)
+    for tmp in folder.glob(TEMP_GLOB) if folder.is_dir() else ():
+        tmp.unlink(missing_ok=True)
 
 
 def write_table_atomic(path, table: pa.Table) -> str:
-    """Write `table` as zstd Parquet to `path` atomically (a hidden temporary file, fsync, os.replace); returns its sha256."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    """Write `table` as zstd Parquet to `path` through `atomic_file`; returns its sha256."""
+    with atomic_file(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
         digest = file_sha256(tmp)
-        _replace_atomic(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return digest
 
 
@@ -278,14 +312,9 @@ def write_shard(out_dir, index: int, columns: dict) -> dict:
 
 
 def write_json_atomic(path, data: dict) -> None:
-    """Write `data` as JSON to `path` atomically (temporary file + os.replace)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    """Write `data` as JSON to `path` through `atomic_file`."""
+    with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-        _replace_atomic(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def read_manifest(path) -> dict:
@@ -352,7 +381,10 @@ class LabelDataset:
         """All rows (in candidate order) as one Arrow table, optionally only `columns`."""
         if not self.shard_paths:
             return SCHEMA.empty_table() if columns is None else SCHEMA.empty_table().select(list(columns))
-        return pa.concat_tables([pq.read_table(p, columns=columns, schema=SCHEMA) for p in self.shard_paths])
+        try:
+            return pa.concat_tables([pq.read_table(p, columns=columns, schema=SCHEMA) for p in self.shard_paths])
+        except (OSError, pa.ArrowException) as e:  # corrupt inside, although its sha256 matches the manifest
+            raise DatasetError(f"a shard of {self.path} cannot be read: {e}") from None
 
     def to_pandas(self, columns=None):
         """All rows as a pandas DataFrame (pose columns hold 7-element arrays)."""

@@ -8,7 +8,8 @@
 2. **Label**: each shard goes to a worker (a `spawn` process pool of `workers` processes, or the
    calling process when workers = 1; each worker's kernels get cores // workers CPU threads, so
    the processes do not oversubscribe the cores). A worker builds its label context once, then per shard
-   calls `label_shard(context, picks, pairs)` and writes the shard atomically (`wgp.dataset`).
+   calls `label_shard(context, picks, pairs)` and writes the shard atomically (`wgp.dataset`). A worker
+   process that dies has its shards rerun on a new one (`wgp.shards`).
 3. **Manifest**: only the calling process writes `manifest.json`, atomically, after every finished
    shard; a shard counts as done once it is in the manifest with its sha256.
 4. **Resume**: rerunning into the same directory verifies the manifest's identity (schema version,
@@ -58,9 +59,11 @@ from .dataset import (
     SCHEMA_VERSION,
     SHARD_DIR,
     TARGET_COLUMNS,
+    TEMP_GLOB,
     UNKNOWN,
     open_dataset,
     read_manifest,
+    remove_temp_files,
     write_json_atomic,
     write_shard,
 )
@@ -268,7 +271,7 @@ def _remove_dataset_files(out: Path) -> None:
     (out / MANIFEST_NAME).unlink(missing_ok=True)
     shards = out / SHARD_DIR
     if shards.is_dir():
-        for f in list(shards.glob("shard-*.parquet")) + list(shards.glob(".*.tmp")):
+        for f in list(shards.glob("shard-*.parquet")) + list(shards.glob(TEMP_GLOB)):
             f.unlink()
         if not any(shards.iterdir()):
             shards.rmdir()
@@ -293,8 +296,7 @@ def _prepare_output(out: Path, identity: dict, overwrite: bool) -> dict[int, dic
             f"--out {out} holds a dataset of a different run ({', '.join(diff)} differ); "
             f"pass --overwrite to replace it or choose another directory"
         )
-    for tmp in (out / SHARD_DIR).glob(".*.tmp") if (out / SHARD_DIR).is_dir() else ():
-        tmp.unlink()
+    remove_temp_files(out / SHARD_DIR)
     return verified_shards(out, manifest.get("shards", []), identity["shard_rows"])
 
 
@@ -410,6 +412,7 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
     map_shards(todo, lambda i: (out, i, *shard_inputs(plan, i)), setup=_setup,
                setup_args=(plan.config, device, identity["labeller"]), task=_shard_task, workers=workers,
                on_result=lambda result: finish(*result), what="label", backend=backend, address=address)
+    remove_temp_files(out / SHARD_DIR)  # left by a worker killed mid-write (its shard was rerun)
     timings["label_wall"] = time.perf_counter() - t0
     return labelled
 
@@ -452,14 +455,13 @@ def run_label(
     created = not out.exists()
     done = _prepare_output(out, identity, overwrite)
     skipped = len(done)
-    out.mkdir(parents=True, exist_ok=True)
-    _write_manifest(out, plan, identity, done, preset=preset)
     timings: dict[str, float] = {"plan": t_plan}
     try:
+        _write_manifest(out, plan, identity, done, preset=preset)
         labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers, progress=progress,
                                  timings=timings, preset=preset, backend=backend, address=address)
     except BaseException:
-        if created and not done:  # failed before any shard (e.g. a bad device): leave nothing behind
+        if created and not done and out.is_dir():  # failed before any shard (e.g. a bad device): leave nothing behind
             _remove_dataset_files(out)
             if not any(out.iterdir()):
                 out.rmdir()

@@ -185,7 +185,12 @@ class Robot:
                 mesh_el, box_el = geom.find("mesh"), geom.find("box")
                 if mesh_el is not None:
                     path = self._resolve(mesh_el.get("filename"))
-                    part = trimesh.load(path, force="mesh")
+                    try:
+                        part = trimesh.load(path, force="mesh")
+                    except Exception as e:  # noqa: BLE001 - trimesh raises many kinds of error for a corrupt file
+                        raise ModelError(f"collision mesh {path} cannot be read: {e}") from None
+                    if part.is_empty or not np.isfinite(part.vertices).all():
+                        raise ModelError(f"collision mesh {path} holds no valid triangles (empty or non-finite vertices)")
                     scale = mesh_el.get("scale")
                     if scale:
                         part.apply_scale([float(s) for s in scale.split()])
@@ -254,17 +259,21 @@ def load_robot(
             raise ModelError(f"joint {j.get('name')!r} has unsupported type {jt!r}; allowed: {', '.join(_JOINT_TYPES)}")
         lim = j.find("limit")
         big = math.pi if jt == "continuous" else 0.0
-        joint = Joint(
-            name=j.get("name"),
-            type=jt,
-            parent=j.find("parent").get("link"),
-            child=j.find("child").get("link"),
-            origin=_origin(j),
-            axis=np.array([float(v) for v in (j.find("axis").get("xyz") if j.find("axis") is not None else "1 0 0").split()]),
-            lower=float(lim.get("lower", -big)) if lim is not None else -big,
-            upper=float(lim.get("upper", big)) if lim is not None else big,
-            velocity=float(lim.get("velocity", "inf")) if lim is not None else math.inf,
-        )
+        try:
+            joint = Joint(
+                name=j.get("name"),
+                type=jt,
+                parent=j.find("parent").get("link"),
+                child=j.find("child").get("link"),
+                origin=_origin(j),
+                axis=np.array([float(v) for v in (j.find("axis").get("xyz") if j.find("axis") is not None else "1 0 0").split()]),
+                lower=float(lim.get("lower", -big)) if lim is not None else -big,
+                upper=float(lim.get("upper", big)) if lim is not None else big,
+                velocity=float(lim.get("velocity", "inf")) if lim is not None else math.inf,
+            )
+        except (AttributeError, ValueError) as e:  # no <parent>/<child> element, or a value that is not a number
+            raise ModelError(f"URDF {urdf_path}: joint {j.get('name')!r} is malformed ({e}); it needs <parent link>, "
+                             f"<child link> and numeric origin, axis and limit values") from None
         joints_by_child[joint.child] = joint
         if j.find("mimic") is not None:
             mimic.add(joint.name)

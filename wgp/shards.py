@@ -5,12 +5,15 @@ task `task(state, *task_args(i)) -> result` per shard. Both must be module-level
 uses `spawn`). Each worker's Warp kernels get cores // workers CPU threads, so the processes do not
 oversubscribe the cores. Results reach `on_result` in the calling process as shards finish; that is
 where the caller records them (its manifest), so a killed job resumes from the shards it recorded.
+A worker process that dies (killed, out of memory, a crash in native code) takes its pool down: the
+shards that were in flight are run again on a new pool, each at most `RETRIES` times. An error that
+`setup` or `task` raises is raised in the calling process, as with workers = 1.
 
 `backend="ray"` runs the same shards on `workers` Ray actors instead (the `ray` extra): each actor runs
 `setup` once and pins its kernel threads the same way; a shard whose actor dies is retried on the
-restarted actor. `address="auto"` joins a running cluster or starts a local one bound to 127.0.0.1
-(shut down at the end); the tasks write their shards themselves, so every node must see the output
-directory (one machine, or a shared filesystem).
+restarted actor (`RETRIES` times). `address="auto"` joins a running cluster (one that answers) or
+starts a local one bound to 127.0.0.1 (shut down at the end); the tasks write their shards themselves,
+so every node must see the output directory (one machine, or a shared filesystem).
 """
 
 import multiprocessing
@@ -18,32 +21,44 @@ import os
 import socket
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable
 
 from warp_kernels import cpu_thread_count
 
+from ._warp import init_warp
 from .dataset import file_sha256
 from .errors import ConfigError, WgpError
 
-__all__ = ["BACKENDS", "check_backend", "map_shards", "verified_shards"]
+__all__ = ["BACKENDS", "RETRIES", "check_backend", "map_shards", "ray_session", "verified_shards"]
 
 BACKENDS = ("local", "ray")
-_RAY_RETRIES = 3  # restarts of a dead actor, and retries of the shards it held
+RETRIES = 3
+"""Reruns of a shard whose worker process died (local: on a new pool; Ray: on the restarted actor)."""
 
 _STATE: dict = {}
 
 
 def _init(setup: Callable, setup_args: tuple, threads: int) -> None:
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_ERROR  # no Warp banner or CUDA-driver warning from every worker process
+    """A worker process's start: its state, or the error `setup` raised (raised again by each `_run`)."""
+    init_warp()  # no Warp banner or CUDA-driver warning from every worker process
     os.environ["WARP_KERNELS_THREADS"] = str(threads)
-    _STATE["state"] = setup(*setup_args)
+    try:
+        _STATE["state"], _STATE["error"] = setup(*setup_args), None
+    except Exception as e:  # noqa: BLE001 - reported with the first shard, like a setup error with workers = 1
+        _STATE["error"] = e
 
 
 def _run(task: Callable, args: tuple):
+    if _STATE["error"] is not None:
+        raise _STATE["error"]
     return task(_STATE["state"], *args)
+
+
+def _died(what: str) -> WgpError:
+    return WgpError(f"a {what} worker process died {RETRIES + 1} times running the same shard; rerun the same "
+                    f"command to resume")
 
 
 def check_backend(backend: str) -> str:
@@ -79,36 +94,88 @@ def map_shards(todo: list[int], task_args: Callable[[int], tuple], *, setup: Cal
         for i in todo:
             on_result(task(state, *task_args(i)))
         return
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init, initargs=(setup, setup_args, max(1, cpu_thread_count() // workers)))
-    try:
-        queue, running = list(todo), set()
-        while queue or running:
-            while queue and len(running) < 2 * workers:
-                running.add(pool.submit(_run, task, task_args(queue.pop(0))))
-            finished, running = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                on_result(fut.result())
-    except BrokenProcessPool:
-        raise WgpError(f"a {what} worker process died; rerun the same command to resume") from None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    _map_local(todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers, on_result=on_result,
+               what=what)
+
+
+def _map_local(todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
+               task: Callable, workers: int, on_result: Callable, what: str) -> None:
+    """`map_shards` on a spawn pool of `workers` processes, two shards in flight per process. Where a worker
+    dies, the pool breaks: its finished shards are recorded, the others rerun on a new pool (`RETRIES`)."""
+    threads = max(1, cpu_thread_count() // workers)
+    queue, reruns = list(todo), dict.fromkeys(todo, 0)
+    while queue:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(queue)), mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_init, initargs=(setup, setup_args, threads))
+        running: dict = {}  # future -> shard
+        try:
+            while queue or running:
+                while queue and len(running) < 2 * workers:
+                    fut = pool.submit(_run, task, task_args(queue[0]))  # raises BrokenProcessPool once broken
+                    running[fut] = queue.pop(0)
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    if isinstance(fut.exception(), BrokenProcessPool):
+                        raise fut.exception()
+                    on_result(fut.result())  # raises the task's own error
+                    del running[fut]
+        except BrokenProcessPool:
+            pool.shutdown(wait=True, cancel_futures=True)
+            lost = []
+            for fut, i in running.items():  # all done now: finished before the break, or lost with it
+                if not fut.cancelled() and fut.exception() is None:
+                    on_result(fut.result())
+                else:
+                    lost.append(i)
+            for i in lost:
+                reruns[i] += 1
+                if reruns[i] > RETRIES:
+                    raise _died(what) from None
+            queue = sorted(lost) + queue
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _ShardWorker:
     """A Ray actor (wrapped by `ray.remote` in `_map_ray`): the per-process state of one worker."""
 
     def __init__(self, setup: Callable, setup_args: tuple, threads: int):
-        try:
-            _init(setup, setup_args, threads)
-            self.error = None
-        except Exception as e:  # raised on the first shard, like a setup error with workers = 1
-            self.error = e
+        _init(setup, setup_args, threads)
 
     def run(self, task: Callable, args: tuple):
-        if self.error is not None:
-            raise self.error
         return _run(task, args)
+
+
+@contextmanager
+def _loopback(on: bool):
+    """Inside, Ray keeps 127.0.0.1 as this node's address where `on`: Ray binds every port to its node IP and
+    turns 127.0.0.1 into the machine's address unless multi-node clusters are off (its Windows / macOS default)."""
+    from ray._private import ray_constants
+
+    multi_node = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = multi_node and not on
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = multi_node
+
+
+def _host_port(address: str) -> tuple[str, int]:
+    """(host, port) of "host:port" or "ray://host:port"; ValueError if there is no port."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def _running_cluster() -> str | None:
+    """The address `auto` finds (RAY_ADDRESS, the last `ray start`, a running GCS on this machine) if it answers."""
+    from ray._private.services import get_ray_address_from_environment
+
+    try:
+        address = get_ray_address_from_environment("auto", None)
+        socket.create_connection(_host_port(address), timeout=2).close()  # a stale record: Ray would retry for minutes
+    except (ConnectionError, OSError, ValueError):
+        return None
+    return address
 
 
 def _ray_connect(ray, address: str, workers: int) -> bool:
@@ -117,29 +184,20 @@ def _ray_connect(ray, address: str, workers: int) -> bool:
         return False
     quiet = {"logging_level": "warning"}
     if address == "auto":
-        try:
-            ray.init(address="auto", **quiet)
-            return False
-        except ConnectionError:
-            pass
-        from ray._private import ray_constants
-
-        # Ray binds every port to its node IP, and turns 127.0.0.1 into the machine's address unless
-        # multi-node clusters are off (its Windows / macOS default): so they are, while this node starts.
-        multi_node, ray_constants.ENABLE_RAY_CLUSTER = getattr(ray_constants, "ENABLE_RAY_CLUSTER", True), False
-        try:
-            ray.init(num_cpus=max(workers, cpu_thread_count()), include_dashboard=False, dashboard_host="127.0.0.1",
-                     _node_ip_address="127.0.0.1", **quiet)
-        finally:
-            ray_constants.ENABLE_RAY_CLUSTER = multi_node
-        return True
-    host, _, port = address.removeprefix("ray://").rpartition(":")
+        address = _running_cluster()
+        if address is None:
+            with _loopback(True):
+                ray.init(address="local", num_cpus=max(workers, cpu_thread_count()), include_dashboard=False,
+                         dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", **quiet)  # "local": not a stale record
+            return True
     try:  # Ray itself retries an unreachable address for minutes
-        socket.create_connection((host or "127.0.0.1", int(port)), timeout=10).close()
+        host, port = _host_port(address)
+        socket.create_connection((host, port), timeout=10).close()
     except (OSError, ValueError) as e:
         raise ConfigError(f"cannot reach the Ray cluster at address {address!r} (host:port or auto): {e}") from None
     try:
-        ray.init(address=address, **quiet)
+        with _loopback(host in ("localhost", "::1") or host.startswith("127.")):  # a cluster started on 127.0.0.1
+            ray.init(address=address, **quiet)
     except ConnectionError as e:
         raise ConfigError(f"cannot join the Ray cluster at {address!r}: {e}") from None
     return False
@@ -154,20 +212,39 @@ def _ray_threads(ray, workers: int) -> int:
     return max(1, min(total // workers, node))
 
 
-def _map_ray(todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
-             task: Callable, workers: int, on_result: Callable, what: str, address: str) -> None:
-    """`map_shards` on `workers` Ray actors: two shards in flight per actor, results in completion order."""
+@contextmanager
+def ray_session(address: str = "auto", workers: int = 1):
+    """Ray, connected to the cluster at `address` for the block ("auto": a running one, else a local one bound to
+    127.0.0.1 with at least `workers` CPUs, shut down after the block). Inside it, `map_shards(backend="ray")`
+    uses this connection (a benchmark starts the cluster once for several runs)."""
     try:
         import ray
     except ImportError:
         raise ConfigError("--backend ray needs the ray extra: pip install -e '.[ray]'") from None
+    started = _ray_connect(ray, address, workers)
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _map_ray(todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
+             task: Callable, workers: int, on_result: Callable, what: str, address: str) -> None:
+    """`map_shards` on `workers` Ray actors: two shards in flight per actor, results in completion order."""
+    with ray_session(address, workers) as ray:
+        _run_actors(ray, todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
+                    on_result=on_result, what=what)
+
+
+def _run_actors(ray, todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
+                task: Callable, workers: int, on_result: Callable, what: str) -> None:
     from ray.exceptions import RayActorError, RayTaskError
 
-    started = _ray_connect(ray, address, workers)
     actors = []
     try:
         threads = _ray_threads(ray, workers)
-        cls = ray.remote(num_cpus=threads, max_restarts=_RAY_RETRIES, max_task_retries=_RAY_RETRIES)(_ShardWorker)
+        cls = ray.remote(num_cpus=threads, max_restarts=RETRIES, max_task_retries=RETRIES)(_ShardWorker)
         actors = [cls.remote(setup, setup_args, threads) for _ in range(min(workers, len(todo)))]
         queue, running = list(todo), {}
         for k, actor in enumerate(actors):
@@ -182,16 +259,13 @@ def _map_ray(todo: list[int], task_args: Callable[[int], tuple], *, setup: Calla
             except RayTaskError as e:  # the task raised: the same exception as the local backend
                 raise e.cause from None
             except RayActorError:
-                raise WgpError(f"a {what} worker process died {_RAY_RETRIES + 1} times; rerun the same command "
-                               f"to resume") from None
+                raise _died(what) from None
             if queue:
                 running[actors[k].run.remote(task, task_args(queue.pop(0)))] = k
             on_result(result)
     finally:
         for actor in actors:
             ray.kill(actor, no_restart=True)
-        if started:
-            ray.shutdown()
 
 
 def _intact(out: Path, file: str, sha256: str) -> bool:

@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from ._fields import integer, number
 from ._versions import package_versions
 from .config import run_config_from_dict
-from .dataset import MANIFEST_NAME, open_dataset, write_json_atomic
+from .dataset import MANIFEST_NAME, atomic_file, open_dataset, write_json_atomic
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
 from .model import FeasibilityMLP
@@ -224,8 +224,9 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
     out = Path(out)
     if (out / "model.pt").exists() and not overwrite:
         raise CheckpointError(f"{out} already holds a trained model; pass --overwrite to replace it or choose another --out")
-    if out.exists() and not out.is_dir():
-        raise CheckpointError(f"--out {out} exists and is not a directory")
+    existing = next(p for p in (out, *out.parents) if p.exists())  # out, or the folder it would be made in
+    if not existing.is_dir():
+        raise CheckpointError(f"--out {existing} exists and is not a directory")
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, norm, identity = _load(data, spec, config.target)
     split = route_split(routes, config.split, config.seed)
@@ -294,10 +295,8 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
         "history": history,
         "test_metrics": {h: head_metrics(p_test[:, k], y[split["test"], k]) for k, h in enumerate(HEADS)},
     }
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / ".model.pt.tmp"
-    torch.save(model.state_dict(), tmp)
-    tmp.replace(out / "model.pt")
+    with atomic_file(out / "model.pt") as tmp:
+        torch.save(model.state_dict(), tmp)
     write_json_atomic(out / "run.json", info)
     return info
 
@@ -305,13 +304,20 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
 def load_model(run) -> tuple[FeasibilityMLP, dict]:
     """The trained model (eval mode) and run.json of the run directory `run`."""
     import json
+    import pickle
+    import warnings
 
     run = Path(run)
     try:
         info = json.loads((run / "run.json").read_text())
-        state = torch.load(run / "model.pt", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about a raw pickle's protocol before refusing it
+            warnings.simplefilter("ignore")
+            state = torch.load(run / "model.pt", weights_only=True)
     except FileNotFoundError as e:
         raise CheckpointError(f"{run} is not a trained run: {Path(e.filename).name} is missing") from None
+    except pickle.UnpicklingError:  # not a torch file, or one holding more than tensors (a crafted pickle)
+        raise CheckpointError(f"{run}/model.pt is not a wgp checkpoint (a state_dict of tensors): "
+                              f"torch.load(weights_only=True) refuses it") from None
     except (OSError, ValueError, RuntimeError) as e:
         raise CheckpointError(f"{run} cannot be read: {str(e).splitlines()[0]}") from None
     if info.get("format") != "wgp-feasibility-model":
@@ -320,7 +326,7 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
     model = FeasibilityMLP(spec.dims)
     try:
         model.load_state_dict(state)
-    except RuntimeError:
+    except (RuntimeError, TypeError):
         raise CheckpointError(f"{run}/model.pt does not match its feature variant {spec.variant} ({spec.dim} inputs)") from None
     model.eval()
     return model, info
@@ -434,9 +440,9 @@ def _write_table(out: Path, rows: list[dict], target: str) -> None:
                      f"{r['dims']} | {r['ik']:.3f} | {r['col']:.3f} | {r['paper_ik']:.3f} | {r['paper_col']:.3f} | "
                      f"{r['ik_auroc']:.3f} | {r['col_auroc']:.3f} | {acc(r['trajectory_ik'])} | {acc(r['trajectory_col'])} | "
                      f"{r['paper_trajectory_ik']:.3f} | {r['paper_trajectory_col']:.3f} |")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "table2.md").write_text("\n".join(lines) + "\n")
-    with open(out / "table2.csv", "w", newline="") as f:
+    with atomic_file(out / "table2.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    with atomic_file(out / "table2.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
