@@ -110,6 +110,6 @@ def eval_jacobian(
     J = check_output(J, "J", (batch, 6, chain.dof), wp.float32, chain.device)
     X = check_output(X, "X", (batch,), wp.transform, chain.device)
     kernel = chain_kernels("jacobian", chain, lambda module: _build_jacobian(chain, link, module), link)
-    X_L_G = wp.transform(wp.vec3(*offset.tolist()), wp.quat_identity())
+    X_L_G = wp.transform(*offset.tolist(), 0.0, 0.0, 0.0, 1.0)  # the type's constructor: no builtin dispatch per call
     launch_batched(kernel, batch, params=[X_L_G], batched=[q, J, X], device=chain.device, threads=threads)
     return J, X

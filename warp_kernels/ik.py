@@ -271,6 +271,16 @@ class IKConditioning(_Result):
 # ---------------------------------------------------------------------------------------------- host side
 
 
+_DEFAULT_CONFIG = IKConfig()
+
+
+def _kernel_settings(config: IKConfig) -> IKSettings:
+    """`config.settings()`, built once per config (it is frozen) and kept private to the launchers."""
+    if "_settings" not in config.__dict__:
+        object.__setattr__(config, "_settings", config.settings())
+    return config.__dict__["_settings"]
+
+
 def _check_seeds(seeds, batch: int, dof: int, device) -> tuple[wp.array, int]:
     """Seeds as a (batch, given, dof) float32 `wp.array` on `device` and `given` (None: a (batch, 1, dof) placeholder, 0).
 
@@ -318,7 +328,7 @@ def _prepare(chain: KinematicChain, name: str, poses, link, offset, seeds, confi
         config, chain (on `device`), IKChainData, poses (`wp.transform`), seeds (float32), given seed count,
         (batch,) int32 problem keys; all on the chain's device.
     """
-    config = IKConfig() if config is None else config
+    config = _DEFAULT_CONFIG if config is None else config
     if not isinstance(config, IKConfig):
         raise InputError(f"config is a {type(config).__name__}; expected an IKConfig or None")
     chain = chain.on(device)
@@ -379,7 +389,7 @@ def solve_ik(
     res = IKResult._outputs(out, specs, dev)
     unused = None if conditioning else wp.empty(batch, dtype=wp.float32, device=dev)
     outs = [res.q, res.success, res.pos_err, res.rot_err, res.iters, res.seeds_tried, *((res.cond, res.manipulability) if conditioning else (unused, unused))]
-    launch_batched(solve_ik_kernel, batch, params=[ik, config.settings(), given, int(conditioning)],
+    launch_batched(solve_ik_kernel, batch, params=[ik, _kernel_settings(config), given, int(conditioning)],
                    batched=[targets, seeds, problem, *outs], device=dev, threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     return res
 
@@ -438,7 +448,7 @@ def solve_ik_path(
     unused = None if conditioning else wp.empty((batch, 1), dtype=wp.float32, device=dev)
     outs = [res.q, res.success, res.pos_err, res.rot_err, res.iters, res.jump, res.max_jump, res.within_limits,
             res.path_success, *((res.cond, res.manipulability) if conditioning else (unused, unused))]
-    launch_batched(solve_ik_path_kernel, batch, params=[ik, config.settings(), given, int(conditioning), int(stop_on_failure)],
+    launch_batched(solve_ik_path_kernel, batch, params=[ik, _kernel_settings(config), given, int(conditioning), int(stop_on_failure)],
                    batched=[paths, seeds, problem, *outs], device=dev, threads=threads, min_chunk=MIN_CHUNK_HEAVY)
     return res
 
