@@ -7,11 +7,12 @@
    included) and the steady state (first to last finished shard: scheduling, transfers and manifest
    updates included). Ray's overhead = local / Ray - 1; goal <= 10 % at 2 workers.
 2. The driver's own cost per shard, measured on the same plan: scheduling (the shard's inputs, pickled
-   as they are sent), the manifest update (an atomic rewrite listing every shard of a run of
-   `--project-candidates`: it grows with the run), a Ray round trip of those inputs, and the resume check
-   of one shard (its sha256; once per shard on a resume, not on every run).
+   as they are sent), a Ray round trip of those inputs, and the resume check of one shard (its sha256;
+   once per shard on a resume, not on every run); and the manifest update (an atomic rewrite listing
+   every shard of a run of `--project-candidates`: it grows with the run), which `map_shards` does at
+   most once per `CHECKPOINT_SECONDS`, so it takes a share of the driver's time, not a cost per shard.
 3. The projection: N machines like this one each label at the steady Ray throughput of 1, while the one
-   driver handles at most 1 / (its cost per shard) shards per second; the run goes at the smaller of the
+   driver handles at most (1 - the manifest's share) / (its cost per shard) shards per second; the run goes at the smaller of the
    two, and the table shows where the driver becomes the bottleneck.
 
     python bench/scale.py                         # quick preset in 500-candidate shards, 2 workers
@@ -36,7 +37,7 @@ from _common import machine_info, median_time  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
 from wgp.dataset import MANIFEST_NAME, file_sha256, write_json_atomic  # noqa: E402
 from wgp.pipeline import plan_run, run_label, shard_inputs  # noqa: E402
-from wgp.shards import ray_session  # noqa: E402
+from wgp.shards import CHECKPOINT_SECONDS, ray_session  # noqa: E402
 
 
 def label_throughput(config, out: Path, *, backend: str, workers: int, repeats: int) -> dict:
@@ -80,14 +81,18 @@ def driver_costs(plan, data: Path, *, ray, shards_total: int, repeats: int) -> d
             "ray_round_trip_s": median_time(lambda: ray.get(echo.remote(args)), repeats=repeats),
             "resume_check_s": median_time(lambda: file_sha256(data / entries[0]["file"]), repeats=repeats),
         }
-    costs["per_shard_s"] = costs["schedule_s"] + costs["manifest_s"] + costs["ray_round_trip_s"]
+    costs["per_shard_s"] = costs["schedule_s"] + costs["ray_round_trip_s"]
+    # map_shards saves the manifest at most once per CHECKPOINT_SECONDS: that share of the driver's time is
+    # gone whatever the shard rate (capped: a write longer than the interval leaves half the time to the shards)
+    costs["manifest_share"] = min(0.5, costs["manifest_s"] / CHECKPOINT_SECONDS)
     costs["args_bytes"] = len(pickle.dumps(args))
     return costs
 
 
-def projection(machine_rate: float, rows_per_shard: float, driver_s: float, machines: list[int]) -> list[dict]:
-    """Candidates/s of N machines at `machine_rate` each, capped by one driver at `driver_s` per shard."""
-    cap = rows_per_shard / driver_s
+def projection(machine_rate: float, rows_per_shard: float, driver_s: float, manifest_share: float, machines: list[int]) -> list[dict]:
+    """Candidates/s of N machines at `machine_rate` each, capped by one driver at `driver_s` per shard in the
+    time the manifest checkpoints (`manifest_share` of it) leave."""
+    cap = rows_per_shard * (1.0 - manifest_share) / driver_s
     return [{"machines": n, "workers_rate": n * machine_rate, "driver_cap": cap, "candidates_per_s": min(n * machine_rate, cap),
              "driver_busy": min(1.0, n * machine_rate / cap), "bottleneck": "driver" if n * machine_rate > cap else "workers"}
             for n in machines]
@@ -129,12 +134,14 @@ def main(argv=None) -> int:
               f"(goal <= 10 %: {'met' if overhead[k] <= 0.10 else 'not met'})")
     print(f"driver per shard: scheduling {1e3 * driver['schedule_s']:.2f} ms ({driver['args_bytes'] / 1e3:.0f} kB of inputs), "
           f"manifest update {1e3 * driver['manifest_s']:.2f} ms (listing {shards_total:,} shards: the end of a "
-          f"{args.project_candidates:.0e}-candidate run; the mean over the run is about half), Ray round trip "
-          f"{1e3 * driver['ray_round_trip_s']:.2f} ms; total {1e3 * driver['per_shard_s']:.2f} ms; "
+          f"{args.project_candidates:.0e}-candidate run; the mean over the run is about half) at most every "
+          f"{CHECKPOINT_SECONDS:g} s ({100 * driver['manifest_share']:.0f} % of the driver's time), Ray round trip "
+          f"{1e3 * driver['ray_round_trip_s']:.2f} ms; per shard {1e3 * driver['per_shard_s']:.2f} ms; "
           f"resume check {1e3 * driver['resume_check_s']:.2f} ms per shard")
-    rows = projection(remote["steady_per_s"], rows_per_shard, driver["per_shard_s"], args.machines)
+    rows = projection(remote["steady_per_s"], rows_per_shard, driver["per_shard_s"], driver["manifest_share"], args.machines)
     print(f"projection: N machines like this one at {remote['steady_per_s']:,.0f} candidates/s each (Ray, steady), one driver "
-          f"at {1e3 * driver['per_shard_s']:.2f} ms per {rows_per_shard:.0f}-candidate shard:")
+          f"at {1e3 * driver['per_shard_s']:.2f} ms per {rows_per_shard:.0f}-candidate shard in "
+          f"{100 * (1 - driver['manifest_share']):.0f} % of its time:")
     print(f"{'machines':>8} {'workers':>8} {'candidates/s':>13} {'driver busy':>12} {'10^7 in':>9}  bottleneck")
     for r in rows:
         print(f"{r['machines']:>8} {r['machines'] * args.workers:>8} {r['candidates_per_s']:>13,.0f} "

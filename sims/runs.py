@@ -106,7 +106,6 @@ class RunDir:
         def finish(result):
             entry, shard_timings = result
             self.done[entry["index"]] = entry
-            self.write_manifest()
             state["done"] += entry["rows"]
             state["success"] += self.successes([entry])
             for k, v in shard_timings.items():
@@ -118,7 +117,7 @@ class RunDir:
         t0 = time.perf_counter()
         try:
             map_shards(todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
-                       on_result=finish, what=what, backend=backend, address=address)
+                       on_result=finish, save=self.write_manifest, what=what, backend=backend, address=address)
             self._remove_temp_files()  # left by a worker killed mid-write (its shard was rerun)
         except BaseException:
             if created and not self.done:  # failed before any shard: leave nothing behind

@@ -202,6 +202,37 @@ def test_a_shard_changed_after_writing_is_found_and_labelled_again(toml, referen
     assert shard.read_bytes() == (reference / "shards" / shard.name).read_bytes()
 
 
+def test_manifest_checkpoints_are_throttled_and_a_failed_run_still_records_its_shards(toml, reference, tmp_path,
+                                                                                       monkeypatch):
+    """With one checkpoint an hour, the manifest is written before labelling, after the first shard and at
+    the end (also when the run fails): every finished shard is recorded, and only those."""
+    import wgp.pipeline
+    import wgp.shards
+
+    writes = []
+    real = wgp.pipeline._write_manifest
+    monkeypatch.setattr(wgp.shards, "CHECKPOINT_SECONDS", 3600.0)
+    monkeypatch.setattr(wgp.pipeline, "_write_manifest", lambda *a, **k: (writes.append(len(a[3])), real(*a, **k)))
+    run_label(load_run_config(toml), tmp_path / "all")
+    n = len(_digests(reference))
+    assert writes == [0, 1, n]
+    assert _digests(tmp_path / "all") == _digests(reference)
+
+    writes.clear()
+    calls = []
+
+    def stop_after_4(done, total):  # first called with the rows already on disk, then once per shard
+        calls.append(done)
+        if len(calls) == 5:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        run_label(load_run_config(toml), tmp_path / "stopped", progress=stop_after_4)
+    assert writes == [0, 1, 4]
+    recorded = _digests(tmp_path / "stopped")
+    assert len(recorded) == 4 and all(_digests(reference)[f] == h for f, h in recorded.items())
+
+
 # ---- a full disk, a read-only directory ----------------------------------------------------------------
 
 def _can_unshare() -> bool:

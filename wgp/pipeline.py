@@ -10,8 +10,9 @@
    the processes do not oversubscribe the cores). A worker builds its label context once, then per shard
    calls `label_shard(context, picks, pairs)` and writes the shard atomically (`wgp.dataset`). A worker
    process that dies has its shards rerun on a new one (`wgp.shards`).
-3. **Manifest**: only the calling process writes `manifest.json`, atomically, after every finished
-   shard; a shard counts as done once it is in the manifest with its sha256.
+3. **Manifest**: only the calling process writes `manifest.json`, atomically, after finished shards
+   (at most once a second, and at the end: `wgp.shards.map_shards`); a shard counts as done once it
+   is in the manifest with its sha256.
 4. **Resume**: rerunning into the same directory verifies the manifest's identity (schema version,
    config hash, labeller, device, and the plan's shard sizes) and each listed shard's sha256, then
    labels only the missing shards. A different identity is an error unless `overwrite`, which
@@ -400,7 +401,6 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
     def finish(entry, shard_timings):
         nonlocal n_done, labelled
         done[entry["index"]] = {**entry, "label_seconds": round(shard_timings["label"], 3)}  # the shard's labelling time
-        _write_manifest(out, plan, identity, done, preset=preset)
         n_done += entry["rows"]
         labelled += entry["rows"]
         for k, v in shard_timings.items():
@@ -411,7 +411,8 @@ def _label_shards(plan: RunPlan, module, out: Path, identity: dict, done: dict, 
     t0 = time.perf_counter()
     map_shards(todo, lambda i: (out, i, *shard_inputs(plan, i)), setup=_setup,
                setup_args=(plan.config, device, identity["labeller"]), task=_shard_task, workers=workers,
-               on_result=lambda result: finish(*result), what="label", backend=backend, address=address)
+               on_result=lambda result: finish(*result), save=lambda: _write_manifest(out, plan, identity, done, preset=preset),
+               what="label", backend=backend, address=address)
     remove_temp_files(out / SHARD_DIR)  # left by a worker killed mid-write (its shard was rerun)
     timings["label_wall"] = time.perf_counter() - t0
     return labelled

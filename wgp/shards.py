@@ -16,9 +16,11 @@ starts a local one bound to 127.0.0.1 (shut down at the end); the tasks write th
 so every node must see the output directory (one machine, or a shared filesystem).
 """
 
+import math
 import multiprocessing
 import os
 import socket
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
@@ -31,9 +33,11 @@ from ._warp import init_warp
 from .dataset import file_sha256
 from .errors import ConfigError, WgpError
 
-__all__ = ["BACKENDS", "RETRIES", "check_backend", "map_shards", "ray_session", "verified_shards"]
+__all__ = ["BACKENDS", "CHECKPOINT_SECONDS", "RETRIES", "check_backend", "map_shards", "ray_session", "verified_shards"]
 
 BACKENDS = ("local", "ray")
+CHECKPOINT_SECONDS = 1.0
+"""Least time between two `save()`s of `map_shards` (s)."""
 RETRIES = 3
 """Reruns of a shard whose worker process died (local: on a new pool; Ray: on the restarted actor)."""
 
@@ -68,10 +72,34 @@ def check_backend(backend: str) -> str:
     return backend
 
 
+class _Checkpoints:
+    """`on_result` for every result, and `save()` (the caller's manifest write) at most once per
+    `CHECKPOINT_SECONDS` after results (the first at once), plus once by `flush()` if results are unsaved."""
+
+    def __init__(self, on_result: Callable, save: Callable[[], None]):
+        self.on_result, self.save, self.last, self.unsaved = on_result, save, -math.inf, False
+
+    def __call__(self, result) -> None:
+        self.on_result(result)
+        self.unsaved = True
+        if time.monotonic() - self.last >= CHECKPOINT_SECONDS:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.unsaved:
+            self.unsaved, self.last = False, time.monotonic()
+            self.save()
+
+
 def map_shards(todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
-               task: Callable, workers: int, on_result: Callable, what: str, backend: str = "local",
-               address: str = "auto") -> None:
+               task: Callable, workers: int, on_result: Callable, what: str, save: Callable[[], None] | None = None,
+               backend: str = "local", address: str = "auto") -> None:
     """Run `task` on every shard of `todo`, calling `on_result(result)` in this process as each finishes.
+
+    `save()` records the results so far (the caller's manifest): after a result at most once per
+    `CHECKPOINT_SECONDS`, and at the end, also when the run fails; so the driver's cost per shard does
+    not grow with the run, and a killed run loses at most the last seconds' shards (a resume reruns
+    them, with the same bytes).
 
     Args:
         todo: shard indices, in submission order.
@@ -85,6 +113,17 @@ def map_shards(todo: list[int], task_args: Callable[[int], tuple], *, setup: Cal
     check_backend(backend)
     if not todo:
         return
+    on_result = _Checkpoints(on_result, save or (lambda: None))
+    try:
+        _dispatch(todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
+                  on_result=on_result, what=what, backend=backend, address=address)
+    finally:
+        on_result.flush()
+
+
+def _dispatch(todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
+              task: Callable, workers: int, on_result: Callable, what: str, backend: str, address: str) -> None:
+    """`map_shards` on the backend, without the checkpoints."""
     if backend == "ray":
         _map_ray(todo, task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
                  on_result=on_result, what=what, address=address)
