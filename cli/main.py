@@ -12,7 +12,7 @@ except ImportError:
     from click.exceptions import NoArgsIsHelpError, UsageError
 
 from warp_kernels import InputError as KernelInputError
-from warp_kernels._validate import resolve_device
+from warp_kernels import resolve_device
 from wgp._warp import init_warp
 from wgp.errors import WgpError
 

@@ -4,7 +4,7 @@ Imports only warp and numpy, so any Warp project can `import warp_kernels`.
 """
 
 from ._launch import cpu_thread_count
-from ._validate import InputError, value_checks
+from ._validate import InputError, resolve_device, value_checks
 from .chain import JOINT_FIXED, JOINT_PRISMATIC, JOINT_REVOLUTE, ChainData, KinematicChain, joint_transform
 from .fk import eval_fk, eval_jacobian
 from .functions import ChainFunctions, chain_functions
@@ -91,6 +91,7 @@ __all__ = [
     "eval_sdf",
     "sweep_collisions",
     "InputError",
+    "resolve_device",
     "value_checks",
     "JOINT_FIXED",
     "JOINT_PRISMATIC",
