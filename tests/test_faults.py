@@ -45,6 +45,18 @@ class _Stop(Exception):
     """Ends a run from its progress callback (to leave a partial dataset on disk)."""
 
 
+def _stop_after(shards: int):
+    """A run_label progress callback that ends the run after `shards` finished shards."""
+    calls = []
+
+    def progress(done, total):  # first called with the rows already on disk, then once per shard
+        calls.append(done)
+        if len(calls) == shards + 1:
+            raise _Stop
+
+    return progress
+
+
 @pytest.fixture(scope="module")
 def toml(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("cfg") / "fault.toml"
@@ -66,15 +78,8 @@ def partial(toml, tmp_path_factory) -> Path:
     """A real interrupted run: 3 of its shards are on disk and in the manifest."""
     out = tmp_path_factory.mktemp("partial") / "data"
 
-    calls = []
-
-    def stop_after_3(done, total):  # first called with the rows already on disk, then once per shard
-        calls.append(done)
-        if len(calls) == 4:
-            raise _Stop
-
     with pytest.raises(_Stop):
-        run_label(load_run_config(toml), out, progress=stop_after_3, preset="quick")  # as `wgp label` records it
+        run_label(load_run_config(toml), out, progress=_stop_after(3), preset="quick")  # as `wgp label` records it
     assert len(json.loads((out / MANIFEST_NAME).read_text())["shards"]) == 3
     return out
 
@@ -219,15 +224,8 @@ def test_manifest_checkpoints_are_throttled_and_a_failed_run_still_records_its_s
     assert _digests(tmp_path / "all") == _digests(reference)
 
     writes.clear()
-    calls = []
-
-    def stop_after_4(done, total):  # first called with the rows already on disk, then once per shard
-        calls.append(done)
-        if len(calls) == 5:
-            raise _Stop
-
     with pytest.raises(_Stop):
-        run_label(load_run_config(toml), tmp_path / "stopped", progress=stop_after_4)
+        run_label(load_run_config(toml), tmp_path / "stopped", progress=_stop_after(4))
     assert writes == [0, 1, 4]
     recorded = _digests(tmp_path / "stopped")
     assert len(recorded) == 4 and all(_digests(reference)[f] == h for f, h in recorded.items())

@@ -133,6 +133,29 @@ def _shape_ok(shape, expected) -> bool:
     return len(shape) == len(expected) and all(e is None or isinstance(e, str) or s == e for s, e in zip(shape, expected))
 
 
+def _type_text(t) -> str:
+    return "bool" if t is wp.bool else wp.types.type_repr(t)  # type_repr spells wp.bool as its module path
+
+
+def _device_array(name: str, value: wp.array, shape: tuple, dtype, device) -> wp.array:
+    """`value` on `device` after checking its dtype and shape from its metadata (no host copy)."""
+    if value.dtype != dtype or not _shape_ok(value.shape, shape):
+        raise _fail(name, f"is a {_type_text(value.dtype)} wp.array of shape {tuple(value.shape)}",
+                    f"expected {_type_text(dtype)} with shape {_shape_text(shape)}")
+    return value if value.device == device else value.to(device)
+
+
+def _broadcast(arr: np.ndarray, shape: tuple) -> np.ndarray:
+    """`arr` broadcast to `shape` (a None or named axis takes arr's leading length, or 1), or `arr` unchanged if it does not."""
+    if _shape_ok(arr.shape, shape):
+        return arr
+    target = tuple(s if not (s is None or isinstance(s, str)) else (arr.shape[0] if arr.ndim == len(shape) else 1) for s in shape)
+    try:
+        return np.broadcast_to(arr, target)
+    except ValueError:
+        return arr
+
+
 def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, finite: bool = True, broadcast: bool = False,
                 lo: float | None = None) -> wp.array:
     """Check a float array of `shape` (None or an axis name = any length) and return it as a contiguous `wp.array` on `device`.
@@ -145,24 +168,18 @@ def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, fin
     device = resolve_device(device)
     width = 0 if wp.types.type_is_scalar(dtype) else wp.types.type_size(dtype)
     if isinstance(value, wp.array):
-        if value.dtype != dtype or not _shape_ok(value.shape, shape):
-            raise _fail(name, f"is a {wp.types.type_repr(value.dtype)} wp.array of shape {tuple(value.shape)}",
-                        f"expected {wp.types.type_repr(dtype)} with shape {_shape_text(shape)}")
+        value = _device_array(name, value, shape, dtype, device)
         if finite and _value_checks and not _device_values_ok(_count_nonfinite, _flat(value)):
             raise _fail(name, "contains NaN or inf", "all values must be finite")
         if lo is not None and _value_checks and not _device_values_ok(_count_below, _flat(value), float(lo)):
             raise _fail(name, f"has a value below {lo:g}", f"expected values >= {lo:g}")
-        return value if value.device == device else value.to(device)
+        return value
     arr = np.asarray(value)
     if arr.dtype.kind not in "fiub":
         raise _fail(name, f"has dtype {arr.dtype}", "expected real numbers")
     host_shape = tuple(shape) + ((width,) if width else ())
-    if broadcast and not _shape_ok(arr.shape, host_shape):
-        target = tuple(s if not (s is None or isinstance(s, str)) else (arr.shape[0] if arr.ndim == len(host_shape) else 1) for s in host_shape)
-        try:
-            arr = np.broadcast_to(arr, target)
-        except ValueError:
-            pass
+    if broadcast:
+        arr = _broadcast(arr, host_shape)
     if not _shape_ok(arr.shape, host_shape):
         raise _fail(name, f"has shape {arr.shape}", f"expected {_shape_text(host_shape)}")
     if arr.size == 0:
@@ -214,20 +231,14 @@ def check_int_array(name: str, value, shape: tuple, device, *, allowed: dict | N
     device = resolve_device(device)
     text = ", ".join(f"{k} ({v})" for k, v in allowed.items()) if allowed else "integers"
     if isinstance(value, wp.array):
-        if value.dtype != wp.int32 or not _shape_ok(value.shape, shape):
-            raise _fail(name, f"is a {wp.types.type_repr(value.dtype)} wp.array of shape {tuple(value.shape)}",
-                        f"expected int32 with shape {_shape_text(shape)}")
-        return value if value.device == device else value.to(device)
+        return _device_array(name, value, shape, wp.int32, device)
     arr = np.asarray(value)
     if arr.dtype.kind == "b":
         arr = arr.astype(np.int32)
     if arr.dtype.kind not in "iu":
         raise _fail(name, f"has dtype {arr.dtype}", f"expected {text}")
-    if broadcast and None not in shape and arr.shape != tuple(shape):
-        try:
-            arr = np.broadcast_to(arr, shape)
-        except ValueError:
-            pass
+    if broadcast:
+        arr = _broadcast(arr, shape)
     if not _shape_ok(arr.shape, shape):
         raise _fail(name, f"has shape {arr.shape}", f"expected {_shape_text(shape)}")
     if allowed is not None and arr.size and not np.isin(arr, list(allowed)).all():
@@ -240,11 +251,8 @@ def check_output(arr, name: str, shape: tuple, dtype, device, *, requires_grad: 
     if arr is None:
         return wp.empty(shape, dtype=dtype, device=device, requires_grad=requires_grad)
     if not isinstance(arr, wp.array) or tuple(arr.shape) != tuple(shape) or arr.dtype != dtype or arr.device != device:
-        def text(t):  # type_repr spells wp.bool as its module path
-            return "bool" if t is wp.bool else wp.types.type_repr(t)
-
-        got = f"{text(arr.dtype)} {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array) else type(arr).__name__
-        raise _fail(name, f"is {got}", f"expected a {text(dtype)} wp.array of shape {tuple(shape)} on {device}")
+        got = f"{_type_text(arr.dtype)} {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array) else type(arr).__name__
+        raise _fail(name, f"is {got}", f"expected a {_type_text(dtype)} wp.array of shape {tuple(shape)} on {device}")
     return arr
 
 
