@@ -10,6 +10,10 @@
 - Planner reference: every transit those candidates planned is planned again with OMPL's default
   motion validator (one Python validity call per state, `Planner(batched_edges=False)`), same
   seeds and resolution; prints the median planning time of both and the ratio.
+- Physics reference: the first `--physics-ref` candidates that ran in physics run again through
+  Newton's `SolverMuJoCo.step` every physics step (`sim.stepping = "newton"`) instead of MuJoCo
+  stepped directly (the CPU default), same plans; prints both physics step rates, the ratio and how
+  many outcomes differ.
 """
 
 import argparse
@@ -31,13 +35,16 @@ def main():
     ap.add_argument("--data", required=True, help="label dataset directory (wgp label)")
     ap.add_argument("--n", type=int, default=40, help="candidates")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--physics-ref", type=int, default=8, help="candidates rerun with Newton stepping (0: none)")
     args = ap.parse_args()
 
     import warp as wp
 
     wp.config.quiet = True
+    from dataclasses import replace
+
     from sims.exec_sim import make_executor, plan_exec, plan_seeds
-    from sims.execute import ExecConfig
+    from sims.execute import ExecConfig, Executor
     from sims.planner import Planner
 
     print(machine_info())
@@ -56,11 +63,12 @@ def main():
     gate = ex.gate(rows["pick_id"], ids, T["T_W_Oi"], T["T_Oi_G"], T["T_W_Of"])
     t_gate = time.perf_counter() - t0
     seeds = plan_seeds(ids, args.seed)
-    recs, queries = [], []
+    recs, queries, cands = [], [], []
     for k in range(len(ids)):
         cand = {"T_W_Oi": T["T_W_Oi"][k], "T_O_G": T["T_Oi_G"][k], "T_W_Of": T["T_W_Of"][k]}
         rec, _ = ex.run(gate, k, cand, int(seeds[k]))
         recs.append(rec)
+        cands.append(cand)
         if rec["gate"]:
             q_L_i = gate.q_pick[k, gate.pick_count[k] - 1]
             queries.append((q_L_i, gate.q_place[k, 0], T["T_Oi_G"][k], int(seeds[k]), rec["planning_time"]))
@@ -88,6 +96,19 @@ def main():
         a, b = statistics.median(ours), statistics.median(theirs)
         print(f"planning, median of {len(queries)} transits: batched motion validator {1000 * a:.0f} ms, "
               f"OMPL per-state validity calls {1000 * b:.0f} ms; ratio {b / a:.1f}x")
+
+    executed = [k for k, r in enumerate(recs) if r["physics_time"] > 0][: args.physics_ref]
+    if executed:
+        sim = replace(ex.config.sim, stepping="newton")
+        ref_ex = Executor(ex.ctx, ex.world.scene, replace(ex.config, sim=sim), "cpu")
+        ref_recs = [ref_ex.run(gate, k, cands[k], int(seeds[k]))[0] for k in executed]
+        mine = [recs[k] for k in executed]
+        rate = lambda rs: sum(r["sim_time"] for r in rs) / ex.world.config.dt / sum(r["physics_time"] for r in rs)
+        a, b = rate(mine), rate(ref_recs)
+        differ = sum(r["failure"] != q["failure"] for r, q in zip(mine, ref_recs))
+        d_t = max(abs(r["e_t"] - q["e_t"]) for r, q in zip(mine, ref_recs))
+        print(f"physics, {len(executed)} candidates: MuJoCo stepped directly {a:,.0f} steps/s, Newton SolverMuJoCo.step "
+              f"{b:,.0f} steps/s; ratio {a / b:.1f}x; outcomes differ in {differ}, max |delta e_t| {1000 * d_t:.2f} mm")
 
 
 if __name__ == "__main__":

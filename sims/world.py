@@ -1,8 +1,8 @@
 """The executed-simulation world: one Newton model of the Panda, the pedestals, table and ground, and the cuboid.
 
 The model is built once per `World` and reused for every candidate: `reset` writes the joint
-positions and the object pose into the state (no rebuild), `run` steps the physics under joint
-targets and records one row per control step::
+positions and the object pose into the physics state (no rebuild), `run` steps the physics under
+joint targets and records one row per control step::
 
     world = World(build_scene())                  # ~2 s on the CPU
     world.reset(q0, T_W_O)                        # q0: (9,) arm 7 (rad) + fingers 2 (m); < 1 ms
@@ -11,6 +11,15 @@ targets and records one row per control step::
 Physics (DESIGN.md, "Facts measured"): Newton's `SolverMuJoCo` (MuJoCo's C library on the CPU,
 MuJoCo-Warp on CUDA) with MuJoCo's own collision detection, an elliptic friction cone, impratio 100,
 the implicitfast integrator, 50 solver and line-search iterations, dt = 1/500 s.
+
+Stepping (`SimConfig.stepping`): Newton builds the MuJoCo model (URDF, actuators and gains, gravity
+compensation, collision filters) and maps joint targets to MuJoCo's controls. On the CPU `run` then
+steps MuJoCo's C library directly, with the controls Newton's mapping gives for each physics step's
+interpolated target (the mapping is affine; it is read once at construction through
+`control.joint_target_q` / `joint_target_qd` and `SolverMuJoCo.step`). That skips Newton's per-step
+Warp launches and float32 state round trip: about 20x faster, within 1e-5 rad of stepping through
+`SolverMuJoCo.step` (tested). "newton" steps through `SolverMuJoCo.step` every physics step, the path
+MuJoCo-Warp takes on CUDA.
 
 - Robot: the URDF of `robot` (collision geometry, fixed base at the world origin, as in `wgp.robot`).
   Each arm and finger joint has MuJoCo position and velocity actuators (Newton's POSITION_VELOCITY
@@ -118,6 +127,11 @@ class SimConfig:
     """Friction cone, "elliptic" or "pyramidal"."""
     integrator: str = "implicitfast"
     """MuJoCo integrator: "implicitfast", "implicit" or "euler"."""
+    stepping: str = "auto"
+    """How `World.run` advances the physics: "mujoco" steps MuJoCo's C library directly (CPU only; about 20x
+    faster, one Python call per physics step instead of Newton's Warp launches), "newton" calls
+    `SolverMuJoCo.step` every physics step (CPU or CUDA, MuJoCo-Warp), "auto" takes "mujoco" on the CPU and
+    "newton" on CUDA. Both feed the same targets through Newton's control mapping and agree to about 1e-5 rad."""
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)
@@ -138,7 +152,11 @@ class SimConfig:
         set_("iterations", integer("sim.iterations", self.iterations, 1, 1000))
         set_("ls_iterations", integer("sim.ls_iterations", self.ls_iterations, 1, 1000))
         set_("impratio", number("sim.impratio", self.impratio, 1.0, 1e4))
-        for name, allowed in (("cone", ("elliptic", "pyramidal")), ("integrator", ("implicitfast", "implicit", "euler"))):
+        for name, allowed in (
+            ("cone", ("elliptic", "pyramidal")),
+            ("integrator", ("implicitfast", "implicit", "euler")),
+            ("stepping", ("auto", "mujoco", "newton")),
+        ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"sim.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
 
@@ -249,8 +267,39 @@ class World:
         self._pair_bits = self._contact_table(link, allowed)
         self._q_lower = self.model.joint_limit_lower.numpy()[self._qd_index]
         self._q_upper = self.model.joint_limit_upper.numpy()[self._qd_index]
+        if config.stepping == "mujoco" and not self.device.is_cpu:
+            raise ConfigError(f"sim.stepping 'mujoco' runs MuJoCo's C library on the CPU; on {self.device} use 'newton' or 'auto'")
+        self._direct = self.device.is_cpu and config.stepping != "newton"
+        if self._direct:
+            mj_q = self._solver.mj_q_start.numpy()  # (joints,) MuJoCo qpos address of each Newton joint
+            self._mj_q = mj_q[[joint[n] for n in names]]  # (9,) qpos = qvel address of the arm and finger joints
+            self._mj_object = int(mj_q[-1])  # the object's free joint: [x, y, z, qw, qx, qy, qz] in qpos
+            self._solver.mj_model.opt.timestep = config.dt
+            self._ctrl = self._control_map()
         self._target = None  # (9,) last commanded target, set by reset
         self._diverged = False
+
+    def _control_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Newton's joint-target -> MuJoCo ctrl mapping as (c, A, B): ctrl = c + A q_target + B qd_target.
+
+        Read once by stepping Newton's own control path (`control.joint_target_q` / `joint_target_qd` ->
+        `SolverMuJoCo.step` -> `mjData.ctrl`) with unit targets; the mapping is affine (position actuators take
+        the target plus the joint's reference, velocity actuators the target velocity). Shapes (nu,), (nu, 9), (nu, 9).
+        """
+        def ctrl(q, qd):
+            self._joint_q[self._q_index], self._joint_qd[self._qd_index] = q, qd
+            self._control.joint_target_q.assign(self._joint_q)
+            self._control.joint_target_qd.assign(self._joint_qd)
+            self._solver.step(self._state, self._next, self._control, None, self.config.dt)
+            return self._solver.mj_data.ctrl.astype(np.float64)
+
+        n = len(self._q_index)
+        eye, zero = np.eye(n), np.zeros(n)
+        c = ctrl(zero, zero)
+        A = np.stack([ctrl(e, zero) - c for e in eye], axis=1)
+        B = np.stack([ctrl(zero, e) - c for e in eye], axis=1)
+        self._joint_qd[:] = 0.0
+        return c, A, B
 
     def _contact_table(self, link: dict, allowed: set) -> np.ndarray:
         """(ngeom, ngeom) int32 `CONTACT_*` bit of a contact between two MuJoCo geoms (0: does not count)."""
@@ -321,15 +370,22 @@ class World:
         T = check_poses("T_W_O", T_W_O)
         if T.shape != (7,):
             raise InputError(f"T_W_O must have shape (7,), got {T.shape}")
-        jq = self._joint_q
-        jq[self._q_index] = q
-        jq[self._object_q : self._object_q + 7] = np.concatenate([T[:3], T[3:] / np.linalg.norm(T[3:])])
-        self._state.joint_q.assign(jq)
-        self._state.joint_qd.zero_()
-        newton.eval_fk(self.model, self._state.joint_q, self._state.joint_qd, self._state)
-        self._control.joint_target_q.assign(jq)
-        self._control.joint_target_qd.zero_()
-        self._solver.reset(self._state, flags=0)  # clears MuJoCo's warm start and applied forces only
+        pose = np.concatenate([T[:3], T[3:] / np.linalg.norm(T[3:])])
+        if self._direct:
+            data = self._solver.mj_data
+            data.qvel[:] = 0.0
+            data.qpos[self._mj_q] = q
+            data.qpos[self._mj_object : self._mj_object + 7] = np.r_[pose[:3], pose[6], pose[3:6]]  # quaternion w first
+        else:
+            jq = self._joint_q
+            jq[self._q_index] = q
+            jq[self._object_q : self._object_q + 7] = pose
+            self._state.joint_q.assign(jq)
+            self._state.joint_qd.zero_()
+            newton.eval_fk(self.model, self._state.joint_q, self._state.joint_qd, self._state)
+            self._control.joint_target_q.assign(jq)
+            self._control.joint_target_qd.zero_()
+        self._solver.reset(self._state, flags=0)  # clears MuJoCo's warm start, controls and applied forces only
         self._target = q
         self._diverged = False
 
@@ -348,37 +404,27 @@ class World:
         if self._target is None:
             raise InputError("World.run needs a World.reset first")
         targets = self._joints("targets", targets, rows=True)
-        T, n, dt = len(targets), self.config.control_substeps, self.config.dt
+        T, n = len(targets), self.config.control_substeps
         q_out = np.full((T, len(self._q_index)), np.nan, np.float32)
         pose_out = np.full((T, 7), np.nan, np.float32)
         bits_out = np.zeros(T, np.int32)
         done, diverged = 0, self._diverged
-        buf = self._joint_q
         alpha = (np.arange(1, n + 1) / n)[:, None]
         self._mujoco_reset_count(clear=True)
         for t in range(T if not diverged else 0):
             path = self._target + alpha * (targets[t] - self._target)  # (n, 9)
-            self._joint_qd[self._qd_index] = (targets[t] - self._target) / self.config.control_dt
-            self._control.joint_target_qd.assign(self._joint_qd)
-            bits = 0
-            for k in range(n):
-                buf[self._q_index] = path[k]
-                self._control.joint_target_q.assign(buf)
-                self._solver.step(self._state, self._next, self._control, None, dt)
-                self._state, self._next = self._next, self._state
-                bits |= self._contact_bits()
+            bits = self._advance(path, (targets[t] - self._target) / self.config.control_dt)
             self._target = targets[t]
-            jq, jqd = self._state.joint_q.numpy(), self._state.joint_qd.numpy()
-            pose = jq[self._object_q : self._object_q + 7]
+            q, pose, coords, speeds = self._read_state()
             if (
-                not (np.isfinite(jq).all() and np.isfinite(jqd).all())
-                or np.abs(jqd).max() > _MAX_SPEED
+                not (np.isfinite(coords).all() and np.isfinite(speeds).all())
+                or np.abs(speeds).max() > _MAX_SPEED
                 or np.linalg.norm(pose[:3]) > _MAX_DISTANCE
                 or self._mujoco_reset_count() > 0
             ):
                 diverged = True
                 break
-            q_out[t], pose_out[t], bits_out[t] = jq[self._q_index], pose, bits
+            q_out[t], pose_out[t], bits_out[t] = q, pose, bits
             done = t + 1
         self._diverged = diverged
         return Rollout(q=q_out[:done], q_target=targets[:done].astype(np.float32), object_pose=pose_out[:done],
@@ -395,10 +441,42 @@ class World:
             raise InputError(f"{name} contains NaN or inf")
         return arr
 
+    def _advance(self, path: np.ndarray, qd: np.ndarray) -> int:
+        """Run one physics step per row of `path` (n, 9) with target velocity `qd` (9,); returns the contact bits."""
+        bits = 0
+        if self._direct:
+            import mujoco
+
+            model, data = self._solver.mj_model, self._solver.mj_data
+            c, A, B = self._ctrl
+            for ctrl in c + path @ A.T + qd @ B.T:  # (n, nu)
+                data.ctrl[:] = ctrl
+                mujoco.mj_step(model, data)
+                bits |= self._contact_bits()
+            return bits
+        self._joint_qd[self._qd_index] = qd
+        self._control.joint_target_qd.assign(self._joint_qd)
+        for row in path:
+            self._joint_q[self._q_index] = row
+            self._control.joint_target_q.assign(self._joint_q)
+            self._solver.step(self._state, self._next, self._control, None, self.config.dt)
+            self._state, self._next = self._next, self._state
+            bits |= self._contact_bits()
+        return bits
+
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(q (9,), object pose (7,) [x, y, z, qx, qy, qz, qw], all coordinates, all velocities) now."""
+        if self._direct:
+            data, o = self._solver.mj_data, self._mj_object
+            pose = np.r_[data.qpos[o : o + 3], data.qpos[o + 4 : o + 7], data.qpos[o + 3]]
+            return data.qpos[self._mj_q].copy(), pose, data.qpos, data.qvel
+        jq, jqd = self._state.joint_q.numpy(), self._state.joint_qd.numpy()
+        return jq[self._q_index], jq[self._object_q : self._object_q + 7], jq, jqd
+
     def object_pose(self) -> np.ndarray:
         """(7,) current object pose T_W_O [x, y, z, qx, qy, qz, qw] (m)."""
-        return self._state.joint_q.numpy()[self._object_q : self._object_q + 7].astype(np.float64)
+        return self._read_state()[1].astype(np.float64)
 
     def joint_q(self) -> np.ndarray:
         """(9,) current joint positions, the arm's 7 (rad) then the 2 fingers (m)."""
-        return self._state.joint_q.numpy()[self._q_index].astype(np.float64)
+        return self._read_state()[0].astype(np.float64)

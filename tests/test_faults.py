@@ -337,10 +337,8 @@ def test_a_blow_up_and_a_planner_crash_are_one_candidates_failures(reference, tm
     def exploding_reset(self, q, T_W_O):
         reset(self, q, T_W_O)
         state["resets"] += 1
-        if state["resets"] == 1:
-            qd = self._state.joint_qd.numpy()
-            qd[-6:-3] = (0.0, 0.0, 500.0)  # the object's free joint (the last): linear velocity, m/s
-            self._state.joint_qd.assign(qd)
+        if state["resets"] == 1:  # MuJoCo's velocities: the CPU world steps MuJoCo directly
+            self._solver.mj_data.qvel[-6:-3] = (0.0, 0.0, 500.0)  # the object's free joint (the last): linear, m/s
 
     monkeypatch.setattr(planner._Checks, "clear", crashing_clear)
     monkeypatch.setattr(world.World, "reset", exploding_reset)

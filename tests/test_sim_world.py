@@ -3,6 +3,8 @@
 Each case runs a second or two of simulated time on one `World` per device, reset between cases.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import DEVICES
@@ -34,10 +36,15 @@ def scene():
     return build_scene()
 
 
-@pytest.fixture(scope="module", params=DEVICES)
+# MuJoCo stepped directly (the CPU default) and Newton's SolverMuJoCo.step every physics step (CPU and CUDA)
+_WORLDS = [("cpu", "mujoco")] + [(d, "newton") for d in DEVICES]
+
+
+@pytest.fixture(scope="module", params=_WORLDS, ids=lambda p: "-".join(p))
 def world(request, scene, robot):
-    """One world per device, reused by every case (each starts with `reset`)."""
-    return World(scene, robot, device=request.param)
+    """One world per device and stepping, reused by every case (each starts with `reset`)."""
+    device, stepping = request.param
+    return World(scene, robot, SimConfig(stepping=stepping), device=device)
 
 
 def _rows(q_a, q_b, steps: int) -> np.ndarray:
@@ -75,7 +82,8 @@ def test_resting_object_stays_put(world, scene):
     np.testing.assert_allclose(world.joint_q(), r.q[-1], atol=1e-6)
 
 
-def test_top_down_grasp_lifts_the_object(world, scene, robot, chain):
+def _grasp_and_lift(scene, robot, chain):
+    """A top-down grasp of the cuboid on the front pedestal: (q0 (9,), T_W_O (7,), targets (T, 9), lift rows)."""
     T_W_O = scene.object_pose(_FRONT, 1, 0.3)  # on its -X face: the +X face is on top
     grasps = generate_grasps()
     pick = np.flatnonzero((grasps.face == 0) & (grasps.u_frac == 0.5) & (grasps.v_frac == 0.5) & (grasps.roll == 0.0))
@@ -94,16 +102,37 @@ def test_top_down_grasp_lifts_the_object(world, scene, robot, chain):
     close = _rows(_fingers(q_G, _OPEN), _fingers(q_G, 0.0), 15)  # squeeze: fingers commanded to 0
     up = np.column_stack([along(q_path[at_G:], 50), np.zeros((50, 2))])  # 0.15 m in 1 s
     phases = [down, _hold(down[-1], 10), close, _hold(close[-1], 15), up, _hold(up[-1], 25)]
-    world.reset(_fingers(q_path[0], _OPEN), T_W_O)
-    r = world.run(np.vstack(phases))
+    return _fingers(q_path[0], _OPEN), T_W_O, np.vstack(phases), len(up) + 25
+
+
+def test_top_down_grasp_lifts_the_object(world, scene, robot, chain):
+    q0, T_W_O, targets, lift_rows = _grasp_and_lift(scene, robot, chain)
+    world.reset(q0, T_W_O)
+    r = world.run(targets)
     assert not r.blew_up
     rise = r.object_pose[-1, 2] - T_W_O[2]
     assert rise >= 0.13, f"the object rose {rise:.3f} m for a 0.15 m lift"
-    lift = len(r) - len(up) - 25
+    lift = len(r) - lift_rows
     assert (r.contacts[lift:] & CONTACT_FINGER_OBJECT).all(), "the fingers let go while lifting"
     assert not (r.contacts[lift + 10 :] & CONTACT_OBJECT_ENV).any(), "the lifted object still touches its pedestal"
     assert not (r.contacts & _ROBOT_HITS).any(), f"unintended robot contacts {np.unique(r.contacts)}"
     assert (r.contacts[:40] == CONTACT_OBJECT_ENV).all(), "the open fingers touched the object on the way down"
+
+
+def test_direct_mujoco_stepping_matches_newton_step(scene, robot, chain):
+    """The reference: Newton's SolverMuJoCo.step every physics step; the CPU default steps MuJoCo directly."""
+    world, newton_world = (World(scene, robot, SimConfig(stepping=s)) for s in ("mujoco", "newton"))
+    q0, T_W_O, targets, _ = _grasp_and_lift(scene, robot, chain)
+    runs = []
+    for sim in (world, newton_world):
+        sim.reset(q0, T_W_O)
+        runs.append(sim.run(targets))
+    direct, ref = runs
+    assert len(direct) == len(ref) == len(targets)
+    np.testing.assert_allclose(direct.q, ref.q, atol=1e-4)  # rad / m: Newton rounds the state to float32 each step
+    np.testing.assert_allclose(direct.object_pose[:, :3], ref.object_pose[:, :3], atol=1e-4)
+    assert (direct.contacts != ref.contacts).mean() <= 0.01, "the contact kinds differ in more than 1 % of the steps"
+    np.testing.assert_allclose(world.joint_q(), newton_world.joint_q(), atol=1e-4)
 
 
 def test_arm_driven_into_a_pedestal_reports_robot_env(world, scene, robot, chain):
@@ -121,7 +150,7 @@ def test_arm_driven_into_a_pedestal_reports_robot_env(world, scene, robot, chain
 @pytest.mark.parametrize("compensate", [True, False])
 def test_arm_tracks_targets_with_gravity_compensation(world, scene, compensate):
     target = np.array([0.4, 0.2, -0.3, -1.8, 0.3, 1.9, 0.3])
-    sim = world if compensate else World(scene, world.robot, SimConfig(gravity_compensation=False), device=world.device)
+    sim = world if compensate else World(scene, world.robot, replace(world.config, gravity_compensation=False), device=world.device)
     sim.reset(_fingers(_HOME, _OPEN), scene.object_pose(_SIDE, 1, 0.0))
     r = sim.run(np.vstack([_rows(_fingers(_HOME, _OPEN), _fingers(target, _OPEN), 50), _hold(_fingers(target, _OPEN), 50)]))
     assert not r.blew_up
@@ -180,6 +209,7 @@ def test_blow_up_is_reported_not_raised(scene, robot, tmp_path, monkeypatch):
         ("contact_dist", 0.01, "sim.contact_dist"),
         ("cone", "round", "sim.cone"),
         ("gravity_compensation", 1, "sim.gravity_compensation"),
+        ("stepping", "warp", "sim.stepping"),
     ],
 )
 def test_config_rejects_bad_fields(field, value, message):
