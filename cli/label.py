@@ -10,6 +10,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColum
 from rich.table import Table
 from rich.text import Text
 
+from wgp.dataset import TARGET_COLUMNS
 from wgp.pipeline import DEFAULT_LABELLER
 
 
@@ -45,7 +46,7 @@ def print_summary(summary, console: Console) -> None:
         console.print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(summary.timings.items())))
     table = Table(title=f"positive rates over known rows (1 = feasible / collision-free); y_col unknown in "
                         f"{summary.unknown_col:.1%} of rows (no IK at G(f))")
-    heads = ("y_ik", "y_col", "y_ik_gt", "y_col_gt")
+    heads = TARGET_COLUMNS
     for col, justify in (("distance", "left"), ("angle change", "left"), ("candidates", "right"), *((h, "right") for h in heads)):
         table.add_column(col, justify=justify)
     for b in summary.bins:

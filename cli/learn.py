@@ -26,6 +26,7 @@ class Rot(str, enum.Enum):
 class Target(str, enum.Enum):
     paper = "paper"
     gt = "gt"
+    exec = "exec"
 
 
 def _bar(console):
@@ -73,7 +74,7 @@ def train(
     out: Path = typer.Option(..., "--out", help="Run directory for model.pt and run.json."),
     variant: Variant = typer.Option(Variant.main, help="Feature variant (the paper's Table 2 rows)."),
     rot: Rot = typer.Option(Rot.sixd, "--rot", help="Rotation encoding."),
-    target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col) or gt (y_ik_gt, y_col_gt)."),
+    target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec: gt plus the pick-side collisions)."),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step."),

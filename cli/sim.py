@@ -98,6 +98,7 @@ def compare(
     workers: int = typer.Option(1, min=1, max=256, help="Processes."),
     data: Path = typer.Option(None, "--data", help="Label dataset (default: the one the model was trained on)."),
     seed: int = typer.Option(0, help="Seed of the trials, the baseline and the planner."),
+    solvable: bool = typer.Option(False, "--solvable", help="Only pairs with a candidate feasible by y_ik_gt and y_col_exec."),
     config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys, [sim], [planner]."),
     device: str = typer.Option("cpu", help="Warp device of the gate and the collision checks."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a comparison with other settings in --out."),
@@ -111,8 +112,8 @@ def compare(
     console = Console()
     bar, progress = _progress_bar(console, "trials", "attempts")
     with bar:
-        rows = run_compare(ckpt, out, trials=trials, workers=workers, seed=seed, attempts=attempts, data=data, config=cfg,
-                           device=device, overwrite=overwrite, progress=progress)
+        rows = run_compare(ckpt, out, trials=trials, workers=workers, seed=seed, attempts=attempts, data=data,
+                           solvable=solvable, config=cfg, device=device, overwrite=overwrite, progress=progress)
     table = Table(title=f"Table 1 analogue, {trials} trials — {out / 'table1.md'}")
     heads = [f"succ@{k}" for k in range(1, attempts + 1)] + ["fail"]
     for col in ("method", *heads, "calls to 1st", "s to 1st", "collision rate", "e_t mm", "e_R °"):

@@ -2,7 +2,10 @@
 
 1. **Trials** (`plan_compare`): distinct (ᵂT_Oi, ᵂT_Of) pairs of the model run's test routes, stratified
    over the distance × angle bins (`sims.exec_sim.stratified_order`). The pool of every trial is the
-   run's grasp set, filtered by the initial pose only (`wgp.ranking.surviving_pool`).
+   run's grasp set, filtered by the initial pose only (`wgp.ranking.surviving_pool`). With `solvable`,
+   only pairs for which the dataset holds a candidate feasible by the labels that track execution
+   (y_ik_gt = 1 and y_col_exec = 1, whatever the model's target set) are drawn: most pairs of the
+   paper preset's test routes have no executable grasp at all, which no ranking can change.
 2. **Attempts**: the model takes the top `attempts` of the pool by score (`wgp.train.score_pool`); the
    baseline draws one grasp per surviving face (`wgp.ranking.baseline_per_face`, seeded per trial).
    Each method tries its grasps in order until one succeeds: the IK gate, the planner and physics
@@ -49,6 +52,7 @@ PAPER_TABLE1 = {  # % of 100 trials first solved at attempt 1, 2, 3, and failed 
     "baseline": (47, 15, 12, 26),
     "model": (53, 30, 4, 13),
 }
+_SOLVABLE_COLUMNS = ("y_ik_gt", "y_col_exec")  # a candidate feasible by these: its pose pair is solvable
 _TRIAL_COLUMNS = ("T_W_Oi", "T_W_Of", "support_face_i", "pedestal_i", "spin_i", "pedestal_f", "support_face_f", "spin_f",
                   "dist_bin", "ang_bin", "route_id")
 
@@ -77,7 +81,8 @@ class ComparePlan:
 
 
 def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=None, shard_size: int = 2,
-                 rule: str = "product", config: ExecConfig = ExecConfig(), device: str = "cpu") -> ComparePlan:
+                 rule: str = "product", solvable: bool = False, config: ExecConfig = ExecConfig(),
+                 device: str = "cpu") -> ComparePlan:
     """Sample the trials and both methods' attempts (see the module docstring)."""
     trials = integer("trials", trials, 1, 10**6)
     attempts = integer("attempts", attempts, 1, 16)
@@ -87,15 +92,20 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     manifest_sha = file_sha256(data / MANIFEST_NAME)
     if manifest_sha != info["dataset"]["manifest_sha256"]:
         raise InputError(f"--ckpt {ckpt} was trained on another dataset ({info['dataset']['path']}), not {data}")
-    cols = ds.to_numpy(list(_TRIAL_COLUMNS))
+    cols = ds.to_numpy([*_TRIAL_COLUMNS, *_SOLVABLE_COLUMNS])
     test = np.flatnonzero(np.isin(cols["route_id"], info["split_routes"]["test"]))
     key = np.stack([cols[k][test].astype(np.float64) for k in _TRIAL_COLUMNS[2:8]], axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)  # one row per distinct (pick pose, place pose)
-    rows = test[np.sort(first)]
+    _, first, pair = np.unique(key, axis=0, return_index=True, return_inverse=True)  # one row per (pick pose, place pose)
+    keep = np.ones(len(first), bool)
+    if solvable:
+        feasible = np.all([cols[c][test] == 1 for c in _SOLVABLE_COLUMNS], axis=0)
+        keep = np.bincount(pair.ravel(), weights=feasible, minlength=len(first)) > 0
+    rows = test[np.sort(first[keep])]
     n_ang = int(cols["ang_bin"].max()) + 1
     rows = rows[stratified_order(cols["dist_bin"][rows].astype(np.int64) * n_ang + cols["ang_bin"][rows], seed)][:trials]
     if rows.size < trials:
-        raise InputError(f"--trials {trials} is more than the {rows.size} distinct pick/place pairs of the test routes")
+        raise InputError(f"--trials {trials} is more than the {rows.size} distinct{' solvable' if solvable else ''} "
+                         "pick/place pairs of the test routes")
     run_config = run_config_from_dict(ds.manifest["config"])
     grasps = generate_grasps(run_config.grasps, np.asarray(run_config.scene.cuboid_size))
     grasps = grasps.take(select_grasps(grasps, run_config.episodes))
@@ -109,7 +119,7 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     shard_rows = [min(shard_size, trials - s) for s in range(0, trials, shard_size)]
     identity = {
         "format": COMPARE_FORMAT, "ckpt_sha256": file_sha256(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
-        "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "device": device,
+        "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "solvable": bool(solvable), "device": device,
         "exec_config": json.loads(json.dumps(dataclasses.asdict(config))),
         "chosen_sha256": hashlib.sha256(b"".join(chosen[m].tobytes() for m in METHODS)).hexdigest(),
         "shard_rows": shard_rows,
@@ -153,15 +163,16 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
 
 
 def run_compare(ckpt, out, *, trials: int = 100, workers: int = 1, seed: int = 0, attempts: int = 3, data=None,
-                rule: str = "product", config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
-                progress: Callable | None = None) -> list[dict]:
+                rule: str = "product", solvable: bool = False, config: ExecConfig = ExecConfig(), device: str = "cpu",
+                overwrite: bool = False, progress: Callable | None = None) -> list[dict]:
     """Run the comparison into `out` and write table1.md / table1.csv; returns the Table 1 rows.
 
     Args:
         progress: called as progress(trials_done, trials_total, successful attempts so far).
     """
     workers = integer("workers", workers, 1, 256)
-    plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, rule=rule, config=config, device=device)
+    plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, rule=rule, solvable=solvable, config=config,
+                        device=device)
     run = RunDir(out, COMPARE_MANIFEST, COMPARE_FORMAT, plan.identity, {"ckpt": str(Path(ckpt).resolve())})
     run.run(lambda i: (run, i, plan.shard(i), seed), setup=make_executor, setup_args=(plan.run_config, config, device),
             task=_run_trials, workers=workers, overwrite=overwrite, progress=progress, what="compare")

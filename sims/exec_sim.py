@@ -50,10 +50,11 @@ __all__ = ["EXEC_MANIFEST", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_ex
 LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
     "paper": ("y_ik", "y_col"),
     "gt": ("y_ik_gt", "y_col_gt"),
+    "exec": ("y_ik_gt", "y_col_exec"),  # the Ground Truth plus the pick side's collisions (derived, wgp.dataset)
     "full": ("ik_full", "collision_full"),  # diagnostics: collision_full is 1 = a collision (inverted below)
 }
 _CANDIDATE_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "T_W_Oi", "T_Oi_G", "T_W_Of")
-_LABEL_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt", "ik_full", "collision_full")
+_LABEL_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt", "y_col_exec", "ik_full", "collision_full")
 _SALT_PLAN = 40
 RESULT_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", *_LABEL_COLUMNS, *RECORD_TYPES)
 """Columns of results/*.parquet."""
@@ -255,12 +256,14 @@ def label_agreement(res: dict) -> list[dict]:
 
     Columns: IK accuracy (label vs gate and planner success), COL accuracy (label vs no executed collision,
     where physics ran), success accuracy (both labels feasible vs an executed success), and the rows each used.
-    Unknown labels (-1) are left out.
+    Unknown labels (-1) are left out, and so are label sets a run's results do not hold (runs before y_col_exec).
     """
     ik_ok, col_free, col_known = executed_outcomes(res)
     success = res["success"].astype(bool)
     rows = []
     for name, (ik_name, col_name) in LABEL_SETS.items():
+        if col_name not in res:
+            continue
         ik = res[ik_name].astype(np.float64)
         col = res[col_name].astype(np.float64)
         if name == "full":

@@ -8,6 +8,8 @@ import pytest
 
 from wgp.dataset import (
     BASE_COLUMNS,
+    DERIVED_COLUMNS,
+    FAIL_REASONS,
     LABEL_COLUMNS,
     MANIFEST_NAME,
     REQUIRED_LABEL_COLUMNS,
@@ -79,7 +81,7 @@ def test_round_trip_numpy(tmp_path):
     want = _dataset(tmp_path)
     ds = open_dataset(tmp_path)
     got = ds.to_numpy()
-    assert len(ds) == 50 and set(got) == set(SCHEMA.names)
+    assert len(ds) == 50 and set(got) == set(SCHEMA.names) | set(DERIVED_COLUMNS)
     for name, value in want.items():
         t = SCHEMA.field(name).type
         if pa.types.is_floating(t) or (pa.types.is_fixed_size_list(t) and pa.types.is_floating(t.value_type)):
@@ -210,3 +212,32 @@ def test_unknown_flags_are_null_and_unknown_targets_can_be_left_out(tmp_path):
     np.testing.assert_array_equal(np.isnan(q), np.isnan(cols["q_waypoints"]))
     with pytest.raises(DatasetError, match="known_only takes target columns"):
         ds.to_numpy(known_only=("ik",))
+
+
+def test_y_col_exec_is_derived_from_the_pick_side_failure(tmp_path):
+    """Hand-made rows: only a robot-environment or self collision on approach_i / lift_i turns y_col_gt into 0."""
+    # (fail_segment, fail_reason, y_col_gt) -> y_col_exec; segments: 0 approach_i, 1 lift_i, 2 transit, 4 approach_f
+    cases = [
+        ((0, "robot_env", 1), 0), ((1, "self", 1), 0), ((0, "robot_env", UNKNOWN), 0),  # pick-side robot hits
+        ((0, "object_env", 1), 1), ((1, "robot_object", 1), 1), ((0, "ik", 1), 1),  # not what execution counts
+        ((2, "robot_env", 0), 0), ((4, "self", 1), 1), ((-1, "none", 1), 1), ((-1, "none", UNKNOWN), UNKNOWN),
+    ]
+    cols = _columns(len(cases))
+    cols["fail_segment"] = np.array([c[0][0] for c in cases], np.int8)
+    cols["fail_reason"] = np.array([FAIL_REASONS.index(c[0][1]) for c in cases], np.int8)
+    cols["y_col_gt"] = np.array([c[0][2] for c in cases], np.int8)
+    write_shard(tmp_path, 0, cols)
+    write_json_atomic(tmp_path / MANIFEST_NAME, {
+        "format": "wgp-label-dataset", "schema_version": SCHEMA_VERSION, "complete": True, "shards_total": 1,
+        "shards": [{"index": 0, "file": "shards/shard-00000.parquet", "rows": len(cases),
+                    "sha256": file_sha256(tmp_path / "shards" / "shard-00000.parquet")}],
+        "bins": {"distance_edges": [0.1], "angle_edges": [1.0]}})
+    ds = open_dataset(tmp_path)
+    want = [c[1] for c in cases]
+    got = ds.to_numpy(["candidate_id", "y_col_exec"])
+    assert list(got) == ["candidate_id", "y_col_exec"] and got["y_col_exec"].dtype == np.int8
+    assert got["y_col_exec"].tolist() == want
+    assert ds.to_numpy()["y_col_exec"].tolist() == want  # every column, the derived one included
+    known = ds.to_numpy(["candidate_id"], known_only=("y_col_exec",))
+    assert known["candidate_id"].tolist() == [k for k, w in enumerate(want) if w != UNKNOWN]
+    assert "y_col_exec" not in ds.read().column_names  # derived, not stored

@@ -195,7 +195,7 @@ def test_exec_sim_kill_and_resume_equals_an_uninterrupted_run(data, tmp_path):
 
     # the agreement table compares each label set with the outcomes it predicts
     agree = {row["label_set"]: row for row in label_agreement(read_exec_results(killed))}
-    assert set(agree) == {"paper", "gt", "full"} and all(0 <= agree[s]["ik_accuracy"] <= 1 for s in agree)
+    assert set(agree) == {"paper", "gt", "exec", "full"} and all(0 <= agree[s]["ik_accuracy"] <= 1 for s in agree)
 
 
 def test_a_missing_sim_extra_is_one_line_and_exit_2(data, tmp_path):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from wgp.dataset import UNKNOWN
+from wgp.dataset import UNKNOWN, y_col_exec
 from wgp.errors import ConfigError, InputError
 from wgp.grasps import generate_grasps
 from wgp.labels import FAIL_REASONS, LabelConfig, label_shard, make_label_context
@@ -105,6 +105,23 @@ def test_finger_through_the_support_collides(ctx, scene, grasps):
     out = label(ctx, np.repeat(T_W_Oi[None], len(side), 0), grasps.T_O_G[side], np.repeat(T_W_Of[None], len(side), 0))
     assert (out["y_col"] == 0).all() and (out["y_col_gt"] == 0).all()
     assert np.where(out["ik"], out["pt_collision"], out["col_collision"]).all()
+
+
+def test_a_pick_side_collision_is_in_y_col_exec_only(ctx, scene, grasps):
+    """Picked lying flat (on -Z) with a side grasp across its 5.1 cm height, placed standing (on -X): the lower finger
+    goes into the pick pedestal on the approach to G(i), which y_col_gt (from L(i) on) does not see; y_col_exec does."""
+    side = centre_grasps(grasps, PLUS_Y)
+    T_W_Oi = scene.object_pose(pedestal_at(scene, 0.3, -0.1), MINUS_Z, 0.0)
+    T_W_Of = scene.object_pose(pedestal_at(scene, 0.3, 0.1), MINUS_X, 0.0)
+    out = label(ctx, np.repeat(T_W_Oi[None], len(side), 0), grasps.T_O_G[side], np.repeat(T_W_Of[None], len(side), 0))
+    assert [SEGMENTS[s].name for s in out["fail_segment"]] == ["approach_i"] * len(side)
+    assert [FAIL_REASONS[r] for r in out["fail_reason"]] == ["robot_env"] * len(side)
+    assert (out["y_col_gt"] == 1).any(), "want a grasp whose place side is clear"
+    assert (y_col_exec(out["y_col_gt"], out["fail_segment"], out["fail_reason"]) == 0).all()
+    # the clear top-down transfer keeps its y_col_gt
+    top = centre_grasps(grasps, PLUS_X)
+    clear = label(ctx, scene.object_pose(pedestal_at(scene, 0.3, -0.1), MINUS_X, 0.0), grasps.T_O_G[top[0]], T_W_Of)
+    assert clear["y_col_gt"][0] == 1 and y_col_exec(clear["y_col_gt"], clear["fail_segment"], clear["fail_reason"])[0] == 1
 
 
 def test_collision_at_G_f_is_read_at_each_paths_own_end(ctx, scene, grasps):

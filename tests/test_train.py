@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from wgp.config import RunConfig, config_to_dict
-from wgp.dataset import MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, write_json_atomic, write_shard
+from wgp.dataset import FAIL_REASONS, MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, open_dataset, write_json_atomic, write_shard
 from wgp.errors import ConfigError, DatasetError
 from wgp.train import (
     CheckpointError,
@@ -27,7 +27,8 @@ FAST = dict(max_epochs=40, warmup_epochs=2, batch_size=512, patience=40)
 
 def synthetic_dataset(path, n=6000, *, seed=0, shuffle_labels=False, unknown_col=0.0):
     """A dataset whose targets follow the geometry: y_ik = 1 iff the target x > 0.4 m, y_col = 1 iff the grasp
-    is on an even face (meta onehot). The gt targets are the same with the heads swapped."""
+    is on an even face (meta onehot). The gt targets are the same with the heads swapped. The pick side collides
+    (robot-environment on approach_i) where the start y < 0, so y_col_exec = y_col_gt there and 0 elsewhere."""
     rng = np.random.default_rng(seed)
     q = rng.normal(size=(n, 3, 4))
     q /= np.linalg.norm(q, axis=2, keepdims=True)
@@ -49,6 +50,7 @@ def synthetic_dataset(path, n=6000, *, seed=0, shuffle_labels=False, unknown_col
         distance=np.zeros(n), angle=np.zeros(n), dist_bin=np.zeros(n), ang_bin=np.zeros(n), route_id=rng.integers(0, 40, n),
         ik=y_ik == 1, pt_collision=y_col != 1, col_collision=np.full(n, None, object), y_ik=y_ik, y_col=y_col,
         y_ik_gt=y_col.clip(0), y_col_gt=y_ik,
+        fail_segment=np.where(poses[:, 0, 1] < 0, 0, -1), fail_reason=np.where(poses[:, 0, 1] < 0, FAIL_REASONS.index("robot_env"), 0),
     )
     cols = {k: v for k, v in cols.items() if v is not None}
     entry = write_shard(path, 0, cols)
@@ -98,6 +100,14 @@ def test_same_seed_same_weights_and_reloaded_scores_are_identical(run, data, tmp
     assert np.array_equal(s1[0], s2[0]) and np.array_equal(s1[1], s2[1])
     other = train_model(data, tmp_path / "other", TrainConfig(**FAST, seed=1))
     assert other["split_routes"] != info["split_routes"]
+
+
+def test_exec_target_learns_the_pick_side_collisions(data, tmp_path):
+    info = train_model(data, tmp_path / "exec", TrainConfig(**FAST, target="exec"))
+    assert info["target_columns"] == ["y_ik_gt", "y_col_exec"]
+    cols = open_dataset(data).to_numpy(["T_W_Oi", "y_col_gt", "y_col_exec"])
+    assert (cols["y_col_exec"] != cols["y_col_gt"]).mean() > 0.2, "the synthetic pick-side hits change y_col_gt"
+    assert info["test_metrics"]["col"]["accuracy"] > 0.95, info["test_metrics"]  # start y and target x: learnable
 
 
 def test_route_disjoint_split():

@@ -56,13 +56,18 @@ Diagnostics (beyond the paper; null where the labeller does not compute them)
                             the same, per template segment (`wgp.template.SEGMENTS`)
     collision_full bool     collision along L(i)→L(f)→P(f)→G(f) on that branch
     fail_segment int8       first failing segment 0..4 along the full template, −1 if none
-    fail_reason int8        why: index into `wgp.labels.FAIL_REASONS` (0 = none)
+    fail_reason int8        why: index into `FAIL_REASONS` (0 = none)
     min_clearance float32   smallest signed distance robot/object ↔ environment along L(i)→…→G(f) (m)
     pos_err, rot_err float32            largest IK residuals along the full template (m, rad)
     place_pos_err, place_rot_err float32  the same along the place sweep P(f)→G(f)
     max_joint_jump float32  largest joint change between successive samples (rad)
     cond_max float32        largest Jacobian condition number at the template waypoints
     cond_G_f float32        Jacobian condition number at G(f)
+
+Derived (computed by `to_numpy` from stored columns, not stored)
+    y_col_exec int8         y_col_gt, and 0 where the full template's first failure is a robot–environment
+                            or self collision on the pick side P(i)→G(i)→L(i): the collisions the executed
+                            simulation counts along its whole path (`y_col_gt` starts at L(i))
 
 The labeller (`wgp.labels.label_shard`) returns the flag, target and diagnostic columns
 (`LABEL_COLUMNS`); the raw flags and targets are required, the rest optional. Loaders leave out
@@ -83,6 +88,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import DatasetError
+from .template import SEGMENTS
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -91,6 +97,9 @@ __all__ = [
     "LABEL_COLUMNS",
     "REQUIRED_LABEL_COLUMNS",
     "TARGET_COLUMNS",
+    "DERIVED_COLUMNS",
+    "FAIL_REASONS",
+    "y_col_exec",
     "UNKNOWN",
     "MANIFEST_NAME",
     "SHARD_DIR",
@@ -176,9 +185,23 @@ SCHEMA = pa.schema(_FIELDS, metadata={"wgp.schema_version": str(SCHEMA_VERSION)}
 """The Arrow schema of every shard."""
 
 REQUIRED_LABEL_COLUMNS = ("ik", "pt_collision", "col_collision", "y_ik", "y_col")
-TARGET_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt")
+TARGET_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt", "y_col_exec")
 """The training targets: 1 = feasible, 0 = infeasible, `UNKNOWN` (-1) = undetermined (masked out of losses)."""
 UNKNOWN = -1
+FAIL_REASONS = ("none", "ik", "jump", "robot_env", "object_env", "self", "robot_object")
+"""Values of `fail_reason`: the first failure along the full template."""
+_PICK_SEGMENTS = [k for k, seg in enumerate(SEGMENTS) if seg.name in ("approach_i", "lift_i")]
+_ROBOT_HITS = [FAIL_REASONS.index("robot_env"), FAIL_REASONS.index("self")]
+
+
+def y_col_exec(y_col_gt: np.ndarray, fail_segment: np.ndarray, fail_reason: np.ndarray) -> np.ndarray:
+    """(n,) int8 `y_col_exec` (module docstring) from the (n,) stored columns it derives from."""
+    pick_hit = np.isin(fail_segment, _PICK_SEGMENTS) & np.isin(fail_reason, _ROBOT_HITS)
+    return np.where(pick_hit, 0, y_col_gt).astype(np.int8)
+
+
+DERIVED_COLUMNS = {"y_col_exec": (("y_col_gt", "fail_segment", "fail_reason"), y_col_exec)}
+"""Derived column -> (the stored columns it is computed from, the function of them)."""
 LABEL_COLUMNS = tuple(name for name, _ in _FIELDS[_FIELDS.index(("ik", pa.bool_())):])
 """Columns the labeller returns (flags, targets, diagnostics)."""
 BASE_COLUMNS = tuple(name for name, _ in _FIELDS if name not in LABEL_COLUMNS)
@@ -400,8 +423,16 @@ class LabelDataset:
         if bad:
             raise DatasetError(f"known_only takes target columns {TARGET_COLUMNS}, got {bad}")
         names = None if columns is None else list(dict.fromkeys([*columns, *known_only]))
-        table = self.read(names)
+        derived = list(DERIVED_COLUMNS) if names is None else [n for n in names if n in DERIVED_COLUMNS]
+        stored = None if names is None else [n for n in names if n not in DERIVED_COLUMNS]
+        sources = [c for n in derived for c in DERIVED_COLUMNS[n][0]]
+        table = self.read(None if stored is None else list(dict.fromkeys([*stored, *sources])))
         data = {name: _column_numpy(table.column(name)) for name in table.column_names}
+        for name in derived:
+            inputs, fn = DERIVED_COLUMNS[name]
+            data[name] = fn(*(data[c] for c in inputs))
+        if stored is not None:
+            data = {k: data[k] for k in names}  # the requested columns only, in order
         if known_only:
             keep = np.all([data[k] != UNKNOWN for k in known_only], axis=0)
             data = {k: v[keep] for k, v in data.items() if columns is None or k in columns}

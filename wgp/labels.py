@@ -53,7 +53,7 @@ import numpy as np
 from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik, solve_ik_path
 from warp_kernels.sweep import HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD
 
-from .dataset import UNKNOWN
+from .dataset import FAIL_REASONS, UNKNOWN
 from .collision import (
     DEFAULT_MARGIN,
     DEFAULT_NARROW_TOL,
@@ -72,9 +72,8 @@ __all__ = ["LABELLER_VERSION", "LabelConfig", "LabelContext", "make_label_contex
 
 LABELLER_VERSION = 2
 """Bumped whenever the label definition changes in a way no config field expresses; part of a run's identity."""
-FAIL_REASONS = ("none", "ik", "jump", "robot_env", "object_env", "self", "robot_object")
-"""Values of `fail_reason`: the first failure along the full template."""
-_HIT_REASON = {HIT_ROBOT_ENV: 3, HIT_OBJECT_ENV: 4, HIT_SELF: 5, HIT_ROBOT_OBJECT: 6}
+_HIT_REASON = {hit: FAIL_REASONS.index(name) for hit, name in
+               ((HIT_ROBOT_ENV, "robot_env"), (HIT_OBJECT_ENV, "object_env"), (HIT_SELF, "self"), (HIT_ROBOT_OBJECT, "robot_object"))}
 _APPROACH_I, _APPROACH_F = 0, 4  # indices into SEGMENTS
 _CONTACT_ONLY = 1e-4  # m: self and robot ↔ object distances saturate just above the clearance (hits only)
 # salts of the IK seed-stream keys: one stream per (id, purpose); `sims.gate` uses SALT_PICK and its own

@@ -326,10 +326,10 @@ class LabelSummary:
         candidates: rows in the dataset.
         shards, shards_skipped: shards in total, and already on disk before this run.
         seconds: wall time of this call; candidates_per_s: candidates labelled by it per second.
-        rate_ik, rate_col, rate_ik_gt, rate_col_gt: fraction of 1 of each target over its known rows
-            (NaN where the labeller does not give it).
+        rate_ik, rate_col, rate_ik_gt, rate_col_gt, rate_col_exec: fraction of 1 of each target
+            (`wgp.dataset.TARGET_COLUMNS`) over its known rows (NaN where the labeller does not give it).
         unknown_col: fraction of rows whose y_col is unknown (-1).
-        bins: one dict per non-empty (dist_bin, ang_bin): count and the four rates.
+        bins: one dict per non-empty (dist_bin, ang_bin): count and the five rates.
         distance_edges, angle_edges: the bin thresholds (m, rad).
         timings: seconds by stage summed over the shards labelled by this call (plan, label, io,
             and the labeller's own stages such as ik / collision).
@@ -345,6 +345,7 @@ class LabelSummary:
     rate_col: float
     rate_ik_gt: float
     rate_col_gt: float
+    rate_col_exec: float
     unknown_col: float
     bins: list
     distance_edges: tuple

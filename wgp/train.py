@@ -10,7 +10,8 @@ Split: route-disjoint by `route_id` (seeded): whole routes go to train / val / t
 holds its row fraction, so test routes are never seen in training. The split is stored with the run.
 
 Targets: "paper" = (y_ik, y_col), the paper's Labels section; "gt" = (y_ik_gt, y_col_gt), its Ground
-Truth section (docs/dataset.md). The model code is the same for both.
+Truth section; "exec" = (y_ik_gt, y_col_exec), the Ground Truth with the pick side's collisions, which
+the executed simulation also counts (docs/dataset.md). The model code is the same for all three.
 
 A run directory holds ``model.pt`` (the state_dict, loaded with ``weights_only=True``) and
 ``run.json`` (feature variant, rotation, target set, normalisation constants, the train config, the
@@ -42,7 +43,7 @@ from .scene import build_scene
 __all__ = ["TARGETS", "TrainConfig", "CheckpointError", "route_split", "train_model", "load_model", "evaluate",
            "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
-TARGETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt")}
+TARGETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt"), "exec": ("y_ik_gt", "y_col_exec")}
 """Target set -> (IK column, COL column) of the dataset."""
 HEADS = ("ik", "col")
 _INPUT_COLUMNS = ("T_W_Oi", "T_Oi_G", "T_W_Of", "meta")
@@ -61,7 +62,7 @@ class TrainConfig:
     rotation: str = "6d"
     """Rotation encoding: 6d or quat."""
     target: str = "paper"
-    """Target set: paper (y_ik, y_col) or gt (y_ik_gt, y_col_gt)."""
+    """Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec)."""
     seed: int = 0
     """Seed of the split, the initial weights, dropout and the batch order, in [0, 2**31)."""
     batch_size: int = 4096
@@ -235,7 +236,8 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
             raise DatasetError(f"the {name} split of {data} is empty")
     torch.manual_seed(config.seed)
     model = FeasibilityMLP(spec.dims)
-    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    # fused: one update kernel over all parameters per step (on the CPU since torch 2.4), ~5 % of a step saved
+    opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     decay = max(config.max_epochs - config.warmup_epochs, 1)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda e: (e + 1) / (config.warmup_epochs + 1) if e < config.warmup_epochs
                                               else 0.5 * (1 + math.cos(math.pi * (e - config.warmup_epochs) / decay)))
