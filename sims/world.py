@@ -10,15 +10,16 @@ joint targets and records one row per control step::
 
 Physics (DESIGN.md, "Facts measured"): Newton's `SolverMuJoCo` (MuJoCo's C library on the CPU,
 MuJoCo-Warp on CUDA) with MuJoCo's own collision detection, an elliptic friction cone, impratio 100,
-the implicitfast integrator, 50 solver and line-search iterations, dt = 1/500 s.
+the implicitfast integrator, 50 solver and line-search iterations, dt = 1/1000 s.
 
 Stepping (`SimConfig.stepping`): Newton builds the MuJoCo model (URDF, actuators and gains, gravity
 compensation, collision filters) and maps joint targets to MuJoCo's controls. On the CPU `run` then
 steps MuJoCo's C library directly, with the controls Newton's mapping gives for each physics step's
 interpolated target (the mapping is affine; it is read once at construction through
-`control.joint_target_q` / `joint_target_qd` and `SolverMuJoCo.step`). That skips Newton's per-step
-Warp launches and float32 state round trip: about 20x faster, within 1e-5 rad of stepping through
-`SolverMuJoCo.step` (tested). "newton" steps through `SolverMuJoCo.step` every physics step, the path
+`control.joint_target_q` / `joint_target_qd` and `SolverMuJoCo.step`). That skips Newton's seven
+Warp launches and float32 state round trip per physics step: 12x faster on executed candidates
+(bench/exec_sim.py), within 1e-5 rad of stepping through `SolverMuJoCo.step` on a grasp and lift
+(tests/test_sim_world.py). "newton" steps through `SolverMuJoCo.step` every physics step, the path
 MuJoCo-Warp takes on CUDA.
 
 - Robot: the URDF of `robot` (collision geometry, fixed base at the world origin, as in `wgp.robot`).
@@ -88,9 +89,9 @@ _ENV, _OBJECT = "<environment>", "<object>"  # contact partners that are not rob
 class SimConfig:
     """Settings of the physics world. SI units; the defaults held a friction grasp (DESIGN.md)."""
 
-    dt: float = 1.0 / 500.0
-    """Physics step (s), in (0, 0.01]."""
-    control_substeps: int = 10
+    dt: float = 1.0 / 1000.0
+    """Physics step (s), in (0, 0.01]. Halving 1/1000 changed 1 of 100 executed outcomes (1/500: 2 of 100; BENCHMARKS.md)."""
+    control_substeps: int = 20
     """Physics steps per control target, in [1, 1000]; control and record rate = 1 / (dt * control_substeps) (50 Hz)."""
     arm_ke: tuple[float, ...] = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
     """Position gain of each arm joint (N·m/rad), one per arm joint, each in [0, 1e6]."""
@@ -128,7 +129,7 @@ class SimConfig:
     integrator: str = "implicitfast"
     """MuJoCo integrator: "implicitfast", "implicit" or "euler"."""
     stepping: str = "auto"
-    """How `World.run` advances the physics: "mujoco" steps MuJoCo's C library directly (CPU only; about 20x
+    """How `World.run` advances the physics: "mujoco" steps MuJoCo's C library directly (CPU only; about 12x
     faster, one Python call per physics step instead of Newton's Warp launches), "newton" calls
     `SolverMuJoCo.step` every physics step (CPU or CUDA, MuJoCo-Warp), "auto" takes "mujoco" on the CPU and
     "newton" on CUDA. Both feed the same targets through Newton's control mapping and agree to about 1e-5 rad."""

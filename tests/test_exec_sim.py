@@ -19,6 +19,7 @@ from sims.compare import COMPARE_MANIFEST, METHODS, plan_compare
 from sims.exec_sim import EXEC_MANIFEST, label_agreement, read_exec_results, trajectory_accuracy
 from sims.execute import PHASES, Executor, exec_config_from_dict
 from wgp.config import load_run_config
+from wgp.dataset import open_dataset
 from wgp.errors import ConfigError
 from wgp.grasps import generate_grasps
 from wgp.labels import LabelConfig, make_label_context
@@ -243,6 +244,22 @@ def test_compare_runs_both_methods_on_identical_trials(data, model_run, tmp_path
         total = sum(float(table[m][f"succ@{k}"]) for k in (1, 2, 3)) + float(table[m]["fail"])
         assert total == pytest.approx(1.0)
     assert json.loads((out / COMPARE_MANIFEST).read_text())["complete"]
+
+
+def test_solvable_trials_have_a_label_feasible_candidate(data, model_run):
+    """--solvable draws only pick/place pairs with a dataset candidate feasible by y_ik_gt and y_col_exec."""
+    cols = open_dataset(data).to_numpy(["T_W_Oi", "T_W_Of", "y_ik_gt", "y_col_exec"])
+    feasible = (cols["y_ik_gt"] == 1) & (cols["y_col_exec"] == 1)
+
+    def solvable(plan, t):
+        same = np.all(cols["T_W_Oi"] == plan.T_W_Oi[t], axis=1) & np.all(cols["T_W_Of"] == plan.T_W_Of[t], axis=1)
+        assert same.any(), "a trial's poses are not a pair of the dataset"
+        return feasible[same].any()
+
+    every, only = plan_compare(model_run, 5), plan_compare(model_run, 5, solvable=True)
+    assert all(solvable(only, t) for t in range(5))
+    assert not all(solvable(every, t) for t in range(5)), "the tiny set's first pairs are all solvable: the test cannot tell"
+    assert only.identity["solvable"] and not every.identity["solvable"]
 
 
 def test_trajectory_accuracy_scores_the_executed_candidates(data, model_run, tmp_path):
