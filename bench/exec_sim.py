@@ -106,7 +106,7 @@ def main():
         rate = lambda rs: sum(r["sim_time"] for r in rs) / ex.world.config.dt / sum(r["physics_time"] for r in rs)
         a, b = rate(mine), rate(ref_recs)
         differ = sum(r["failure"] != q["failure"] for r, q in zip(mine, ref_recs))
-        d_t = max(abs(r["e_t"] - q["e_t"]) for r, q in zip(mine, ref_recs))
+        d_t = np.nanmax([abs(r["e_t"] - q["e_t"]) for r, q in zip(mine, ref_recs)])
         print(f"physics, {len(executed)} candidates: MuJoCo stepped directly {a:,.0f} steps/s, Newton SolverMuJoCo.step "
               f"{b:,.0f} steps/s; ratio {a / b:.1f}x; outcomes differ in {differ}, max |delta e_t| {1000 * d_t:.2f} mm")
 

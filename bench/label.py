@@ -44,6 +44,7 @@ def bench(config, *, workers: int, device: str, labeller: str) -> dict:
         "rate_col": s.rate_col,
         "rate_ik_gt": s.rate_ik_gt,
         "rate_col_gt": s.rate_col_gt,
+        "rate_col_exec": s.rate_col_exec,
         "unknown_col": s.unknown_col,
     }
 
@@ -73,7 +74,7 @@ def main(argv=None) -> int:
         print(f"workers {w}: {r['candidates']:,} candidates in {r['wall_s']:.1f} s = {r['end_to_end_per_s']:,.0f}/s end to end, "
               f"{r['label_stage_per_s']:,.0f}/s labelling; time (s, summed over workers): {split}; "
               f"y_ik {r['rate_ik']:.3f}, y_col {r['rate_col']:.3f} (unknown {r['unknown_col']:.3f}), "
-              f"y_ik_gt {r['rate_ik_gt']:.3f}, y_col_gt {r['rate_col_gt']:.3f}")
+              f"y_ik_gt {r['rate_ik_gt']:.3f}, y_col_gt {r['rate_col_gt']:.3f}, y_col_exec {r['rate_col_exec']:.3f}")
     goal = 3000.0  # candidates/s: 10^6 in <= 6 minutes
     base = results[0]["end_to_end_per_s"]
     for r in results:

@@ -32,7 +32,7 @@ import numpy as np
 
 from wgp._fields import integer
 from wgp.config import RunConfig, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, atomic_file, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, TARGET_SETS, atomic_file, file_sha256, open_dataset
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
@@ -52,7 +52,7 @@ PAPER_TABLE1 = {  # % of 100 trials first solved at attempt 1, 2, 3, and failed 
     "baseline": (47, 15, 12, 26),
     "model": (53, 30, 4, 13),
 }
-_SOLVABLE_COLUMNS = ("y_ik_gt", "y_col_exec")  # a candidate feasible by these: its pose pair is solvable
+_SOLVABLE_COLUMNS = TARGET_SETS["exec"]  # a candidate feasible by these: its pose pair is solvable
 _TRIAL_COLUMNS = ("T_W_Oi", "T_W_Of", "support_face_i", "pedestal_i", "spin_i", "pedestal_f", "support_face_f", "spin_f",
                   "dist_bin", "ang_bin", "route_id")
 

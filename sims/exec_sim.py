@@ -34,7 +34,7 @@ import pyarrow as pa
 
 from wgp._fields import integer
 from wgp.config import RunConfig, config_hash, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, TARGET_COLUMNS, TARGET_SETS, file_sha256, open_dataset
 from wgp.errors import InputError
 from wgp.labels import make_label_context, seed_keys
 from wgp.scene import build_scene
@@ -48,13 +48,11 @@ __all__ = ["EXEC_MANIFEST", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_ex
            "executed_outcomes", "make_executor", "stratified_order", "label_agreement", "summarize_exec", "plan_seeds", "results_table", "trajectory_table", "trajectory_accuracy"]
 
 LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
-    "paper": ("y_ik", "y_col"),
-    "gt": ("y_ik_gt", "y_col_gt"),
-    "exec": ("y_ik_gt", "y_col_exec"),  # the Ground Truth plus the pick side's collisions (derived, wgp.dataset)
+    **TARGET_SETS,  # paper, gt, exec (wgp.dataset)
     "full": ("ik_full", "collision_full"),  # diagnostics: collision_full is 1 = a collision (inverted below)
 }
 _CANDIDATE_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "T_W_Oi", "T_Oi_G", "T_W_Of")
-_LABEL_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt", "y_col_exec", "ik_full", "collision_full")
+_LABEL_COLUMNS = (*TARGET_COLUMNS, "ik_full", "collision_full")
 _SALT_PLAN = 40
 RESULT_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", *_LABEL_COLUMNS, *RECORD_TYPES)
 """Columns of results/*.parquet."""

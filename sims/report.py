@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wgp.dataset import file_sha256
+from wgp.dataset import TARGET_SETS, file_sha256
 from wgp.errors import InputError, WgpError
 
 __all__ = ["REPORT_HTML", "REPORT_MD", "SUBFOLDERS", "ReportSources", "build_report", "find_sources"]
@@ -44,7 +44,7 @@ SUBFOLDERS = {"data": "data", "ckpt": "main", "exec_dir": "exec", "compare": "ta
 """Source -> its standard subfolder of a run root."""
 REPORT_HTML, REPORT_MD = "report.html", "report.md"
 _OPTIONS = {"data": "--data", "ckpt": "--ckpt", "exec_dir": "--exec", "compare": "--compare", "ablate": "--ablate"}
-_LABEL_SETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt")}
+_LABEL_SETS = {k: TARGET_SETS[k] for k in ("paper", "gt")}  # the paper's two label sets
 _HEADS = ("ik", "col")
 _RELIABILITY_BINS = 15  # as `wgp.train.head_metrics`' ECE
 _DEFAULT_TOL = (0.02, math.radians(10.0))  # executed success: position (m), angle (rad) (`sims.execute.ExecConfig`)

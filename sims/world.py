@@ -18,8 +18,8 @@ steps MuJoCo's C library directly, with the controls Newton's mapping gives for 
 interpolated target (the mapping is affine; it is read once at construction through
 `control.joint_target_q` / `joint_target_qd` and `SolverMuJoCo.step`). That skips Newton's seven
 Warp launches and float32 state round trip per physics step: 12x faster on executed candidates
-(bench/exec_sim.py), within 1e-5 rad of stepping through `SolverMuJoCo.step` on a grasp and lift
-(tests/test_sim_world.py). "newton" steps through `SolverMuJoCo.step` every physics step, the path
+(bench/exec_sim.py), within 1e-4 rad and 0.1 mm of stepping through `SolverMuJoCo.step` on a grasp
+and lift (tests/test_sim_world.py; a friction grasp that slips can end millimetres apart). "newton" steps through `SolverMuJoCo.step` every physics step, the path
 MuJoCo-Warp takes on CUDA.
 
 - Robot: the URDF of `robot` (collision geometry, fixed base at the world origin, as in `wgp.robot`).
@@ -132,7 +132,7 @@ class SimConfig:
     """How `World.run` advances the physics: "mujoco" steps MuJoCo's C library directly (CPU only; about 12x
     faster, one Python call per physics step instead of Newton's Warp launches), "newton" calls
     `SolverMuJoCo.step` every physics step (CPU or CUDA, MuJoCo-Warp), "auto" takes "mujoco" on the CPU and
-    "newton" on CUDA. Both feed the same targets through Newton's control mapping and agree to about 1e-5 rad."""
+    "newton" on CUDA. Both feed the same targets through Newton's control mapping (tests/test_sim_world.py)."""
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)
@@ -208,6 +208,8 @@ class World:
             raise ConfigError(f"sim.arm_ke needs one gain per arm joint ({len(robot.arm_joints)}), got {len(config.arm_ke)}")
         self.scene, self.robot, self.config = scene, robot, config
         self.device = wp.get_device(device)
+        if config.stepping == "mujoco" and not self.device.is_cpu:
+            raise ConfigError(f"sim.stepping 'mujoco' needs the CPU, got device {self.device}; use 'newton' or 'auto'")
         builder = newton.ModelBuilder()
         newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
         shape_cfg = newton.ModelBuilder.ShapeConfig(mu=config.friction, gap=config.contact_gap)
@@ -268,8 +270,6 @@ class World:
         self._pair_bits = self._contact_table(link, allowed)
         self._q_lower = self.model.joint_limit_lower.numpy()[self._qd_index]
         self._q_upper = self.model.joint_limit_upper.numpy()[self._qd_index]
-        if config.stepping == "mujoco" and not self.device.is_cpu:
-            raise ConfigError(f"sim.stepping 'mujoco' runs MuJoCo's C library on the CPU; on {self.device} use 'newton' or 'auto'")
         self._direct = self.device.is_cpu and config.stepping != "newton"
         if self._direct:
             mj_q = self._solver.mj_q_start.numpy()  # (joints,) MuJoCo qpos address of each Newton joint

@@ -21,6 +21,7 @@ from wgp.dataset import (
     open_dataset,
     write_json_atomic,
     write_shard,
+    y_col_exec,
 )
 from wgp.errors import DatasetError
 
@@ -241,3 +242,14 @@ def test_y_col_exec_is_derived_from_the_pick_side_failure(tmp_path):
     known = ds.to_numpy(["candidate_id"], known_only=("y_col_exec",))
     assert known["candidate_id"].tolist() == [k for k, w in enumerate(want) if w != UNKNOWN]
     assert "y_col_exec" not in ds.read().column_names  # derived, not stored
+    with pytest.raises(DatasetError, match="derived: read them with to_numpy"):
+        ds.read(["y_col_exec"])
+
+
+def test_y_col_exec_of_null_inputs():
+    """A null y_col_gt stays unknown unless the pick side collides; null diagnostics keep y_col_gt."""
+    nan = np.nan
+    y_col_gt = np.array([nan, nan, 1, 0], np.float32)
+    fail_segment = np.array([-1, 0, nan, nan], np.float32)
+    fail_reason = np.array([0, FAIL_REASONS.index("robot_env"), nan, nan], np.float32)
+    assert y_col_exec(y_col_gt, fail_segment, fail_reason).tolist() == [UNKNOWN, 0, 1, 0]

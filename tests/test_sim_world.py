@@ -131,6 +131,8 @@ def test_direct_mujoco_stepping_matches_newton_step(scene, robot, chain):
     assert len(direct) == len(ref) == len(targets)
     np.testing.assert_allclose(direct.q, ref.q, atol=1e-4)  # rad / m: Newton rounds the state to float32 each step
     np.testing.assert_allclose(direct.object_pose[:, :3], ref.object_pose[:, :3], atol=1e-4)
+    turn = np.abs(np.sum(direct.object_pose[:, 3:] * ref.object_pose[:, 3:], axis=1))  # |cos(half the angle between)|
+    assert (turn > 1 - 1e-6).all(), f"the object's orientations differ by up to {np.degrees(2 * np.arccos(turn.min())):.3f}°"
     assert (direct.contacts != ref.contacts).mean() <= 0.01, "the contact kinds differ in more than 1 % of the steps"
     np.testing.assert_allclose(world.joint_q(), newton_world.joint_q(), atol=1e-4)
 
@@ -185,9 +187,10 @@ def test_reset_repeats_a_run_exactly(world, scene):
         np.testing.assert_array_equal(getattr(runs[0], name), getattr(runs[1], name), err_msg=name)
 
 
-def test_blow_up_is_reported_not_raised(scene, robot, tmp_path, monkeypatch):
+@pytest.mark.parametrize("stepping", ["mujoco", "newton"])
+def test_blow_up_is_reported_not_raised(scene, robot, tmp_path, monkeypatch, stepping):
     monkeypatch.chdir(tmp_path)  # MuJoCo appends its instability warning to ./MUJOCO_LOG.TXT
-    unstable = SimConfig(dt=0.01, integrator="euler", finger_ke=1e6, finger_kd=0.0, finger_effort=1000.0)
+    unstable = SimConfig(dt=0.01, integrator="euler", finger_ke=1e6, finger_kd=0.0, finger_effort=1000.0, stepping=stepping)
     sim = World(scene, robot, unstable)
     with pytest.raises(InputError, match="reset"):
         sim.run(_hold(_fingers(_HOME, _OPEN), 1))

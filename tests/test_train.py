@@ -28,7 +28,7 @@ FAST = dict(max_epochs=40, warmup_epochs=2, batch_size=512, patience=40)
 def synthetic_dataset(path, n=6000, *, seed=0, shuffle_labels=False, unknown_col=0.0):
     """A dataset whose targets follow the geometry: y_ik = 1 iff the target x > 0.4 m, y_col = 1 iff the grasp
     is on an even face (meta onehot). The gt targets are the same with the heads swapped. The pick side collides
-    (robot-environment on approach_i) where the start y < 0, so y_col_exec = y_col_gt there and 0 elsewhere."""
+    (robot-environment on approach_i) where the start y < 0, so y_col_exec = 0 there and y_col_gt elsewhere."""
     rng = np.random.default_rng(seed)
     q = rng.normal(size=(n, 3, 4))
     q /= np.linalg.norm(q, axis=2, keepdims=True)

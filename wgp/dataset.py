@@ -88,7 +88,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import DatasetError
-from .template import SEGMENTS
+from .template import SWEEPS
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -98,6 +98,7 @@ __all__ = [
     "REQUIRED_LABEL_COLUMNS",
     "TARGET_COLUMNS",
     "DERIVED_COLUMNS",
+    "TARGET_SETS",
     "FAIL_REASONS",
     "y_col_exec",
     "UNKNOWN",
@@ -190,18 +191,26 @@ TARGET_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt", "y_col_exec")
 UNKNOWN = -1
 FAIL_REASONS = ("none", "ik", "jump", "robot_env", "object_env", "self", "robot_object")
 """Values of `fail_reason`: the first failure along the full template."""
-_PICK_SEGMENTS = [k for k, seg in enumerate(SEGMENTS) if seg.name in ("approach_i", "lift_i")]
+_PICK_SEGMENTS = list(range(*SWEEPS["pick"]))  # P(i) -> G(i) -> L(i): approach_i, lift_i
 _ROBOT_HITS = [FAIL_REASONS.index("robot_env"), FAIL_REASONS.index("self")]
 
 
 def y_col_exec(y_col_gt: np.ndarray, fail_segment: np.ndarray, fail_reason: np.ndarray) -> np.ndarray:
-    """(n,) int8 `y_col_exec` (module docstring) from the (n,) stored columns it derives from."""
+    """(n,) int8 `y_col_exec` (module docstring) from the (n,) stored columns it derives from.
+
+    Null inputs (NaN): a null y_col_gt stays UNKNOWN unless the pick side collides; null failure
+    diagnostics show no pick-side hit, so y_col_gt is kept.
+    """
     pick_hit = np.isin(fail_segment, _PICK_SEGMENTS) & np.isin(fail_reason, _ROBOT_HITS)
-    return np.where(pick_hit, 0, y_col_gt).astype(np.int8)
+    gt = np.where(np.isnan(np.asarray(y_col_gt, np.float32)), UNKNOWN, y_col_gt)
+    return np.where(pick_hit, 0, gt).astype(np.int8)
 
 
 DERIVED_COLUMNS = {"y_col_exec": (("y_col_gt", "fail_segment", "fail_reason"), y_col_exec)}
 """Derived column -> (the stored columns it is computed from, the function of them)."""
+TARGET_SETS = {"paper": ("y_ik", "y_col"), "gt": ("y_ik_gt", "y_col_gt"), "exec": ("y_ik_gt", "y_col_exec")}
+"""Target set -> (IK target, COL target): the paper's Labels section, its Ground Truth section, and the
+Ground Truth with the pick side's collisions (what the executed simulation counts)."""
 LABEL_COLUMNS = tuple(name for name, _ in _FIELDS[_FIELDS.index(("ik", pa.bool_())):])
 """Columns the labeller returns (flags, targets, diagnostics)."""
 BASE_COLUMNS = tuple(name for name, _ in _FIELDS if name not in LABEL_COLUMNS)
@@ -401,7 +410,11 @@ class LabelDataset:
         return sum(int(s["rows"]) for s in self.manifest["shards"])
 
     def read(self, columns=None) -> pa.Table:
-        """All rows (in candidate order) as one Arrow table, optionally only `columns`."""
+        """All rows (in candidate order) as one Arrow table, optionally only `columns` (stored ones)."""
+        unknown = [] if columns is None else [c for c in columns if c not in SCHEMA.names]
+        if unknown:
+            derived = f"; {', '.join(DERIVED_COLUMNS)} are derived: read them with to_numpy" if set(unknown) & set(DERIVED_COLUMNS) else ""
+            raise DatasetError(f"columns {unknown} are not stored in the dataset{derived}")
         if not self.shard_paths:
             return SCHEMA.empty_table() if columns is None else SCHEMA.empty_table().select(list(columns))
         try:
