@@ -55,12 +55,12 @@ def main():
     rows = plan.shard(0)
     ids = rows["candidate_id"].astype(np.int64)
     T = {k: rows[k].astype(np.float64) for k in ("T_W_Oi", "T_Oi_G", "T_W_Of")}
-    ex.run(ex.gate(rows["pick_id"][:1], ids[:1], T["T_W_Oi"][:1], T["T_Oi_G"][:1], T["T_W_Of"][:1]), 0,
+    ex.run(ex.gate(T["T_W_Oi"][:1], T["T_Oi_G"][:1], T["T_W_Of"][:1]), 0,
            {"T_W_Oi": T["T_W_Oi"][0], "T_O_G": T["T_Oi_G"][0], "T_W_Of": T["T_W_Of"][0]}, 0)  # warm the kernels
 
     t_all = time.perf_counter()
     t0 = time.perf_counter()
-    gate = ex.gate(rows["pick_id"], ids, T["T_W_Oi"], T["T_Oi_G"], T["T_W_Of"])
+    gate = ex.gate(T["T_W_Oi"], T["T_Oi_G"], T["T_W_Of"])
     t_gate = time.perf_counter() - t0
     seeds = plan_seeds(ids, args.seed)
     recs, queries, cands = [], [], []

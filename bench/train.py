@@ -76,7 +76,7 @@ def main():
         cfg = TrainConfig(max_epochs=args.epochs, patience=args.epochs, warmup_epochs=1)
         info = train_model(data, Path(tmp) / "run", cfg)
         ours = info["split_rows"]["train"] * len(info["history"]) / sum(h["seconds"] for h in info["history"])
-        blocks, y, routes, _, _ = _load(data, feature_spec("main", "6d"), "paper")
+        blocks, y, routes, _, _, _ = _load(data, feature_spec("main", "6d"), "paper")
         ref = reference_rate(blocks, y, route_split(routes, cfg.split, cfg.seed)["train"], args.epochs, cfg.batch_size)
         print(f"training (main-6d, batch {cfg.batch_size}): {ours:,.0f} samples/s; DataLoader reference {ref:,.0f} samples/s; "
               f"ratio {ours / ref:.2f}x; goal >= 100,000/s: {'met' if ours >= 1e5 else 'not met'} ({ours / 1e5:.2f}x); "

@@ -70,7 +70,7 @@ def label(
     workers: int = typer.Option(1, min=1, max=256, help="Label processes (or Ray actors with --backend ray)."),
     backend: str = typer.Option("local", help="Where the shards run: local (a process pool) or ray (Ray actors)."),
     address: str = typer.Option("auto", help="Ray cluster for --backend ray: auto joins a running one or starts a local one."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a dataset of a different run in --out."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a dataset of a different run in --out."),
     labeller: str = typer.Option(DEFAULT_LABELLER, hidden=True, help="Module providing make_label_context / label_shard."),
 ):
     """Generate path-aware IK and collision labels for grasp–place candidates into Parquet shards."""
@@ -104,3 +104,61 @@ def label(
         summary = run_label(cfg, out, device=device, workers=workers, overwrite=overwrite, progress=progress,
                             labeller=labeller, preset=preset.value, backend=backend, address=address)
     print_summary(summary, console)
+
+
+def reach(
+    workspace_x: tuple[float, float] = typer.Option((0.0, 1.0), "--workspace-x", help="Candidate span in x (m), base on its top edge: X0 X1."),
+    workspace_y: tuple[float, float] = typer.Option((-0.8, 0.8), "--workspace-y", help="Candidate span in y (m), symmetric: Y0 Y1."),
+    spins: int = typer.Option(8, min=1, max=72, help="Grid spins per side support face."),
+    threshold: float = typer.Option(0.5, min=0.0, max=1.0, help="Least fraction of reachable (pose, grasp face) combinations a kept cell needs."),
+    preset: Preset = typer.Option(Preset.paper, help="Preset whose cuboid, grasps, template and labeller settings are used."),
+    config: Path = typer.Option(None, "--config", help="TOML file overriding the preset (see wgp.config)."),
+    plot: Path = typer.Option(None, "--plot", help="Also draw the reach map to this PNG (needs the sim extra's matplotlib)."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace an existing --plot file."),
+    device: str = typer.Option("cpu", help="Warp device of the pick-side kernels: cpu or cuda[:N]."),
+):
+    """Score pedestal cells by how many side-support poses the Panda can pick, and print the reachable span (wgp.reach)."""
+    import dataclasses
+
+    from wgp.config import load_run_config
+    from wgp.errors import ConfigError
+    from wgp.reach import reach_map, reachable_span
+
+    if plot is not None:
+        if plot.suffix.lower() != ".png":
+            raise ConfigError(f"--plot must name a .png file, got {plot}")
+        if plot.exists() and not overwrite:
+            raise ConfigError(f"{plot} exists; pass --overwrite to replace it")
+    cfg = load_run_config(config, preset=preset.value)
+    candidate = dataclasses.replace(cfg.scene, workspace_x=workspace_x, workspace_y=workspace_y)
+    console = Console()
+    with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=console) as bar:
+        task = None
+
+        def progress(done: int, total: int) -> None:  # the bar appears once the inputs are checked
+            nonlocal task
+            if task is None:
+                task = bar.add_task("pedestal cells", total=total)
+            bar.update(task, completed=done)
+
+        rmap = reach_map(candidate, grasps=cfg.grasps, template=cfg.template, labels=cfg.labels, episodes=cfg.episodes,
+                         spins=spins, device=device, progress=progress)
+    span = reachable_span(rmap, threshold=threshold)
+    table = Table(title=f"reach map: supports ±X, ±Y × {spins} spins × 3 grasp faces per cell")
+    for col in ("cell", "centre x, y (m)", "from base (m)", "score", "pick templates feasible", "kept"):
+        table.add_column(col, justify="right")
+    (x0, x1), (y0, y1) = span
+    for (i, j), (x, y, _), s, r in zip(rmap.cells.tolist(), rmap.centers, rmap.score, rmap.pick_rate):
+        kept = x0 <= x <= x1 and y0 <= y <= y1
+        table.add_row(f"({i}, {j})", f"{x:.2f}, {y:+.2f}", f"{math.hypot(x, y):.2f}", f"{s:.2f}", f"{r:.2f}", "yes" if kept else "")
+    console.print(table)
+    console.print(f"reachable span (every cell ≥ {threshold:g}): workspace_x = [{x0:g}, {x1:g}], workspace_y = [{y0:g}, {y1:g}]", soft_wrap=True)
+    preset_span = (tuple(cfg.scene.workspace_x), tuple(cfg.scene.workspace_y))
+    same = all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip((*preset_span[0], *preset_span[1]), (x0, x1, y0, y1)))
+    console.print(f"the {preset.value} preset's span {preset_span[0]}, {preset_span[1]} " + ("matches it" if same else "differs"), soft_wrap=True)
+    if plot is not None:
+        from sims.report import plot_reach
+
+        plot_reach(rmap, span, plot, threshold=threshold)
+        console.print(f"wrote {plot}")

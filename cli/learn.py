@@ -29,6 +29,15 @@ class Target(str, enum.Enum):
     exec = "exec"
 
 
+class SplitKind(str, enum.Enum):
+    route = "route"
+    pose = "pose"
+
+
+_SPLIT_HELP = ("route: whole routes held out (the paper's); pose: whole object poses held out, so no test row's pick "
+               "or place episode is seen in training (rows whose two poses fall in different splits are left out).")
+
+
 def _bar(console):
     return Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=console)
@@ -62,11 +71,11 @@ def _metrics_table(title: str, metrics: dict) -> Table:
     return table
 
 
-def _config(variant, rot, target, seed, epochs, batch_size):
+def _config(variant, rot, target, seed, epochs, batch_size, threads, split):
     from wgp.train import TrainConfig
 
     return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
-                       batch_size=batch_size)
+                       batch_size=batch_size, threads=threads, split_kind=split.value)
 
 
 def train(
@@ -75,27 +84,36 @@ def train(
     variant: Variant = typer.Option(Variant.main, help="Feature variant (the paper's Table 2 rows)."),
     rot: Rot = typer.Option(Rot.sixd, "--rot", help="Rotation encoding."),
     target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec: gt plus the pick-side collisions)."),
+    split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
-    batch_size: int = typer.Option(4096, min=1, help="Rows per step."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a trained model in --out."),
+    batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
+    threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a trained model in --out."),
 ):
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model
 
-    cfg = _config(variant, rot, target, seed, epochs, batch_size)
+    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split)
     console = Console()
     with _bar(console) as bar:
         update = _updater(bar)
         info = train_model(data, out, cfg, overwrite=overwrite, progress=lambda r: update(f"training {variant.value}-{rot.value}", r))
-    console.print(f"best epoch {info['best_epoch']} of {len(info['history'])}; split rows {info['split_rows']}; run in {out}")
+    r = info["resolved"]
+    console.print(f"best epoch {info['best_epoch']} of {len(info['history'])}; split rows {info['split_rows']}; "
+                  f"batch {r['batch_size']} ({r['steps_per_epoch']} steps an epoch), {r['threads']} torch threads; run in {out}")
     console.print(_metrics_table(f"test split ({', '.join(info['target_columns'])})", info["test_metrics"]))
+    o = info["test_overlap"]
+    console.print(f"{split.value} split: test rows whose place / pick episode is also a training row's: "
+                  f"{o['place_episodes_seen']:.1%} / {o['pick_episodes_seen']:.1%}; a lookup of the place episode in the "
+                  f"training rows scores balanced accuracy IK {info['test_lookup']['ik']['balanced_accuracy']:.4f}, "
+                  f"COL {info['test_lookup']['col']['balanced_accuracy']:.4f}")
 
 
 def evaluate(
     ckpt: Path = typer.Option(..., "--ckpt", help="Run directory of `wgp train`."),
     data: Path = typer.Option(..., "--data", help="Label dataset directory."),
-    split: str = typer.Option("test", help="test, val or train (the run's stored routes), or all rows."),
+    split: str = typer.Option("test", help="test, val or train (the run's own split), or all rows."),
     json_out: Path = typer.Option(None, "--json", help="Also write the metrics here as JSON."),
 ):
     """Per-head metrics of a trained model on a dataset's split: a table, plus JSON."""
@@ -105,7 +123,15 @@ def evaluate(
     if json_out is not None and (json_out.is_dir() or not json_out.parent.is_dir()):
         raise InputError(f"--json {json_out} must be a file in an existing folder")
     metrics = run_evaluate(ckpt, data, split=split)
-    Console().print(_metrics_table(f"{ckpt} on {data} ({split})", metrics))
+    console = Console()
+    console.print(_metrics_table(f"{ckpt} on {data} ({split}, {metrics['split_kind']} split)",
+                                 {h: metrics[h] for h in ("ik", "col")}))
+    if "lookup" in metrics:
+        o = metrics["overlap"]
+        console.print(f"{split} rows whose place / pick episode is also a training row's: "
+                      f"{o['place_episodes_seen']:.1%} / {o['pick_episodes_seen']:.1%}")
+        console.print(_metrics_table("lookup baseline: the training rows' positive rate of the same place episode, else "
+                                     "(pedestal, support face, grasp face), else overall", metrics["lookup"]))
     text = json.dumps(metrics, indent=1)
     if json_out is not None:
         json_out.write_text(text + "\n")
@@ -117,10 +143,12 @@ def ablate(
     data: Path = typer.Option(..., "--data", help="Label dataset directory."),
     out: Path = typer.Option(..., "--out", help="Directory for the runs and table2.md / table2.csv."),
     target: Target = typer.Option(Target.paper, help="Target set."),
+    split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
     seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
-    batch_size: int = typer.Option(4096, min=1, help="Rows per step."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace trained models in --out."),
+    batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
+    threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace trained models in --out."),
     exec_dir: Path = typer.Option(None, "--exec", help="An exec-sim run of the same dataset: fill the trajectory-set columns."),
 ):
     """Train the five Table 2 variants and the quaternion main one; write Table 2 (its trajectory set with --exec)."""
@@ -132,7 +160,7 @@ def ablate(
 
         read_exec_results(exec_dir)  # a bad run is an error before any training
         trajectory = lambda run: trajectory_accuracy(run, exec_dir)  # noqa: E731
-    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size)
+    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split)
     console = Console()
     with _bar(console) as bar:
         rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar), trajectory=trajectory)

@@ -106,9 +106,10 @@ def robot(
     console.print(f"FK throughput on {info['device']}: {info['fk_per_s'] / 1e6:.2f} M configurations/s (batch {batch}, {info['threads']} threads)")
 
 
-from cli.label import label  # noqa: E402  (after fail_cleanly; cli.label does not import cli.main)
+from cli.label import label, reach  # noqa: E402  (after fail_cleanly; cli.label does not import cli.main)
 
 app.command()(fail_cleanly(label))
+app.command()(fail_cleanly(reach))
 
 from cli.learn import ablate, evaluate, train  # noqa: E402
 

@@ -69,9 +69,9 @@ def exec_sim(
     split: Path = typer.Option(None, "--split", help="A `wgp train` run: sample only its test routes."),
     seed: int = typer.Option(0, help="Seed of the sample and the planner."),
     shard_size: int = typer.Option(20, min=1, help="Candidates per shard (the unit of resume)."),
-    config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys, [sim], [planner]."),
+    config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys (ExecConfig), \\[sim] (SimConfig), \\[planner] (PlannerConfig)."),
     device: str = typer.Option("cpu", help="Warp device of the gate and the collision checks: cpu or cuda[:N]."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run with other settings in --out."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a run with other settings in --out."),
 ):
     """Execute held-out candidates: IK gate, RRT-Connect transit, Newton physics with a friction grasp."""
     _check_sim_extra()
@@ -92,20 +92,23 @@ def exec_sim(
 
 def compare(
     ckpt: Path = typer.Option(..., "--ckpt", help="Run directory of `wgp train`."),
-    out: Path = typer.Option(..., "--out", help="Run directory for compare.json, results/ and table1.md / table1.csv."),
-    trials: int = typer.Option(100, min=1, help="Trials: distinct pick/place pairs of the run's test routes."),
+    out: Path = typer.Option(..., "--out", help="Run directory for compare.json, results/, trials.csv and table1.md / table1.csv."),
+    trials: int = typer.Option(100, min=1, help="Trials: distinct pick/place pairs (the paper runs 100)."),
+    exec_dir: Path = typer.Option(None, "--exec", help="An exec-sim run of the model's test routes to draw the trials from "
+                                  "(the paper's way); default: sample them as exec-sim does."),
     attempts: int = typer.Option(3, min=1, max=16, help="Grasps each method may try per trial (the budget)."),
     workers: int = typer.Option(1, min=1, max=256, help="Processes."),
     data: Path = typer.Option(None, "--data", help="Label dataset (default: the one the model was trained on)."),
     seed: int = typer.Option(0, help="Seed of the trials, the baseline and the planner."),
-    solvable: bool = typer.Option(False, "--solvable", help="Only pairs with a candidate feasible by y_ik_gt and y_col_exec."),
-    config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys, [sim], [planner]."),
+    solvable: bool = typer.Option(False, "--solvable", metavar="", help="Ours, not the paper's: only pairs with a candidate feasible "
+                                  "by y_ik_gt and y_col_exec."),
+    config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys (ExecConfig), \\[sim] (SimConfig), \\[planner] (PlannerConfig)."),
     device: str = typer.Option("cpu", help="Warp device of the gate and the collision checks."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a comparison with other settings in --out."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a comparison with other settings in --out."),
 ):
     """Rank-then-plan with the model vs the random per-face baseline on identical trials (Table 1)."""
     _check_sim_extra()
-    from sims.compare import run_compare
+    from sims.compare import MEASURES, run_compare
     from sims.execute import load_exec_config
 
     cfg = load_exec_config(config)
@@ -113,16 +116,21 @@ def compare(
     bar, progress = _progress_bar(console, "trials", "attempts")
     with bar:
         rows = run_compare(ckpt, out, trials=trials, workers=workers, seed=seed, attempts=attempts, data=data,
-                           solvable=solvable, config=cfg, device=device, overwrite=overwrite, progress=progress)
-    table = Table(title=f"Table 1 analogue, {trials} trials — {out / 'table1.md'}")
+                           exec_dir=exec_dir, solvable=solvable, config=cfg, device=device, overwrite=overwrite,
+                           progress=progress)
     heads = [f"succ@{k}" for k in range(1, attempts + 1)] + ["fail"]
-    for col in ("method", *heads, "calls to 1st", "s to 1st", "collision rate", "e_t mm", "e_R °"):
-        table.add_column(col, justify="right")
-    for r in rows:
-        table.add_row(r["method"], *(f"{100 * r[h]:.0f} %" for h in heads), _num(r["calls_to_first_success"], ".2f"),
-                      _num(r["planning_s_to_first_success"], ".2f"), _num(100 * r["planned_collision_rate"], ".1f"),
-                      _num(1000 * r["e_t_mean"], ".1f"), _num(r["e_R_mean_deg"], ".2f"))
-        if "paper_fail" in r:
-            table.add_row(f"{r['method']} (paper)", *(f"{100 * r['paper_' + h]:.0f} %" for h in heads), "", "", "", "", "",
-                          style="dim")
-    console.print(table)
+    for measure in MEASURES:
+        what = ("paper's Succ@K: IK gate + planner success" if measure == "paper"
+                else "executed physics success (ours)")
+        table = Table(title=f"Table 1, {trials} trials, {what} (95 % interval) — {out / 'table1.md'}")
+        for col in ("method", *heads, "calls to 1st", "s to 1st", "collision", "drop", "e_t mm", "e_R °"):
+            table.add_column(col, justify="right")
+        for r in (r for r in rows if r["measure"] == measure):
+            table.add_row(r["method"], *(f"{100 * r[h]:.0f} % ({100 * r[h + '_lo']:.0f}–{100 * r[h + '_hi']:.0f})" for h in heads),
+                          _num(r["calls_to_first_success"], ".2f"), _num(r["planning_s_to_first_success"], ".2f"),
+                          _num(100 * r["planned_collision_rate"], ".1f"), _num(100 * r["drop_rate"], ".1f"),
+                          _num(1000 * r["e_t"], ".1f"), _num(r["e_R_deg"], ".2f"))
+            if "paper_fail" in r:
+                table.add_row(f"{r['method']} (paper)", *(f"{100 * r['paper_' + h]:.0f} %" for h in heads), "", "", "", "", "",
+                              "", style="dim")
+        console.print(table)

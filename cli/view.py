@@ -14,7 +14,7 @@ def view(
     ckpt: Path = typer.Option(None, "--ckpt", help="`wgp train` run: colour the grasp pool by model score (default: by label)."),
     html: Path = typer.Option(None, "--html", help="Write one self-contained HTML file (animation included) and exit; no browser needed."),
     screenshot: Path = typer.Option(None, "--screenshot", help="Also render the view in headless Chromium to this PNG and exit."),
-    no_open: bool = typer.Option(False, "--no-open", help="Do not open a browser; just print the URL."),
+    no_open: bool = typer.Option(False, "--no-open", metavar="", help="Do not open a browser; just print the URL."),
 ):
     """Show the scene, the Panda, a candidate's grasp pool and template path, and its executed trajectory (meshcat on 127.0.0.1)."""
     import tempfile

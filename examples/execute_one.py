@@ -66,7 +66,7 @@ def execute():
     candidate = {"T_W_Oi": scene.object_pose(PICK, SUPPORT_FACE, SPIN), "T_O_G": centred_grasp(TOP_FACE),
                  "T_W_Of": scene.object_pose(PLACE, SUPPORT_FACE, SPIN)}
     # pick_ids / ids key the IK gate's random seed streams (as in tests/test_exec_sim.py)
-    gate = executor.gate(np.array([1]), np.array([7]), *(candidate[k][None] for k in ("T_W_Oi", "T_O_G", "T_W_Of")))
+    gate = executor.gate(*(candidate[k][None] for k in ("T_W_Oi", "T_O_G", "T_W_Of")))
     record, traj = executor.run(gate, 0, candidate, SEED)
     return scene, robot, executor, candidate, record, traj
 

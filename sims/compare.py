@@ -1,19 +1,28 @@
 """`wgp compare`: rank-then-plan with the model vs the random per-face baseline, on identical trials (Table 1).
 
-1. **Trials** (`plan_compare`): distinct (ᵂT_Oi, ᵂT_Of) pairs of the model run's test routes, stratified
-   over the distance × angle bins (`sims.exec_sim.stratified_order`). The pool of every trial is the
-   run's grasp set, filtered by the initial pose only (`wgp.ranking.surviving_pool`). With `solvable`,
-   only pairs for which the dataset holds a candidate feasible by the labels that track execution
-   (y_ik_gt = 1 and y_col_exec = 1, whatever the model's target set) are drawn: most pairs of the
-   paper preset's test routes have no executable grasp at all, which no ranking can change.
+1. **Trials** (`plan_compare`): distinct (ᵂT_Oi, ᵂT_Of) pairs drawn as the paper draws them, "from the
+   trajectory set" (L372, L378). With `exec_dir`, from the candidates of an executed run (`wgp exec-sim`);
+   without, the trials are sampled the executed set's way (`sims.exec_sim.sample_order`): the model run's
+   test routes, support faces ±X/±Y at both ends, stratified over the distance × angle bins. Each trial
+   records its poses and the candidate it was drawn from (`candidate_id`). The pool of every trial is
+   the run's grasp set without the support face at ᵂT_Oi and ±Z, with no filter by ᵂT_Of
+   (`wgp.ranking.surviving_pool`, L378). `solvable` (ours, not the paper's) keeps only pairs for which the
+   dataset holds a candidate feasible by the labels that track execution (y_ik_gt = 1 and y_col_exec = 1).
 2. **Attempts**: the model takes the top `attempts` of the pool by score (`wgp.train.score_pool`); the
    baseline draws one grasp per surviving face (`wgp.ranking.baseline_per_face`, seeded per trial).
-   Each method tries its grasps in order until one succeeds: the IK gate, the planner and physics
-   (`sims.execute.Executor`) with the same settings. An attempt's outcome depends only on (trial,
+   Each method tries its grasps in order until one succeeds in physics: the IK gate, the planner and
+   physics (`sims.execute.Executor`) with the same settings. An attempt's outcome depends only on (trial,
    grasp), so a grasp both methods pick is executed once and its outcome shared.
-3. **Table 1** (`table1`): per method, the share of trials first solved at attempt 1, 2, 3 and failed,
-   planner calls and planning time to the first success, the executed collision rate of the planned
-   attempts, and the mean (e_t, e_R) of the successes. Written as table1.md / table1.csv.
+3. **Table 1** (`table1`), two measures side by side, each Succ@K and Fail with its 95 % Wilson interval:
+   - ``paper``: the paper's Succ@K, "solved within K planner calls" (L401, L408): an attempt succeeds
+     when the IK gate passes and the planner finds a path. Beside it, the planned-path collision rate of
+     those successes (a collision when the path was executed) and their median (e_t, e_R).
+   - ``executed`` (ours): an attempt succeeds when physics ends with the object within 2 cm / 10° of the
+     target, resting, with no unintended contact; beside it the drop and executed-collision rates of the
+     planned attempts and the mean (e_t, e_R) of the successes.
+   Since a physics success is also a planner success, running each method until its first physics
+   success records both measures. Written as table1.md / table1.csv, next to the paper's rows; the
+   trials as trials.csv.
 
 The run directory (`compare.json`, results/ with one row per executed attempt) resumes like exec-sim.
 """
@@ -37,55 +46,78 @@ from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
 from wgp.ranking import baseline_per_face, rank_pool, surviving_pool
+from wgp.scene import SIDE_SUPPORTS
 from wgp.train import load_model, score_pool
 
-from .exec_sim import make_executor, plan_seeds, results_table, stratified_order
+from .exec_sim import check_supports, make_executor, plan_seeds, read_exec_results, results_table, sample_order
 from .execute import ExecConfig, Executor
-from .runs import RunDir, read_results
+from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
 
-__all__ = ["COMPARE_MANIFEST", "METHODS", "PAPER_TABLE1", "ComparePlan", "plan_compare", "run_compare", "table1"]
+__all__ = ["COMPARE_MANIFEST", "MEASURES", "METHODS", "PAPER_TABLE1", "ComparePlan", "plan_compare", "run_compare", "table1",
+           "wilson_interval"]
 
 COMPARE_FORMAT = "wgp-compare"
 COMPARE_MANIFEST = "compare.json"
 METHODS = ("baseline", "model")
+MEASURES = ("paper", "executed")
+"""Succ@K counted the paper's way (gate and planner success) and ours (executed physics success)."""
 PAPER_TABLE1 = {  # % of 100 trials first solved at attempt 1, 2, 3, and failed (the paper's Table 1)
     "baseline": (47, 15, 12, 26),
     "model": (53, 30, 4, 13),
 }
 _SOLVABLE_COLUMNS = TARGET_SETS["exec"]  # a candidate feasible by these: its pose pair is solvable
-_TRIAL_COLUMNS = ("T_W_Oi", "T_W_Of", "support_face_i", "pedestal_i", "spin_i", "pedestal_f", "support_face_f", "spin_f",
-                  "dist_bin", "ang_bin", "route_id")
+_POSE_KEY = ("support_face_i", "pedestal_i", "spin_i", "pedestal_f", "support_face_f", "spin_f")  # one (ᵂT_Oi, ᵂT_Of)
+_TRIAL_COLUMNS = ("candidate_id", "T_W_Oi", "T_W_Of", *_POSE_KEY, "dist_bin", "ang_bin", "route_id")
 
 
 @dataclass(frozen=True)
 class ComparePlan:
-    """The trials of a comparison: poses (t, 7), the surviving pool (t, G) bool, and each method's grasp rows
-    (t, attempts) into the pool's `T_O_G` (G, 7) / `grasp_id` (G,)."""
+    """The trials of a comparison: the candidate each was drawn from (t,), poses (t, 7), the surviving pool (t, G)
+    bool, and each method's grasp rows (t, attempts) into the pool's `T_O_G` (G, 7) / `grasp_id` (G,).
+    `trials` holds the trials' dataset columns (`_TRIAL_COLUMNS`), for trials.csv."""
 
     run_config: RunConfig
+    candidate_id: np.ndarray
     T_W_Oi: np.ndarray
     T_W_Of: np.ndarray
     T_O_G: np.ndarray
     grasp_id: np.ndarray
     pool: np.ndarray
     attempts: dict
+    trials: dict
     shard_rows: list
     identity: dict
 
     def shard(self, i: int) -> dict:
         start = sum(self.shard_rows[:i])
         rows = slice(start, start + self.shard_rows[i])
-        return {"trial": np.arange(start, start + self.shard_rows[i]), "T_W_Oi": self.T_W_Oi[rows],
-                "T_W_Of": self.T_W_Of[rows], "T_O_G": self.T_O_G, "grasp_id": self.grasp_id,
+        return {"trial": np.arange(start, start + self.shard_rows[i]), "candidate_id": self.candidate_id[rows],
+                "T_W_Oi": self.T_W_Oi[rows], "T_W_Of": self.T_W_Of[rows], "T_O_G": self.T_O_G, "grasp_id": self.grasp_id,
                 **{m: a[rows] for m, a in self.attempts.items()}}
 
 
-def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=None, shard_size: int = 2,
-                 rule: str = "product", solvable: bool = False, config: ExecConfig = ExecConfig(),
+def _executed_rows(exec_dir, cols: dict, manifest_sha: str, test: np.ndarray) -> tuple[np.ndarray, str]:
+    """Dataset rows (k,) of the candidates of the exec-sim run `exec_dir`, and the sha256 of their ids."""
+    manifest = read_run_manifest(exec_dir, EXEC_MANIFEST, EXEC_FORMAT)
+    if manifest["identity"].get("dataset_manifest_sha256") != manifest_sha:
+        raise InputError(f"--exec {exec_dir} executed another dataset ({manifest.get('data')}) than the model was trained on")
+    ids = np.sort(read_exec_results(exec_dir)["candidate_id"].astype(np.int64))
+    rows = np.minimum(np.searchsorted(cols["candidate_id"], ids), len(cols["candidate_id"]) - 1)
+    if not np.array_equal(cols["candidate_id"][rows], ids):
+        raise InputError(f"--exec {exec_dir} holds candidates that are not in the model's dataset")
+    if not test[rows].all():
+        raise InputError(f"--exec {exec_dir} holds candidates of the model's training routes; execute its test routes "
+                         "(wgp exec-sim --split MODEL_RUN)")
+    return rows, hashlib.sha256(ids.tobytes()).hexdigest()
+
+
+def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=None, exec_dir=None, shard_size: int = 2,
+                 rule: str = "product", solvable: bool = False, supports=SIDE_SUPPORTS, config: ExecConfig = ExecConfig(),
                  device: str = "cpu") -> ComparePlan:
     """Sample the trials and both methods' attempts (see the module docstring)."""
     trials = integer("trials", trials, 1, 10**6)
     attempts = integer("attempts", attempts, 1, 16)
+    supports = check_supports(supports)
     model, info = load_model(ckpt)
     data = Path(data if data is not None else info["dataset"]["path"])
     ds = open_dataset(data)
@@ -93,19 +125,28 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     if manifest_sha != info["dataset"]["manifest_sha256"]:
         raise InputError(f"--ckpt {ckpt} was trained on another dataset ({info['dataset']['path']}), not {data}")
     cols = ds.to_numpy([*_TRIAL_COLUMNS, *_SOLVABLE_COLUMNS])
-    test = np.flatnonzero(np.isin(cols["route_id"], info["split_routes"]["test"]))
-    key = np.stack([cols[k][test].astype(np.float64) for k in _TRIAL_COLUMNS[2:8]], axis=1)
-    _, first, pair = np.unique(key, axis=0, return_index=True, return_inverse=True)  # one row per (pick pose, place pose)
-    keep = np.ones(len(first), bool)
+    if not isinstance(info.get("split_routes"), dict):
+        raise InputError(f"--ckpt {ckpt} was trained on a pose split; Table 1 draws its trials from test routes: "
+                         "use a route-split model run")
+    test = np.isin(cols["route_id"], info["split_routes"]["test"])
+    if exec_dir is not None:
+        pool, exec_sha = _executed_rows(exec_dir, cols, manifest_sha, test)
+    else:
+        pool, exec_sha = np.flatnonzero(test), None
+    order = sample_order(cols, pool, seed, supports)
+    key = np.stack([cols[k].astype(np.float64) for k in _POSE_KEY], axis=1)
+    _, pair = np.unique(key, axis=0, return_inverse=True)
+    pair = pair.ravel()
+    _, first = np.unique(pair[order], return_index=True)
+    order = order[np.sort(first)]  # the first candidate of each distinct pose pair, in the sample's order
     if solvable:
-        feasible = np.all([cols[c][test] == 1 for c in _SOLVABLE_COLUMNS], axis=0)
-        keep = np.bincount(pair.ravel(), weights=feasible, minlength=len(first)) > 0
-    rows = test[np.sort(first[keep])]
-    n_ang = int(cols["ang_bin"].max()) + 1
-    rows = rows[stratified_order(cols["dist_bin"][rows].astype(np.int64) * n_ang + cols["ang_bin"][rows], seed)][:trials]
+        feasible = np.all([cols[c] == 1 for c in _SOLVABLE_COLUMNS], axis=0) & test
+        order = order[np.bincount(pair, weights=feasible, minlength=pair.max() + 1)[pair[order]] > 0]
+    rows = order[:trials]
     if rows.size < trials:
+        where = f"the exec-sim run {exec_dir}" if exec_dir is not None else "the test routes"
         raise InputError(f"--trials {trials} is more than the {rows.size} distinct{' solvable' if solvable else ''} "
-                         "pick/place pairs of the test routes")
+                         f"pick/place pairs of {where} with support faces {list(supports)} at both ends")
     run_config = run_config_from_dict(ds.manifest["config"])
     grasps = generate_grasps(run_config.grasps, np.asarray(run_config.scene.cuboid_size))
     grasps = grasps.take(select_grasps(grasps, run_config.episodes))
@@ -120,12 +161,15 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     identity = {
         "format": COMPARE_FORMAT, "ckpt_sha256": file_sha256(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
         "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "solvable": bool(solvable), "device": device,
+        "supports": list(supports), "exec_candidates_sha256": exec_sha,
         "exec_config": json.loads(json.dumps(dataclasses.asdict(config))),
         "chosen_sha256": hashlib.sha256(b"".join(chosen[m].tobytes() for m in METHODS)).hexdigest(),
         "shard_rows": shard_rows,
     }
-    return ComparePlan(run_config=run_config, T_W_Oi=T_W_Oi, T_W_Of=T_W_Of, T_O_G=np.asarray(grasps.T_O_G, np.float64),
-                       grasp_id=np.asarray(grasps.grasp_id), pool=pool, attempts=chosen, shard_rows=shard_rows, identity=identity)
+    return ComparePlan(run_config=run_config, candidate_id=cols["candidate_id"][rows].astype(np.int64), T_W_Oi=T_W_Oi,
+                       T_W_Of=T_W_Of, T_O_G=np.asarray(grasps.T_O_G, np.float64), grasp_id=np.asarray(grasps.grasp_id),
+                       pool=pool, attempts=chosen, trials={k: cols[k][rows] for k in _TRIAL_COLUMNS},
+                       shard_rows=shard_rows, identity=identity)
 
 
 def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: int) -> tuple[dict, dict]:
@@ -141,10 +185,10 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
     local = pairs[:, 0] - shard["trial"][0]
     keys = pairs[:, 0] * G + pairs[:, 1]  # a stable id per (trial, grasp)
     T_W_Oi, T_O_G, T_W_Of = shard["T_W_Oi"][local], shard["T_O_G"][pairs[:, 1]], shard["T_W_Of"][local]
-    gate = executor.gate(keys, keys, T_W_Oi, T_O_G, T_W_Of)
+    gate = executor.gate(T_W_Oi, T_O_G, T_W_Of)
     seeds = plan_seeds(keys, seed)
     done: dict[int, dict] = {}
-    meta = {"trial": [], "method": [], "attempt": [], "grasp_id": []}
+    meta = {"trial": [], "candidate_id": [], "method": [], "attempt": [], "grasp_id": []}
     records = []
     for j, t in enumerate(shard["trial"]):
         for m in METHODS:
@@ -152,7 +196,8 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
                 k = cand[(int(t), int(g))]
                 if k not in done:
                     done[k] = executor.run(gate, k, {"T_W_Oi": T_W_Oi[k], "T_O_G": T_O_G[k], "T_W_Of": T_W_Of[k]}, int(seeds[k]))[0]
-                for name, v in (("trial", int(t)), ("method", m), ("attempt", a + 1), ("grasp_id", int(shard["grasp_id"][g]))):
+                for name, v in (("trial", int(t)), ("candidate_id", int(shard["candidate_id"][j])), ("method", m),
+                                ("attempt", a + 1), ("grasp_id", int(shard["grasp_id"][g]))):
                     meta[name].append(v)
                 records.append(done[k])
                 if done[k]["success"]:
@@ -163,57 +208,111 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
 
 
 def run_compare(ckpt, out, *, trials: int = 100, workers: int = 1, seed: int = 0, attempts: int = 3, data=None,
-                rule: str = "product", solvable: bool = False, config: ExecConfig = ExecConfig(), device: str = "cpu",
-                overwrite: bool = False, progress: Callable | None = None) -> list[dict]:
-    """Run the comparison into `out` and write table1.md / table1.csv; returns the Table 1 rows.
+                exec_dir=None, rule: str = "product", solvable: bool = False, supports=SIDE_SUPPORTS,
+                config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
+                progress: Callable | None = None) -> list[dict]:
+    """Run the comparison into `out` and write table1.md / table1.csv / trials.csv; returns the Table 1 rows.
 
     Args:
+        exec_dir: an exec-sim run to draw the trials from (None: sample them the executed set's way).
         progress: called as progress(trials_done, trials_total, successful attempts so far).
     """
     workers = integer("workers", workers, 1, 256)
-    plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, rule=rule, solvable=solvable, config=config,
-                        device=device)
-    run = RunDir(out, COMPARE_MANIFEST, COMPARE_FORMAT, plan.identity, {"ckpt": str(Path(ckpt).resolve())})
+    plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, exec_dir=exec_dir, rule=rule,
+                        solvable=solvable, supports=supports, config=config, device=device)
+    info = {"ckpt": str(Path(ckpt).resolve()), "exec": None if exec_dir is None else str(Path(exec_dir).resolve())}
+    run = RunDir(out, COMPARE_MANIFEST, COMPARE_FORMAT, plan.identity, info)
     run.run(lambda i: (run, i, plan.shard(i), seed), setup=make_executor, setup_args=(plan.run_config, config, device),
             task=_run_trials, workers=workers, overwrite=overwrite, progress=progress, what="compare")
     rows = table1(read_results(out, COMPARE_MANIFEST, COMPARE_FORMAT), trials=trials, attempts=attempts)
     _write_table1(Path(out), rows, attempts)
+    _write_trials(Path(out), plan.trials)
     return rows
+
+
+def wilson_interval(k, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval (lo, hi) of a proportion of k successes in n trials (95 % by default)."""
+    if n <= 0:
+        return math.nan, math.nan
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _first_success(res: dict, mine: np.ndarray, solved: np.ndarray, trials: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per trial: the attempt of its first success by `solved` (n,) bool (0 = none), the planner calls and planning s
+    spent up to it, and the result row of that success (-1 = none)."""
+    at, row = np.zeros(trials, np.int64), np.full(trials, -1)
+    calls, seconds = np.zeros(trials), np.zeros(trials)
+    for i in np.flatnonzero(mine):
+        t = int(res["trial"][i])
+        if at[t]:
+            continue
+        calls[t] += res["planner_calls"][i]
+        seconds[t] += res["planning_time"][i]
+        if solved[i]:
+            at[t], row[t] = int(res["attempt"][i]), i
+    return at, calls, seconds, row
 
 
 def table1(res: dict, *, trials: int, attempts: int) -> list[dict]:
-    """The Table 1 rows (one per method) of a comparison's results (one row per executed attempt)."""
+    """The Table 1 rows, one per (method, measure), of a comparison's results (one row per executed attempt).
+
+    Each row: succ@k and fail with their 95 % Wilson bounds (`_lo`, `_hi`), planner calls and planning s to the
+    first success, the planned-path collision rate and drop rate, (e_t, e_R) of the successes (the paper's
+    measure: median over its successes; ours: mean), attempts executed, and the paper's figures (3 attempts).
+    """
+    gate_plan = res["gate"].astype(bool) & res["plan"].astype(bool)
+    physics = res["success"].astype(bool)
     rows = []
     for m in METHODS:
         mine = res["method"] == m
-        first = {}  # trial -> attempt of its first success
-        calls, seconds = np.zeros(trials), np.zeros(trials)
-        for t, a, ok, c, s, g in zip(res["trial"][mine], res["attempt"][mine], res["success"][mine],
-                                     res["planner_calls"][mine], res["planning_time"][mine], res["gate"][mine]):
-            if t in first:
-                continue
-            calls[t] += c
-            seconds[t] += s
-            if ok:
-                first[int(t)] = int(a)
-        at = np.array([first.get(t, 0) for t in range(trials)])
-        planned = mine & res["plan"].astype(bool)
-        ok = mine & res["success"].astype(bool)
-        solved = at > 0
-        rows.append({
-            "method": m,
-            **{f"succ@{k}": float(np.mean(at == k)) for k in range(1, attempts + 1)},
-            "fail": float(np.mean(~solved)),
-            "calls_to_first_success": float(calls[solved].mean()) if solved.any() else math.nan,
-            "planning_s_to_first_success": float(seconds[solved].mean()) if solved.any() else math.nan,
-            "planned_collision_rate": float(np.mean(res["failure"][planned] == "collision")) if planned.any() else math.nan,
-            "e_t_mean": float(res["e_t"][ok].mean()) if ok.any() else math.nan,
-            "e_R_mean_deg": float(np.degrees(res["e_R"][ok].mean())) if ok.any() else math.nan,
-            "attempts_executed": int(mine.sum()),
-            **({f"paper_succ@{k}": PAPER_TABLE1[m][k - 1] / 100 for k in range(1, 4)} | {"paper_fail": PAPER_TABLE1[m][3] / 100}
-               if attempts == 3 else {}),
-        })
+        planned = mine & gate_plan
+        for measure, solved in (("paper", gate_plan), ("executed", physics)):
+            at, calls, seconds, row = _first_success(res, mine, solved, trials)
+            ok = at > 0
+            wins = row[ok]  # result rows of the successes
+            if measure == "paper":
+                judged, average = wins, np.median
+            else:
+                judged, average = np.flatnonzero(planned), np.mean
+            e = np.isfinite(res["e_t"][wins])
+            r = {"method": m, "measure": measure, "trials": trials}
+            for name, hit in [*((f"succ@{k}", at == k) for k in range(1, attempts + 1)), ("fail", ~ok)]:
+                lo, hi = wilson_interval(int(hit.sum()), trials)
+                r |= {name: float(hit.mean()), f"{name}_lo": lo, f"{name}_hi": hi}
+            r |= {
+                "calls_to_first_success": float(calls[ok].mean()) if ok.any() else math.nan,
+                "planning_s_to_first_success": float(seconds[ok].mean()) if ok.any() else math.nan,
+                "planned_collision_rate": float(np.mean(res["failure"][judged] == "collision")) if judged.size else math.nan,
+                "drop_rate": float(np.mean(res["failure"][judged] == "drop")) if judged.size else math.nan,
+                "e_t": float(average(res["e_t"][wins][e])) if e.any() else math.nan,
+                "e_R_deg": float(np.degrees(average(res["e_R"][wins][e]))) if e.any() else math.nan,
+                "attempts_executed": int(mine.sum()),
+            }
+            if attempts == 3:
+                r |= {f"paper_succ@{k}": PAPER_TABLE1[m][k - 1] / 100 for k in range(1, 4)} | {"paper_fail": PAPER_TABLE1[m][3] / 100}
+            rows.append(r)
     return rows
+
+
+def _write_trials(out: Path, trials: dict) -> None:
+    """trials.csv: one row per trial, its poses and the candidate it was drawn from."""
+    with atomic_file(out / "trials.csv") as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["trial", *trials])
+        for t in range(len(trials["candidate_id"])):
+            w.writerow([t, *(" ".join(f"{x:.9g}" for x in v[t]) if np.ndim(v[t]) else v[t].item() for v in trials.values())])
+
+
+_MEASURE_TEXT = {
+    "paper": "the paper's Succ@K (L401, L408): an attempt succeeds when the IK gate passes and the planner finds a path; "
+             "collision / drop: of those successes, when the path was executed; e_t, e_R: their median",
+    "executed": "ours, executed physics success: the object within 2 cm / 10° of the target, resting, no unintended "
+                "contact; collision / drop: of the planned attempts; e_t, e_R: mean over the successes",
+}
 
 
 def _write_table1(out: Path, rows: list[dict], attempts: int) -> None:
@@ -223,16 +322,23 @@ def _write_table1(out: Path, rows: list[dict], attempts: int) -> None:
         w.writeheader()
         w.writerows(rows)
     head = [f"Succ@{k}" for k in range(1, attempts + 1)] + ["Fail", "calls to 1st success", "planning s to 1st success",
-                                                            "planned-path collision rate", "e_t (mm)", "e_R (°)"]
-    lines = [f"| method | {' | '.join(head)} |", "|---" * (len(head) + 1) + "|"]
-    for r in rows:
-        vals = [f"{100 * r[f'succ@{k}']:.0f} %" for k in range(1, attempts + 1)] + [f"{100 * r['fail']:.0f} %",
-                f"{r['calls_to_first_success']:.2f}", f"{r['planning_s_to_first_success']:.2f}",
-                f"{100 * r['planned_collision_rate']:.1f} %", f"{1000 * r['e_t_mean']:.1f}", f"{r['e_R_mean_deg']:.2f}"]
-        lines.append(f"| {r['method']} | {' | '.join(vals)} |")
+                                                            "collision", "drop", "e_t (mm)", "e_R (°)"]
+    n = rows[0]["trials"]
+    text = [f"Table 1 analogue, {n} trials: share of trials first solved at attempt k (same pool, gate, planner and budget), "
+            "with 95 % Wilson intervals.\n"]
+    for measure in MEASURES:
+        lines = [f"**{measure}**: {_MEASURE_TEXT[measure]}.\n", f"| method | {' | '.join(head)} |", "|---" * (len(head) + 1) + "|"]
+        for r in (r for r in rows if r["measure"] == measure):
+            pct = lambda k: f"{100 * r[k]:.0f} % ({100 * r[k + '_lo']:.0f}–{100 * r[k + '_hi']:.0f})"  # noqa: E731
+            vals = [pct(f"succ@{k}") for k in range(1, attempts + 1)] + [pct("fail"),
+                    f"{r['calls_to_first_success']:.2f}", f"{r['planning_s_to_first_success']:.2f}",
+                    f"{100 * r['planned_collision_rate']:.1f} %", f"{100 * r['drop_rate']:.1f} %", f"{1000 * r['e_t']:.1f}",
+                    f"{r['e_R_deg']:.2f}"]
+            lines.append(f"| {r['method']} | {' | '.join(vals)} |")
         if attempts == 3:
-            p = PAPER_TABLE1[r["method"]]
-            lines.append(f"| {r['method']} (paper) | {p[0]} % | {p[1]} % | {p[2]} % | {p[3]} % | | | | | |")
+            for m in METHODS:
+                p = PAPER_TABLE1[m]
+                lines.append(f"| {m} (paper) | {p[0]} % | {p[1]} % | {p[2]} % | {p[3]} % | | | | | | |")
+        text.append("\n".join(lines) + "\n")
     with atomic_file(out / "table1.md") as tmp:
-        tmp.write_text("Table 1 analogue: share of trials first solved at attempt k (same pool, gate, planner and "
-                       "budget).\n\n" + "\n".join(lines) + "\n")
+        tmp.write_text("\n".join(text))

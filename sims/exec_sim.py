@@ -1,9 +1,11 @@
 """`wgp exec-sim`: execute a sample of held-out candidates in physics, resumably, in N processes.
 
-1. **Sample** (`plan_exec`, a pure function of the dataset, n, seed and split): the candidates of the
-   dataset (only the test routes of a model run where `split_run` is given), stratified over the
-   distance × angle bins: each bin's rows in a seeded order, taken round-robin over the bins, so any n
-   covers every bin as evenly as the data allows. Shards are consecutive runs of `shard_size` of them.
+1. **Sample** (`plan_exec`, a pure function of the dataset, n, seed, split and supports): the candidates of
+   the dataset (only the test routes of a model run where `split_run` is given) whose support face is
+   ±X or ±Y at both ends (`supports`; the paper's trials, drawn from this set, leave three grasp faces,
+   L372-L380; the training data keeps every support), stratified over the distance × angle bins
+   (`sample_order`): each bin's rows in a seeded order, taken round-robin over the bins, so any n covers
+   every bin as evenly as the data allows. Shards are consecutive runs of `shard_size` of them.
 2. **Execute**: each shard in a worker (`wgp.shards`): the batched IK gate (`sims.gate`), then per
    candidate the planner and physics (`sims.execute.Executor`). An exception in one candidate is that
    candidate's `physics_error` (its message in `error`); the run goes on.
@@ -37,24 +39,26 @@ from wgp.config import RunConfig, config_hash, run_config_from_dict
 from wgp.dataset import MANIFEST_NAME, TARGET_COLUMNS, TARGET_SETS, file_sha256, open_dataset
 from wgp.errors import InputError
 from wgp.labels import make_label_context, seed_keys
-from wgp.scene import build_scene
+from wgp.scene import SIDE_SUPPORTS, build_scene
 from wgp.shards import check_backend
 from wgp.transforms import check_poses
 
 from .execute import FAILURES, RECORD_TYPES, ExecConfig, Executor
 from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
 
-__all__ = ["EXEC_MANIFEST", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "run_exec_sim", "read_exec_results",
+__all__ = ["EXEC_MANIFEST", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "sample_order", "check_supports", "run_exec_sim", "read_exec_results",
            "executed_outcomes", "make_executor", "stratified_order", "label_agreement", "summarize_exec", "plan_seeds", "results_table", "trajectory_table", "trajectory_accuracy"]
 
 LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
     **TARGET_SETS,  # paper, gt, exec (wgp.dataset)
     "full": ("ik_full", "collision_full"),  # diagnostics: collision_full is 1 = a collision (inverted below)
 }
-_CANDIDATE_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "T_W_Oi", "T_Oi_G", "T_W_Of")
+_CANDIDATE_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "support_face_i", "support_face_f",
+                      "T_W_Oi", "T_Oi_G", "T_W_Of")
 _LABEL_COLUMNS = (*TARGET_COLUMNS, "ik_full", "collision_full")
 _SALT_PLAN = 40
-RESULT_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", *_LABEL_COLUMNS, *RECORD_TYPES)
+_KEPT_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "support_face_i", "support_face_f")
+RESULT_COLUMNS = (*_KEPT_COLUMNS, *_LABEL_COLUMNS, *RECORD_TYPES)
 """Columns of results/*.parquet."""
 
 
@@ -100,16 +104,36 @@ def _test_routes(split_run) -> tuple[np.ndarray, dict]:
         raise InputError(f"--split {split_run} is not a trained run: run.json is missing") from None
     except (OSError, ValueError) as e:
         raise InputError(f"--split {file} cannot be read: {e}") from None
-    if info.get("format") != "wgp-feasibility-model" or "test" not in info.get("split_routes", {}):
+    if info.get("format") != "wgp-feasibility-model":
         raise InputError(f"--split {file} is not a wgp model run with a stored split")
+    if not isinstance(info.get("split_routes"), dict) or "test" not in info["split_routes"]:
+        raise InputError(f"--split {file} has no test routes (a pose-split run?); execute with a route-split model run")
     return np.asarray(info["split_routes"]["test"]), info["dataset"]
 
 
-def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 20,
+def check_supports(supports) -> tuple[int, ...]:
+    """The support faces allowed at both ends of what is executed: distinct faces in 0..5, as a sorted tuple."""
+    faces = tuple(sorted({int(f) for f in supports})) if isinstance(supports, (tuple, list)) else ()
+    if not faces or any(not 0 <= f <= 5 for f in faces) or len(faces) != len(supports):
+        raise InputError(f"supports must be distinct support faces in 0..5 (+X, -X, +Y, -Y, +Z, -Z), got {supports!r}")
+    return faces
+
+
+def sample_order(cols: dict, pool: np.ndarray, seed: int, supports=SIDE_SUPPORTS) -> np.ndarray:
+    """Rows of `pool` (k,) whose support faces at pick and place are both in `supports`, in the executed set's
+    order: stratified over the distance × angle bins (`stratified_order`) of the dataset columns `cols`."""
+    faces = np.array(check_supports(supports))
+    pool = pool[np.isin(cols["support_face_i"][pool], faces) & np.isin(cols["support_face_f"][pool], faces)]
+    n_ang = int(cols["ang_bin"].max()) + 1 if len(cols["ang_bin"]) else 1
+    return pool[stratified_order(cols["dist_bin"][pool].astype(np.int64) * n_ang + cols["ang_bin"][pool], seed)]
+
+
+def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 20, supports=SIDE_SUPPORTS,
               config: ExecConfig = ExecConfig(), device: str = "cpu") -> ExecPlan:
-    """Sample n candidates of the dataset `data` (see the module docstring)."""
+    """Sample n candidates of the dataset `data` (see the module docstring); `supports` (faces 0..5) at both ends."""
     n = integer("n", n, 1, 10**8)
     shard_size = integer("shard_size", shard_size, 1, 10**6)
+    supports = check_supports(supports)
     data = Path(data)
     ds = open_dataset(data)
     cols = ds.to_numpy([*_CANDIDATE_COLUMNS, *_LABEL_COLUMNS])
@@ -122,12 +146,10 @@ def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 
             raise InputError(f"--split {split_run} was trained on another dataset ({run_data.get('path')}), not {data}")
         pool = np.flatnonzero(np.isin(cols["route_id"], routes))
         split = str(Path(split_run).resolve())
-    n_bins = int(cols["ang_bin"].max()) + 1 if len(pool) else 1
-    order = pool[stratified_order(cols["dist_bin"][pool].astype(np.int64) * n_bins + cols["ang_bin"][pool], seed)]
-    take = order[:n]
+    take = sample_order(cols, pool, seed, supports)[:n]
     if take.size < n:
         raise InputError(f"--n {n} is more than the {take.size} candidates available in {data}"
-                         + (" (test routes)" if split else ""))
+                         + (" (test routes)" if split else "") + f" with support faces {list(supports)} at both ends")
     rows = {k: v[take] for k, v in cols.items()}
     for k in ("T_W_Oi", "T_Oi_G", "T_W_Of"):  # a bad pose is an error before anything is drawn or written
         check_poses(f"{data} column {k}", rows[k])
@@ -136,6 +158,7 @@ def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 
         "format": EXEC_FORMAT,
         "dataset_manifest_sha256": manifest_sha,
         "split_run": split,
+        "supports": list(supports),
         "seed": int(seed),
         "n": n,
         "device": device,
@@ -184,7 +207,7 @@ def _run_shard(executor: Executor, run: RunDir, index: int, rows: dict, seed: in
     t0 = time.perf_counter()
     ids = rows["candidate_id"].astype(np.int64)
     T = {k: rows[k].astype(np.float64) for k in ("T_W_Oi", "T_Oi_G", "T_W_Of")}
-    gate = executor.gate(rows["pick_id"], ids, T["T_W_Oi"], T["T_Oi_G"], T["T_W_Of"])
+    gate = executor.gate(T["T_W_Oi"], T["T_Oi_G"], T["T_W_Of"])
     timings = {"gate": time.perf_counter() - t0, "planning": 0.0, "physics": 0.0}
     records, traj_ids, trajs = [], [], []
     for k, plan_seed in enumerate(plan_seeds(ids, seed)):
@@ -196,7 +219,7 @@ def _run_shard(executor: Executor, run: RunDir, index: int, rows: dict, seed: in
         if traj is not None:
             traj_ids.append(ids[k])
             trajs.append(traj)
-    columns = {k: rows[k] for k in ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", *_LABEL_COLUMNS)}
+    columns = {k: rows[k] for k in (*_KEPT_COLUMNS, *_LABEL_COLUMNS)}
     entry = run.write_shard(index, results_table(columns, records),
                             {"trajectories": trajectory_table(traj_ids, executor.rate, trajs)})
     timings["shard"] = time.perf_counter() - t0
@@ -210,7 +233,7 @@ def results_table(columns: dict, records: list[dict]) -> pa.Table:
 
 
 def run_exec_sim(data, out, *, n: int, workers: int = 1, seed: int = 0, split_run=None, shard_size: int = 20,
-                 config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
+                 supports=SIDE_SUPPORTS, config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
                  progress: Callable | None = None, backend: str = "local", address: str = "auto") -> dict:
     """Execute n sampled candidates of the dataset `data` into `out` (see the module docstring); returns the summary.
 
@@ -222,7 +245,8 @@ def run_exec_sim(data, out, *, n: int, workers: int = 1, seed: int = 0, split_ru
     t_start = time.perf_counter()
     workers = integer("workers", workers, 1, 256)
     check_backend(backend)
-    plan = plan_exec(data, n, seed=seed, split_run=split_run, shard_size=shard_size, config=config, device=device)
+    plan = plan_exec(data, n, seed=seed, split_run=split_run, shard_size=shard_size, supports=supports, config=config,
+                     device=device)
     run = RunDir(out, EXEC_MANIFEST, EXEC_FORMAT, plan.identity,
                  {"data": str(plan.data.resolve()), "dataset_config_hash": config_hash(plan.run_config)})
     r = run.run(lambda i: (run, i, plan.shard(i), seed), setup=make_executor, setup_args=(plan.run_config, config, device),

@@ -161,9 +161,9 @@ class Executor:
         duration = (len(q) - 1) * self.ctx.template.step_position / self.config.cartesian_speed
         return _smooth_follow(q, duration, self.planner.v_max, self.rate)
 
-    def gate(self, pick_ids, ids, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
-        """The IK gate of n candidates (`sims.gate.ik_gate`): pick_ids / ids (n,) key the pick / place side's seed streams."""
-        return ik_gate(self.ctx, pick_ids, ids, T_W_Oi, T_O_G, T_W_Of)
+    def gate(self, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
+        """The IK gate of n candidates (`sims.gate.ik_gate`), poses (n, 7)."""
+        return ik_gate(self.ctx, T_W_Oi, T_O_G, T_W_Of)
 
     def run(self, gate: GateResult, k: int, candidate: dict, seed: int) -> tuple[dict, dict | None]:
         """Execute row k of a batch's gate; returns (outcome record, trajectory or None).

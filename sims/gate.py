@@ -3,9 +3,9 @@
 Before any planning, each candidate must have one continuous in-limit IK branch along
 
 * the pick side P(i) → G(i) → L(i), tracked forward from P(i): start 0 is the labeller's own pick
-  track (the same kernels, settings and seed stream, keyed by `pick_id`), and
+  track (the same kernels, settings and seed stream, keyed by the pick episode's content), and
 * the place side L(f) → P(f) → G(f), tracked forward from L(f): start 0 is seeded with the pick
-  branch's L(i) (a short transit), keyed by `candidate_id`.
+  branch's L(i) (a short transit), keyed by the candidate's content (`wgp.labels.content_keys`).
 
 Each side tries up to `labels.ik_starts` starts (each a fresh multi-seed solve at the first sample, the
 next `ik_seeds` seeds of the row's stream), spent only on rows still failing.
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wgp.labels import SALT_PICK, LabelContext, seed_keys, track_ik
+from wgp.labels import SALT_PICK, LabelContext, content_keys, seed_keys, track_ik
 from wgp.template import template_path
 
 __all__ = ["GateResult", "ik_gate"]
@@ -79,21 +79,20 @@ def _branches(ctx: LabelContext, samples: np.ndarray, seeds, keys: np.ndarray, r
     return ok, q, starts
 
 
-def ik_gate(ctx: LabelContext, pick_id, candidate_id, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
-    """The IK gate of n candidates.
+def ik_gate(ctx: LabelContext, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
+    """The IK gate of n candidates, its seed streams keyed by their content (the same candidate, the same gate).
 
     Args:
         ctx: the labeller's context (`wgp.labels.make_label_context`), the run's template and label settings.
-        pick_id, candidate_id: (n,) stable ids (seed-stream keys).
         T_W_Oi, T_O_G, T_W_Of: (n, 7) object at pick, grasp in the object frame, object at place.
     """
-    pick_id, candidate_id = np.asarray(pick_id, np.int64), np.asarray(candidate_id, np.int64)
-    n = len(candidate_id)
+    T_W_Oi, T_O_G, T_W_Of = (np.asarray(a, np.float64) for a in (T_W_Oi, T_O_G, T_W_Of))
+    n = len(T_W_Oi)
     pick = template_path(T_W_Oi, None, T_O_G, ctx.template, "pick")
     place = template_path(None, T_W_Of, T_O_G, ctx.template, "descend")
-    pick_ok, q_pick, pick_starts = _branches(ctx, pick.samples, None, seed_keys(pick_id, SALT_PICK), np.arange(n))
+    pick_ok, q_pick, pick_starts = _branches(ctx, pick.samples, None, seed_keys(content_keys(T_W_Oi, T_O_G), SALT_PICK), np.arange(n))
     q_L_i = q_pick[np.arange(n), pick.counts - 1][:, None, :]
-    place_ok, q_place, place_starts = _branches(ctx, place.samples, q_L_i, seed_keys(candidate_id, _SALT_GATE),
+    place_ok, q_place, place_starts = _branches(ctx, place.samples, q_L_i, seed_keys(content_keys(T_W_Oi, T_O_G, T_W_Of), _SALT_GATE),
                                                 np.flatnonzero(pick_ok))
     return GateResult(pick_ok=pick_ok, place_ok=place_ok, q_pick=q_pick, pick_count=pick.counts,
                       pick_segment=pick.segment, q_place=q_place, place_count=place.counts,

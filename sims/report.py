@@ -332,7 +332,7 @@ def _model_section(rep: _Report, sec: _Section, ckpt: Path, data: Path | None) -
     except WgpError as e:
         rep.skipped.append(f"ROC and reliability curves: {e}")
         return
-    rows = np.flatnonzero(np.isin(cols["route_id"], info.get("split_routes", {}).get("test", [])))
+    rows = np.flatnonzero(np.isin(cols["route_id"], (info.get("split_routes") or {}).get("test", [])))
     if rows.size == 0:
         rep.skipped.append(f"ROC and reliability curves: {ds_path} has no rows on the model's test routes")
         return
@@ -443,50 +443,60 @@ def _csv_path(p: Path, name: str) -> Path:
 
 def _table1_section(rep: _Report, sec: _Section, compare: Path) -> None:
     path = _csv_path(compare, "table1.csv")
-    rows = _read_csv(path, ("method", "succ@1", "fail"), "`wgp compare` table1")
+    rows = _read_csv(path, ("method", "measure", "succ@1", "succ@1_lo", "succ@1_hi", "fail", "trials"), "`wgp compare` table1")
     K = 1
     while f"succ@{K + 1}" in rows[0]:
         K += 1
     keys = [*(f"succ@{k}" for k in range(1, K + 1)), "fail"]
-    ours = {r["method"]: [_float(r[k]) for k in keys] for r in rows}
-    paper = {r["method"]: [_float(r.get(f"paper_{k}")) for k in keys] for r in rows}
-    header = ["method", *(f"Succ@{k}" for k in range(1, K + 1)), "Fail", "calls to 1st success", "planning s to 1st success",
-              "planned-path collision", "e_t (mm)", "e_R (°)", "attempts executed"]
+    n = int(float(rows[0]["trials"]))
+    measures = list(dict.fromkeys(r["measure"] for r in rows))
+    names = {"paper": "paper's Succ@K (gate + planner)", "executed": "executed physics success (ours)"}
+    header = ["method", "measure", *(f"Succ@{k}" for k in range(1, K + 1)), "Fail", "calls to 1st success",
+              "planning s to 1st success", "collision", "drop", "e_t (mm)", "e_R (°)"]
     table = []
     for r in rows:
-        m = r["method"]
-        e_t = _float(r.get("e_t_mean"))
-        table.append([m, *(_pct(v) for v in ours[m]), _num(_float(r.get("calls_to_first_success")), ".2f"),
-                      _num(_float(r.get("planning_s_to_first_success")), ".2f"), _pct(_float(r.get("planned_collision_rate")), 1),
-                      _num(None if e_t is None else 1000 * e_t, ".1f"), _num(_float(r.get("e_R_mean_deg")), ".2f"),
-                      r.get("attempts_executed", "–") or "–"])
-        if any(v is not None for v in paper[m]):
-            table.append([f"{m} (paper)", *(_pct(v) for v in paper[m]), *["–"] * 6])
-    sec.blocks.append(("table", f"Table 1: share of trials first solved at attempt k, and failed ({path}); the paper's "
-                                "Table 1 in the rows marked (paper).", header, table))
+        cell = lambda k: f"{_pct(_float(r[k]))} ({_pct(_float(r[k + '_lo']))}–{_pct(_float(r[k + '_hi']))})"  # noqa: E731
+        e_t = _float(r.get("e_t"))
+        table.append([r["method"], names.get(r["measure"], r["measure"]), *(cell(k) for k in keys),
+                      _num(_float(r.get("calls_to_first_success")), ".2f"), _num(_float(r.get("planning_s_to_first_success")), ".2f"),
+                      _pct(_float(r.get("planned_collision_rate")), 1), _pct(_float(r.get("drop_rate")), 1),
+                      _num(None if e_t is None else 1000 * e_t, ".1f"), _num(_float(r.get("e_R_deg")), ".2f")])
+    paper = {r["method"]: [_float(r.get(f"paper_{k}")) for k in keys] for r in rows}
+    for m, vals in paper.items():
+        if any(v is not None for v in vals):
+            table.append([f"{m} (paper)", "paper's Table 1", *(_pct(v) for v in vals), *["–"] * 6])
+    sec.blocks.append(("table", f"Table 1, {n} trials: share of trials first solved at attempt k, and failed, with 95 % Wilson "
+                                f"intervals, counted the paper's way and ours ({path}); the paper's Table 1 in the rows "
+                                "marked (paper).", header, table))
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8.5, 4.4), constrained_layout=True)
-    series = [(f"{m}", ours[m], None) for m in ours] + [(f"{m} (paper)", paper[m], "//") for m in paper
-                                                        if any(v is not None for v in paper[m])]
-    series.sort(key=lambda s: s[0])
-    width = 0.8 / max(len(series), 1)
+    fig, axes = plt.subplots(1, len(measures), figsize=(6.0 * len(measures), 4.4), constrained_layout=True, sharey=True,
+                             squeeze=False)
     colors = {"baseline": "tab:orange", "model": "tab:blue"}
     x = np.arange(len(keys))
-    for i, (name, vals, hatch) in enumerate(series):
-        v = np.array([np.nan if a is None else 100 * a for a in vals])
-        bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, np.nan_to_num(v), width, label=name, hatch=hatch,
-                      color=colors.get(name.split(" ")[0], "tab:gray"), alpha=0.55 if hatch else 1.0, edgecolor="black")
-        ax.bar_label(bars, labels=["" if math.isnan(a) else f"{a:.0f}" for a in v], fontsize=7)
-    top = max([100 * a for _, vals, _ in series for a in vals if a is not None] + [1.0])
-    ax.set_ylim(0, 1.3 * top)  # room for the legend above the bars
-    ax.set_xticks(x, [f"Succ@{k}" for k in range(1, K + 1)] + ["Fail"])
-    ax.set(xlabel="first success at attempt k (or no success in the budget)", ylabel="share of trials (%)")
-    title = f"Succ@K: model vs per-face random baseline ({K} attempts)"
-    ax.set_title(title)
-    ax.legend(ncols=2, fontsize=8)
+    for ax, measure in zip(axes[0], measures):
+        series = [(r["method"], [_float(r[k]) for k in keys], [(_float(r[k + "_lo"]), _float(r[k + "_hi"])) for k in keys], None)
+                  for r in rows if r["measure"] == measure]
+        series += [(f"{m} (paper)", vals, None, "//") for m, vals in paper.items() if any(v is not None for v in vals)]
+        series.sort(key=lambda s: s[0])
+        width = 0.8 / max(len(series), 1)
+        for i, (name, vals, ci, hatch) in enumerate(series):
+            v = np.array([np.nan if a is None else 100 * a for a in vals])
+            err = None if ci is None else np.abs(np.array([[100 * lo, 100 * hi] for lo, hi in ci]).T - np.nan_to_num(v))
+            bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, np.nan_to_num(v), width, label=name, hatch=hatch, yerr=err,
+                          capsize=2, color=colors.get(name.split(" ")[0], "tab:gray"), alpha=0.55 if hatch else 1.0,
+                          edgecolor="black")
+            ax.bar_label(bars, labels=["" if math.isnan(a) else f"{a:.0f}" for a in v], fontsize=7, padding=6 if ci else 1)
+        ax.set_xticks(x, [f"Succ@{k}" for k in range(1, K + 1)] + ["Fail"])
+        ax.set(xlabel="first success at attempt k (or none in the budget)", title=names.get(measure, measure))
+        ax.set_ylim(0, 110)
+        ax.legend(ncols=2, fontsize=8, loc="upper right")
+    axes[0][0].set_ylabel("share of trials (%)")
+    title = f"Succ@K: model vs per-face random baseline, {n} trials, {K} attempts"
+    fig.suptitle(title)
     rep.figure(sec, fig, "succ_at_k", title,
-               "Share of trials whose first executed success came at attempt k, and of trials with none; hatched bars are "
-               "the paper's Table 1.")
+               f"Share of the {n} trials whose first success came at attempt k, and of trials with none, with 95 % Wilson "
+               "intervals; left the paper's measure (gate and planner success), right ours (executed physics success). "
+               "Hatched bars are the paper's Table 1.")
 
 
 def _table2_section(rep: _Report, sec: _Section, ablate: Path) -> None:
@@ -636,3 +646,35 @@ def build_report(run=None, *, data=None, ckpt=None, exec_dir=None, compare=None,
     return {"out": out, "html": out / REPORT_HTML, "markdown": out / REPORT_MD, "figures": figures,
             "tables": sum(b[0] == "table" for s in rep.sections for b in s.blocks), "skipped": list(rep.skipped),
             "sections": [s.title for s in rep.sections]}
+
+
+def plot_reach(reach, span, path, *, threshold: float = 0.5) -> None:
+    """The reach map of `wgp.reach` as a PNG at `path`: each candidate cell coloured by its score, the kept span outlined."""
+    from matplotlib.patches import Rectangle
+
+    from wgp.dataset import atomic_file
+
+    plt = _plt()
+    cfg = reach.scene_config
+    sx, sy = cfg.pedestal_size
+    fig, ax = plt.subplots(figsize=(7.5, 5.2), constrained_layout=True)
+    cmap = plt.get_cmap("RdYlGn")
+    for (x, y, _), s, r in zip(reach.centers, reach.score, reach.pick_rate):
+        ax.add_patch(Rectangle((y - sy / 2, x - sx / 2), sy, sx, facecolor=cmap(float(s)), edgecolor="white"))
+        ax.text(y, x, f"{100 * s:.0f} %\n{np.hypot(x, y):.2f} m", ha="center", va="center", fontsize=7,
+                fontweight="bold" if s >= threshold else "normal")
+    (x0, x1), (y0, y1) = span
+    ax.add_patch(Rectangle((y0, x0), y1 - y0, x1 - x0, fill=False, edgecolor="black", linewidth=2.5, label="reachable span"))
+    fx0, fx1, fy0, fy1 = cfg.base_footprint
+    ax.add_patch(Rectangle((fy0, fx0), fy1 - fy0, fx1 - fx0, facecolor="0.3", label="robot base"))
+    (wx0, wx1), (wy0, wy1) = cfg.workspace_x, cfg.workspace_y
+    ax.set(xlim=(wy1 + 0.02, wy0 - 0.02), ylim=(wx1 + 0.02, min(wx0, fx0) - 0.02), aspect="equal",
+           xlabel="world y (m)", ylabel="world x (m), away from the robot")
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
+    fig.colorbar(sm, ax=ax, label="reachable (pose, grasp face) combinations")
+    ax.set_title(f"Reach map: the largest rectangle of cells scoring ≥ {threshold:.0%} is x ∈ [{x0:g}, {x1:g}] m, "
+                 f"y ∈ [{y0:g}, {y1:g}] m", fontsize=9)
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8)
+    with atomic_file(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

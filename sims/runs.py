@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 from wgp._versions import package_versions
 from wgp.dataset import remove_temp_files, write_json_atomic, write_table_atomic
 from wgp.errors import DatasetError, InputError
+from wgp.runlock import writer_lock
 from wgp.shards import check_backend, map_shards, verified_shards
 
 __all__ = ["EXEC_FORMAT", "EXEC_MANIFEST", "RunDir", "read_run_manifest", "read_results"]
@@ -94,7 +95,13 @@ class RunDir:
         {"timings", "ran" (rows run now), "wall" (s)}. progress(rows_done, rows_total, successes).
         backend, address: as for `wgp.shards.map_shards` ("local" or "ray"; the Ray cluster)."""
         check_backend(backend)
-        created = not self.out.exists()
+        with writer_lock(self.out) as created:
+            return self._run(task_args, setup=setup, setup_args=setup_args, task=task, workers=workers,
+                             overwrite=overwrite, progress=progress, what=what, backend=backend, address=address,
+                             created=created)
+
+    def _run(self, task_args, *, setup, setup_args, task, workers, overwrite, progress, what, backend, address,
+             created: bool) -> dict:
         self.prepare(overwrite)
         rows = self.identity["shard_rows"]
         total = sum(rows)
@@ -120,10 +127,8 @@ class RunDir:
                        on_result=finish, save=self.write_manifest, what=what, backend=backend, address=address)
             self._remove_temp_files()  # left by a worker killed mid-write (its shard was rerun)
         except BaseException:
-            if created and not self.done:  # failed before any shard: leave nothing behind
+            if created and not self.done:  # failed before any shard: leave nothing behind (writer_lock removes the folder)
                 self._remove()
-                if self.out.is_dir() and not any(self.out.iterdir()):
-                    self.out.rmdir()
             raise
         return {"timings": timings, "ran": sum(rows[i] for i in todo), "wall": time.perf_counter() - t0}
 

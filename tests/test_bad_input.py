@@ -95,6 +95,56 @@ def hash_mismatch(base, root) -> Path:
     return data
 
 
+def edited_manifest(base, root, edit) -> Path:
+    """A copy of the dataset whose manifest `edit(manifest)` changed by hand (the shards untouched)."""
+    data = _copy(base / "data", root / "data")
+    manifest = json.loads((data / MANIFEST_NAME).read_text())
+    edit(manifest)
+    (data / MANIFEST_NAME).write_text(json.dumps(manifest))
+    return data
+
+
+def _cut_shards(m):
+    m["shards"] = m["shards"][:1]
+
+
+def _duplicate_shard(m):
+    m["shards"] = [m["shards"][0], dict(m["shards"][0])] + m["shards"][2:]
+
+
+def _outside_path(m):
+    m["shards"][0]["file"] = "../data/shards/shard-00000.parquet"
+
+
+def _edited_scene(m):
+    m["config"]["scene"]["pedestal_height"] = 0.5
+
+
+def _field(name, value):
+    def edit(m):
+        if value is _DROP:
+            m.pop(name) if name in m else m["shards"][0].pop(name)
+        elif name in m:
+            m[name] = value
+        else:
+            m["shards"][0][name] = value
+    return edit
+
+
+_DROP = object()
+
+
+def same_ids_twice(base, root) -> Path:
+    """A copy of the dataset whose shard 1 is a renamed copy of shard 0 (manifest hashes and rows updated)."""
+    data = _copy(base / "data", root / "data")
+    shutil.copy(data / "shards" / "shard-00000.parquet", data / "shards" / "shard-00001.parquet")
+    manifest = json.loads((data / MANIFEST_NAME).read_text())
+    manifest["shards"][1]["rows"] = manifest["shards"][0]["rows"]
+    (data / MANIFEST_NAME).write_text(json.dumps(manifest))
+    _rehash(data, 1)
+    return data
+
+
 def nonunit_quat(base, root) -> Path:
     """A copy of the dataset whose T_W_Of quaternions all have norm 2 (manifest hashes updated)."""
     data = _copy(base / "data", root / "data")
@@ -114,6 +164,15 @@ def other_variant(base, root) -> Path:
     """A model run whose run.json says main-6d but whose model.pt is the a1-6d checkpoint."""
     run = _copy(base / "main", root / "mix")
     shutil.copy(base / "a1" / "model.pt", run / "model.pt")
+    return run
+
+
+def run_without(base, root, field) -> Path:
+    """A model run whose run.json lacks `field`."""
+    run = _copy(base / "main", root / "cut")
+    info = json.loads((run / "run.json").read_text())
+    info.pop(field)
+    (run / "run.json").write_text(json.dumps(info))
     return run
 
 
@@ -176,6 +235,11 @@ def _text(root, name, content) -> Path:
     return root / name
 
 
+def _bytes(root, name, content: bytes) -> Path:
+    (root / name).write_bytes(content)
+    return root / name
+
+
 def _toml(root, content) -> Path:
     return _text(root, "bad.toml", content)
 
@@ -227,6 +291,14 @@ CASES = {
     # run config of `wgp label`
     "label-malformed-toml": (_label_cfg(_MALFORMED), "is not valid TOML"),
     "label-unknown-key": (_label_cfg("[pairing]\nfoo = 1\n"), "unknown key pairing.foo; allowed:"),
+    "label-toml-not-utf8": (lambda b, r: ["label", "--out", str(r / "out"), "--config",
+                                          str(_bytes(r, "bad.toml", b"seed = 1\n# \xff\xfe\n"))], "not UTF-8 text (byte 11)"),
+    "label-step-position-tiny": (_label_cfg("[template]\nstep_position = 1e-300\n"), "step_position must be in [0.001, 0.5] m"),
+    "label-too-many-candidates": (_label_cfg("[episodes]\nspin_count = 360\n[pairing]\npairs_per_pick = 10000\n"),
+                                  "could plan up to 691,200,000 candidates"),
+    "label-too-many-pedestals": (_label_cfg("[scene]\nworkspace_x = [-5.0, 5.0]\nworkspace_y = [-5.0, 5.0]\n"
+                                            "pedestal_size = [0.001, 0.001]\n"), "at most 10,000 cells are allowed"),
+    "label-step-angle-tiny": (_label_cfg("[template]\nstep_angle = 1e-6\n"), "step_angle must be in [0.1°, π] rad"),
     "label-unknown-section": (_label_cfg("colour = 3\n"), "unknown key 'colour' in the run config"),
     "label-wrong-type": (_label_cfg('[pairing]\npairs_per_pick = "many"\n'), "pairing.pairs_per_pick must be an integer in [1,"),
     "label-negative-size": (_label_cfg("shard_candidates = -5\n"), "shard_candidates must be an integer in [1,"),
@@ -247,6 +319,19 @@ CASES = {
     # `wgp train`
     "train-corrupt-shard": (lambda b, r: _train(corrupt_shard(b, r), r), "is corrupt: its sha256 does not match the manifest"),
     "train-hash-mismatch": (lambda b, r: _train(hash_mismatch(b, r), r), "is corrupt: its sha256 does not match the manifest"),
+    "train-shards-cut": (lambda b, r: _train(edited_manifest(b, r, _cut_shards), r), "complete is True with 1 of"),
+    "train-shard-listed-twice": (lambda b, r: _train(edited_manifest(b, r, _duplicate_shard), r), "shard index 0 is listed twice"),
+    "train-shard-outside": (lambda b, r: _train(edited_manifest(b, r, _outside_path), r),
+                            "shard 0 must be the file shards/shard-00000.parquet of the dataset"),
+    "train-config-edited": (lambda b, r: _train(edited_manifest(b, r, _edited_scene), r), "does not match its config_hash"),
+    "train-index-not-int": (lambda b, r: _train(edited_manifest(b, r, _field("index", "x")), r), "needs an integer index"),
+    "train-rows-missing": (lambda b, r: _train(edited_manifest(b, r, _field("rows", _DROP)), r), "needs an integer index and rows"),
+    "train-shards-null": (lambda b, r: _train(edited_manifest(b, r, _field("shards", None)), r), "shards must be a list"),
+    "train-no-shards-total": (lambda b, r: _train(edited_manifest(b, r, _field("shards_total", _DROP)), r),
+                              "shards_total must be a count"),
+    "train-ids-twice": (lambda b, r: _train(same_ids_twice(b, r), r), "holds a candidate_id more than once"),
+    "label-resume-shards-cut": (lambda b, r: ["label", "--out", str(edited_manifest(b, r, _cut_shards)), "--config",
+                                              str(b / "tiny.toml")], "complete is True with 1 of"),
     "train-nonunit-quaternion": (lambda b, r: _train(nonunit_quat(b, r), r), "T_W_Of has a non-unit quaternion"),
     "train-not-a-dataset": (lambda b, r: _train(r, r), "is not a wgp label dataset: no manifest.json"),
     "train-out-is-a-file": (lambda b, r: ["train", "--data", str(b / "data"), "--out", str(_text(r, "out", "mine\n"))],
@@ -287,6 +372,8 @@ CASES = {
                                               str(b / "data")], "model.pt is not a wgp checkpoint"),
     "evaluate-crafted-pickle-zip": (lambda b, r: ["evaluate", "--ckpt", str(crafted_pickle(b, r, zipped=True)), "--data",
                                                   str(b / "data")], "model.pt is not a wgp checkpoint"),
+    "evaluate-run-without-feature": (lambda b, r: ["evaluate", "--ckpt", str(run_without(b, r, "feature")), "--data",
+                                                   str(b / "data")], "feature missing or malformed"),
     "evaluate-json-is-a-folder": (lambda b, r: ["evaluate", "--ckpt", str(b / "main"), "--data", str(b / "data"), "--json",
                                                 str(r)], "--json"),
     "compare-ckpt-other-variant": (lambda b, r: _compare(other_variant(b, r), r), "model.pt does not match its feature variant"),
@@ -310,6 +397,10 @@ CASES = {
         "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nendloop\nendfacet\nendsolid x\n"))), "link3.stl cannot be read"),
     "robot-device-cuda": (lambda b, r: ["robot", "--device", NO_CUDA], f"device '{NO_CUDA}' is not available"),
     "robot-device-unknown": (lambda b, r: ["robot", "--device", "tpu"], "device 'tpu' is not available; available: cpu"),
+    "reach-plot-exists": (lambda b, r: (r / "map.png").write_bytes(b"keep") and ["reach", "--plot", str(r / "map.png")],
+                          "map.png exists; pass --overwrite to replace it"),
+    "reach-span-asymmetric": (lambda b, r: ["reach", "--workspace-y", "-0.2", "0.4"],
+                              "the candidate span must have workspace_x[0] = 0 and a symmetric workspace_y"),
     "unknown-command": (lambda b, r: ["bogus"], "No such command 'bogus'"),
 }
 

@@ -141,10 +141,13 @@ def test_corrupt_or_missing_shard(tmp_path):
 def test_incomplete_and_foreign(tmp_path):
     _dataset(tmp_path)
     m = json.loads((tmp_path / MANIFEST_NAME).read_text())
-    write_json_atomic(tmp_path / MANIFEST_NAME, {**m, "complete": False})
+    write_json_atomic(tmp_path / MANIFEST_NAME, {**m, "complete": False, "shards": m["shards"][:1]})  # 1 of 2 shards done
     with pytest.raises(DatasetError, match="incomplete"):
         open_dataset(tmp_path)
-    assert len(open_dataset(tmp_path, allow_incomplete=True)) == 50
+    assert len(open_dataset(tmp_path, allow_incomplete=True)) == 30
+    write_json_atomic(tmp_path / MANIFEST_NAME, {**m, "complete": False})  # every shard listed: it cannot be incomplete
+    with pytest.raises(DatasetError, match="complete is False with 2 of 2 shards listed"):
+        open_dataset(tmp_path)
     write_json_atomic(tmp_path / MANIFEST_NAME, {**m, "schema_version": 99})
     with pytest.raises(DatasetError, match="schema version"):
         open_dataset(tmp_path)

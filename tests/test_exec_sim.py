@@ -15,12 +15,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sims.compare import COMPARE_MANIFEST, METHODS, plan_compare
-from sims.exec_sim import EXEC_MANIFEST, label_agreement, read_exec_results, trajectory_accuracy
+from sims.compare import COMPARE_MANIFEST, MEASURES, METHODS, plan_compare, table1, wilson_interval
+from sims.exec_sim import EXEC_MANIFEST, label_agreement, plan_exec, read_exec_results, run_exec_sim, trajectory_accuracy
 from sims.execute import PHASES, Executor, exec_config_from_dict
 from wgp.config import load_run_config
 from wgp.dataset import open_dataset
-from wgp.errors import ConfigError
+from wgp.errors import ConfigError, InputError
 from wgp.grasps import generate_grasps
 from wgp.labels import LabelConfig, make_label_context
 from wgp.pipeline import run_label
@@ -33,11 +33,12 @@ TINY_TOML = """
 shard_candidates = 200
 [episodes]
 pedestals = [11, 16, 17]
+support_faces = [0, 1, 2, 3, 4, 5]
 spin_count = 1
 max_grasps = 8
 [pairing]
-pairs_per_pick = 3
-reuse_cap = 6
+pairs_per_pick = 6
+reuse_cap = 12
 """
 _TIMING = ("planning_time", "physics_time")  # wall-clock columns: the only ones a rerun may change
 
@@ -54,7 +55,7 @@ def executor(scene, robot):
 
 
 def _execute(executor, T_W_Oi, T_O_G, T_W_Of, seed=5):
-    gate = executor.gate(np.array([1]), np.array([7]), T_W_Oi[None], T_O_G[None], T_W_Of[None])
+    gate = executor.gate(T_W_Oi[None], T_O_G[None], T_W_Of[None])
     return executor.run(gate, 0, {"T_W_Oi": T_W_Oi, "T_O_G": T_O_G, "T_W_Of": T_W_Of}, seed)
 
 
@@ -239,26 +240,39 @@ def test_compare_runs_both_methods_on_identical_trials(data, model_run, tmp_path
         by_grasp.setdefault(key, set()).add((rows["failure"][i], rows["e_t"][i]))
     assert all(len(v) == 1 for v in by_grasp.values())
     with open(out / "table1.csv") as f:
-        table = {r["method"]: r for r in csv.DictReader(f)}
-    for m in METHODS:
-        total = sum(float(table[m][f"succ@{k}"]) for k in (1, 2, 3)) + float(table[m]["fail"])
+        table = {(r["method"], r["measure"]): r for r in csv.DictReader(f)}
+    assert set(table) == {(m, k) for m in METHODS for k in MEASURES}
+    for r in table.values():
+        total = sum(float(r[f"succ@{k}"]) for k in (1, 2, 3)) + float(r["fail"])
         assert total == pytest.approx(1.0)
+        assert float(r["fail_lo"]) <= float(r["fail"]) <= float(r["fail_hi"])
+    for m in METHODS:  # a physics success is a planner success: the paper's measure solves every trial ours does, as early
+        assert float(table[m, "paper"]["fail"]) <= float(table[m, "executed"]["fail"])
     assert json.loads((out / COMPARE_MANIFEST).read_text())["complete"]
 
 
 def test_solvable_trials_have_a_label_feasible_candidate(data, model_run):
-    """--solvable draws only pick/place pairs with a dataset candidate feasible by y_ik_gt and y_col_exec."""
-    cols = open_dataset(data).to_numpy(["T_W_Oi", "T_W_Of", "y_ik_gt", "y_col_exec"])
+    """--solvable draws only pick/place pairs with a dataset candidate feasible by y_ik_gt and y_col_exec, and all of them."""
+    cols = open_dataset(data).to_numpy(["T_W_Oi", "T_W_Of", "y_ik_gt", "y_col_exec", "route_id", "support_face_i",
+                                        "support_face_f"])
     feasible = (cols["y_ik_gt"] == 1) & (cols["y_col_exec"] == 1)
+    eligible = np.isin(cols["route_id"], load_model(model_run)[1]["split_routes"]["test"])
+    eligible &= (cols["support_face_i"] < 4) & (cols["support_face_f"] < 4)
+    pairs, pair = np.unique(np.concatenate([cols["T_W_Oi"], cols["T_W_Of"]], axis=1)[eligible], axis=0, return_inverse=True)
+    n_solvable = int((np.bincount(pair.ravel(), weights=feasible[eligible]) > 0).sum())
+    assert 0 < n_solvable < len(pairs), "every eligible pair (or none) is solvable: the test cannot tell"
 
     def solvable(plan, t):
         same = np.all(cols["T_W_Oi"] == plan.T_W_Oi[t], axis=1) & np.all(cols["T_W_Of"] == plan.T_W_Of[t], axis=1)
         assert same.any(), "a trial's poses are not a pair of the dataset"
         return feasible[same].any()
 
-    every, only = plan_compare(model_run, 5), plan_compare(model_run, 5, solvable=True)
-    assert all(solvable(only, t) for t in range(5))
-    assert not all(solvable(every, t) for t in range(5)), "the tiny set's first pairs are all solvable: the test cannot tell"
+    only = plan_compare(model_run, n_solvable, solvable=True)
+    assert all(solvable(only, t) for t in range(n_solvable))
+    every = plan_compare(model_run, len(pairs))
+    assert sum(solvable(every, t) for t in range(len(pairs))) == n_solvable
+    with pytest.raises(InputError, match="solvable"):
+        plan_compare(model_run, n_solvable + 1, solvable=True)
     assert only.identity["solvable"] and not every.identity["solvable"]
 
 
@@ -269,3 +283,78 @@ def test_trajectory_accuracy_scores_the_executed_candidates(data, model_run, tmp
     acc = trajectory_accuracy(model_run, tmp_path / "ex")
     assert acc["ik_rows"] == s["candidates"] == 3 and 0 <= acc["ik"] <= 1
     assert acc["col_rows"] == int(sum(read_exec_results(tmp_path / "ex")["plan"]))
+
+
+def test_no_flat_support_reaches_the_executed_set(data):
+    """exec-sim executes only poses resting on ±X / ±Y at both ends; the tiny set also holds ±Z ones."""
+    cols = open_dataset(data).to_numpy(["support_face_i", "support_face_f"])
+    side = (cols["support_face_i"] < 4) & (cols["support_face_f"] < 4)
+    assert (~side).any(), "the tiny set holds no ±Z support: the test cannot tell"
+    plan = plan_exec(data, int(side.sum()))
+    assert (plan.rows["support_face_i"] < 4).all() and (plan.rows["support_face_f"] < 4).all()
+    assert plan.identity["supports"] == [0, 1, 2, 3]
+    with pytest.raises(InputError, match="support faces"):
+        plan_exec(data, int(side.sum()) + 1)
+    every = plan_exec(data, int(side.sum()) + 1, supports=(0, 1, 2, 3, 4, 5))  # the setting is what filters
+    assert (every.rows["support_face_i"] >= 4).any() or (every.rows["support_face_f"] >= 4).any()
+
+
+def test_compare_draws_its_trials_from_an_executed_run(data, model_run, tmp_path):
+    ex = tmp_path / "ex"
+    run_exec_sim(data, ex, n=6, split_run=model_run, shard_size=6)
+    executed = read_exec_results(ex)
+    out = tmp_path / "cmp"
+    r = _run_cli("compare", "--ckpt", str(model_run), "--exec", str(ex), "--trials", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "paper's Succ@K" in r.stdout and "executed physics success" in r.stdout
+    with open(out / "trials.csv") as f:
+        trials = list(csv.DictReader(f))
+    assert len(trials) == 2
+    cols = open_dataset(data).to_numpy(["candidate_id", "T_W_Oi", "T_W_Of", "support_face_i", "support_face_f"])
+    for t in trials:  # each trial names a candidate of the executed run, and its poses are that candidate's
+        cid = int(t["candidate_id"])
+        assert cid in set(executed["candidate_id"].tolist())
+        row = int(np.flatnonzero(cols["candidate_id"] == cid)[0])
+        np.testing.assert_allclose([float(v) for v in t["T_W_Oi"].split()], cols["T_W_Oi"][row], atol=1e-6)
+        np.testing.assert_allclose([float(v) for v in t["T_W_Of"].split()], cols["T_W_Of"][row], atol=1e-6)
+        assert int(t["support_face_i"]) < 4 and int(t["support_face_f"]) < 4
+    rows = pq.read_table(out / "results").to_pydict()
+    assert {int(c) for c in rows["candidate_id"]} <= {int(t["candidate_id"]) for t in trials}
+    assert json.loads((out / COMPARE_MANIFEST).read_text())["identity"]["exec_candidates_sha256"]
+
+
+def test_table1_counts_succ_at_k_the_papers_way_and_ours():
+    """Hand-made attempts. Trial 0: attempt 1 plans but collides, attempt 2 succeeds in physics -> the paper's
+    Succ@1, our Succ@2. Trial 1: attempt 1 fails the gate, 2 plans and drops, 3 plans and succeeds -> paper @2,
+    ours @3. Trial 2: three planner timeouts -> failed both ways."""
+    att = [(0, 1, True, True, False, "collision"), (0, 2, True, True, True, "none"),
+           (1, 1, False, False, False, "ik_gate"), (1, 2, True, True, False, "drop"), (1, 3, True, True, True, "none"),
+           *((2, a, True, False, False, "plan_timeout") for a in (1, 2, 3))]
+    n = len(att)
+    res = {"method": np.array(["model"] * n, object), "trial": np.array([a[0] for a in att]),
+           "attempt": np.array([a[1] for a in att]), "gate": np.array([a[2] for a in att]),
+           "plan": np.array([a[3] for a in att]), "success": np.array([a[4] for a in att]),
+           "failure": np.array([a[5] for a in att], object), "planner_calls": np.array([0 if not a[2] else 1 for a in att]),
+           "planning_time": np.full(n, 0.5), "e_t": np.array([0.3, 0.004, np.nan, 0.2, 0.006, *[np.nan] * 3]),
+           "e_R": np.array([1.0, 0.01, np.nan, 0.5, 0.03, *[np.nan] * 3])}
+    res = {k: np.concatenate([v, v]) if k != "method" else np.array(["model"] * n + ["baseline"] * n, object)
+           for k, v in res.items()}
+    rows = {(r["method"], r["measure"]): r for r in table1(res, trials=3, attempts=3)}
+    paper, ours = rows["model", "paper"], rows["model", "executed"]
+    assert [paper[f"succ@{k}"] for k in (1, 2, 3)] + [paper["fail"]] == pytest.approx([1 / 3, 1 / 3, 0, 1 / 3])
+    assert [ours[f"succ@{k}"] for k in (1, 2, 3)] + [ours["fail"]] == pytest.approx([0, 1 / 3, 1 / 3, 1 / 3])
+    # the paper's successes are trial 0 attempt 1 (collided) and trial 1 attempt 2 (dropped)
+    assert paper["planned_collision_rate"] == pytest.approx(0.5) and paper["drop_rate"] == pytest.approx(0.5)
+    assert paper["e_t"] == pytest.approx(0.25)  # the median of 0.3 and 0.2
+    assert ours["e_t"] == pytest.approx(0.005)  # the mean of the two physics successes
+    assert ours["planned_collision_rate"] == pytest.approx(1 / 4)  # of the 4 planned attempts
+    assert paper["calls_to_first_success"] == pytest.approx(1.0)  # trial 0: 1 call; trial 1: 0 + 1
+    assert ours["calls_to_first_success"] == pytest.approx(2.0)  # trial 0: 1 + 1; trial 1: 0 + 1 + 1
+    assert paper["fail_lo"] == pytest.approx(wilson_interval(1, 3)[0])
+
+
+def test_wilson_interval_matches_published_values():
+    """Newcombe (1998), Stat. Med. 17:857, Table I: 81/263 -> 0.2553-0.3662; 0/10 -> 0-0.2775; 10/10 -> 0.7225-1."""
+    assert wilson_interval(81, 263) == pytest.approx((0.2553, 0.3662), abs=1e-4)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)

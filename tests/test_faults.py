@@ -3,6 +3,8 @@
 - a worker process of the local pool is SIGKILLed mid-run: its shards are rerun, the shards' sha256 equal
   those of an uninterrupted run;
 - the whole `wgp label` run is SIGKILLed and resumed: the same (exec-sim: tests/test_exec_sim.py);
+- the driver alone is SIGKILLed: its workers end within 2 s and write nothing more;
+- a second writer on a busy `--out` is refused, and a killed holder's lock is taken over;
 - a shard whose bytes changed after writing is found on resume and labelled again;
 - a full disk (the kernel's file-size limit, RLIMIT_FSIZE, everywhere; a full tmpfs where a private mount
   namespace can be made) and a read-only output directory (a read-only bind mount: chmod does not stop
@@ -192,6 +194,70 @@ def test_a_killed_label_run_resumes_to_the_uninterrupted_shards(toml, reference,
     assert not list((out / "shards").glob(".*.tmp"))
 
 
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_workers_end_with_a_killed_driver_and_write_nothing_after(toml, tmp_path):
+    """SIGKILL of the driver alone (not its process group): its pool workers end within 2 s, and the output
+    folder does not change afterwards."""
+    out = tmp_path / "o"
+    p = _wgp("label", "--config", str(toml), "--out", str(out), "--workers", "2")
+    try:
+        _wait_for_shards(p, out, 1)
+        workers = _pool_workers(p.pid)
+        assert len(workers) == 2
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        p.stdout.close()  # not read: a surviving worker would hold the pipes open
+        p.stderr.close()
+    deadline = time.time() + 2.0
+    while any(_alive(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.05)
+    survivors = [w for w in workers if _alive(w)]
+    for w in survivors:
+        os.kill(w, signal.SIGKILL)
+    assert not survivors, "pool workers outlived their driver"
+    after_kill = _tree(out)
+    time.sleep(3.0)
+    assert _tree(out) == after_kill
+    assert not json.loads((out / MANIFEST_NAME).read_text())["complete"]  # the run was cut off mid-way
+
+
+def test_one_writer_per_folder_and_a_killed_holders_lock_is_taken_over(toml, reference, tmp_path):
+    """While a process holds `--out`, label, train, ablate, exec-sim and compare into it are each refused with one
+    line naming that process, and touch nothing; once the holder is SIGKILLed, the next command takes the folder."""
+    out = tmp_path / "busy"
+    r = _finish(_wgp("train", "--data", str(reference), "--out", str(tmp_path / "m"), "--epochs", "1"))
+    assert r.returncode == 0, r.stderr
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from wgp.runlock import writer_lock\n"
+                               f"with writer_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(300)"],
+                              cwd=REPO, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        commands = {
+            "label": ["label", "--config", str(toml), "--out", str(out)],
+            "train": ["train", "--data", str(reference), "--out", str(out), "--epochs", "1"],
+            "ablate": ["ablate", "--data", str(reference), "--out", str(out), "--epochs", "1"],
+            "exec-sim": ["exec-sim", "--data", str(reference), "--n", "2", "--out", str(out)],
+            "compare": ["compare", "--ckpt", str(tmp_path / "m"), "--trials", "1", "--out", str(out)],
+        }
+        for name, args in commands.items():
+            r = _finish(_wgp(*args))
+            _assert_one_line_error(r, f"--out {out} is being written by process {holder.pid}")
+            assert _tree(out) == {}, name
+    finally:
+        holder.kill()
+        holder.wait()
+    r = _finish(_wgp(*commands["label"]))
+    assert r.returncode == 0, r.stderr
+    assert _digests(out) == _digests(reference)
+
+
 def test_a_shard_changed_after_writing_is_found_and_labelled_again(toml, reference, tmp_path):
     out = tmp_path / "o"
     shutil.copytree(reference, out)
@@ -306,9 +372,17 @@ def test_ray_auto_with_a_dead_cluster_recorded_starts_a_local_one(toml, referenc
         s.bind(("127.0.0.1", 0))
         dead = s.getsockname()[1]
     monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{dead}")
-    t0 = time.perf_counter()
+    import ray
+
+    real_init, addresses = ray.init, []
+
+    def init(*args, **kw):  # the real ray.init, recording the address it was asked for
+        addresses.append(kw.get("address", args[0] if args else None))
+        return real_init(*args, **kw)
+
+    monkeypatch.setattr(ray, "init", init)
     run_label(load_run_config(toml), tmp_path / "ray", workers=2, backend="ray")
-    assert time.perf_counter() - t0 < 60
+    assert addresses == ["local"]  # never the dead address, on which Ray would retry for minutes
     assert _digests(tmp_path / "ray") == _digests(reference)
 
 

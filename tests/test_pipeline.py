@@ -147,13 +147,13 @@ def test_paper_preset_samples_as_the_paper():
     assert cfg.episodes.spin_mode.value == "random"
     assert cfg.scene.workspace_x[0] == 0.0  # the base (x = 0) on the top edge
     plan = plan_run(cfg)
-    # [0, 0.8] × [-0.6, 0.6] m in 0.2 m cells = 4 × 6 = 24, less the 2 cells under the base = 22.
-    assert plan.scene.pedestal_count == 22
+    # The reachable span [0, 0.6] × [-0.6, 0.6] m in 0.2 m cells = 3 × 6 = 18, less the 2 cells under the base = 16.
+    assert plan.scene.pedestal_count == 16
     assert plan.scene.pedestal_centers[:, 0].min() > 0.0  # no pedestal behind the base
-    # 22 pedestals × 4 spins × (4 side supports × 54 grasps off the support face + 2 ±Z supports × 72)
-    # = 31,680 valid picks; at K = 32 pairs each, ~1.01e6 candidates.
-    assert int(plan.picks.valid.sum()) == 31_680
-    assert 950_000 <= plan.candidates <= 1_050_000
+    # 16 pedestals × 5 spins × (4 side supports × 54 grasps off the support face + 2 ±Z supports × 72)
+    # = 28,800 valid picks; at K = 32 pairs each, ~0.92e6 candidates.
+    assert int(plan.picks.valid.sum()) == 28_800
+    assert 900_000 <= plan.candidates <= 1_050_000
     assert plan.config.shard_candidates == 5000
 
 
@@ -165,7 +165,7 @@ def test_paper_preset_spins_are_seeded():
         return build_episodes(scene, grasps, cfg.episodes, seed=seed, role="pick").orientation_spin
 
     a, b, c = spins(0), spins(0), spins(1)
-    assert a.shape == (24,)  # 6 faces × 4 spins
+    assert a.shape == (30,)  # 6 faces × 5 spins
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
     assert np.all((a >= 0) & (a < 2 * np.pi))
@@ -304,3 +304,29 @@ def test_real_labeller_rows_do_not_depend_on_shard_size_or_workers(tmp_path):
         assert ra[name] == rb[name] or np.array_equal(np.array(ra[name], dtype=float), np.array(rb[name], dtype=float),
                                                      equal_nan=True), name
     assert 0 < np.mean(ra["y_ik"]) < 1
+
+
+def test_real_labeller_labels_depend_only_on_the_candidate(tmp_path):
+    """Two runs of the real labeller under seeds 0 and 7 pair other places with the same picks; every candidate
+    both hold (same ᵂT_Oi, ᴼT_G, ᵂT_Of) gets the same label columns, although its candidate_id differs."""
+    toml = tmp_path / "t.toml"
+    toml.write_text(REAL_TOML.replace("max_grasps = 12", "max_grasps = 6").replace("shard_candidates = 60", "shard_candidates = 1000"))
+    tables = {seed: open_dataset(run_label(load_run_config(toml, seed=seed), tmp_path / f"s{seed}").path).read()
+              for seed in (0, 7)}
+
+    def by_candidate(table):
+        key = np.concatenate([np.asarray(table.column(c).to_pylist(), np.float64) for c in ("T_W_Oi", "T_Oi_G", "T_W_Of")],
+                             axis=1)
+        return {k.tobytes(): i for i, k in enumerate(key)}
+
+    a, b = by_candidate(tables[0]), by_candidate(tables[7])
+    shared = sorted(a.keys() & b.keys())
+    assert 50 <= len(shared) < len(a)  # the seed changes the pairing, and many candidates recur
+    ia, ib = [a[k] for k in shared], [b[k] for k in shared]
+    ids_a = np.asarray(tables[0].column("candidate_id").to_pylist())[ia]
+    ids_b = np.asarray(tables[7].column("candidate_id").to_pylist())[ib]
+    assert (ids_a != ids_b).any()
+    for name in LABEL_COLUMNS:
+        va, vb = tables[0].column(name).take(ia).to_pylist(), tables[7].column(name).take(ib).to_pylist()
+        assert va == vb or np.array_equal(np.array(va, dtype=float), np.array(vb, dtype=float), equal_nan=True), name
+    assert 0 < np.mean(tables[0].column("y_col").to_pylist()) < 1

@@ -92,7 +92,11 @@ def _write_table2_run(out: Path) -> None:
              "trajectory_ik": 0.7 if v == "main" else None, "trajectory_col": 0.8 if v == "main" else None,
              "paper_trajectory_ik": PAPER_TABLE2[v]["trajectory"][0], "paper_trajectory_col": PAPER_TABLE2[v]["trajectory"][1],
              "epochs": 2} for i, v in enumerate(("main", "a1"))]
-    _write_table(out, rows, "paper")
+    y = np.array([1, 1, 0, 0])
+    lookup = {h: head_metrics(np.array([0.9, 0.6, 0.4, 0.2]), y) for h in ("ik", "col")}
+    _write_table(out, rows, TrainConfig(), lookup)
+    caption = (out / "table2.md").read_text().splitlines()[0]
+    assert "route-disjoint test split" in caption and "IK 1.000, COL 1.000" in caption  # the lookup, beside the model
 
 
 @pytest.fixture(scope="module")
@@ -210,11 +214,14 @@ def test_full_run_gives_every_plot_with_a_caption_and_the_papers_tables(run_root
         cap = next(f["caption"] for f in page.figures if f["img"] == f"model_{h}.png")
         assert f"on the {tm[h]['n']:,} known-target rows" in cap, cap
         assert f"AUROC {tm[h]['auroc']:.4f}, ECE {tm[h]['ece']:.4f}" in cap, (cap, tm[h])
-    # Table 1: ours (model 3 of 4 at attempt 1, baseline 1 of 4 at attempt 2), then the paper's row
-    assert "| model | 75 % | 0 % | 0 % | 25 % |" in md
-    assert "| model (paper) | 53 % | 30 % | 4 % | 13 % |" in md
-    assert "| baseline | 0 % | 25 % | 0 % | 75 % |" in md
-    assert "| baseline (paper) | 47 % | 15 % | 12 % | 26 % |" in md
+    # Table 1, ours: model 3 of 4 at attempt 1, baseline 1 of 4 at attempt 2, with Wilson intervals (3/4: 30-95 %,
+    # 1/4: 5-70 %, 0/4: 0-49 %); the paper's measure: every attempt planned, so all 4 solved at attempt 1 (51-100 %)
+    ours = "| executed physics success (ours) |"
+    assert f"| model {ours} 75 % (30 %–95 %) | 0 % (0 %–49 %) | 0 % (0 %–49 %) | 25 % (5 %–70 %) |" in md
+    assert f"| baseline {ours} 0 % (0 %–49 %) | 25 % (5 %–70 %) | 0 % (0 %–49 %) | 75 % (30 %–95 %) |" in md
+    assert "| model | paper's Succ@K (gate + planner) | 100 % (51 %–100 %) | 0 % (0 %–49 %) |" in md
+    assert "| model (paper) | paper's Table 1 | 53 % | 30 % | 4 % | 13 % |" in md
+    assert "| baseline (paper) | paper's Table 1 | 47 % | 15 % | 12 % | 26 % |" in md
     # Table 2 next to the paper's Table 2; the trajectory set only where it ran
     assert "| main-6d | 0.910 | 0.982 | 0.880 | 0.968 | 0.700 | 0.899 | 0.800 | 0.928 |" in md
     assert "| a1-6d | 0.920 | 0.980 | 0.880 | 0.967 | – | 0.898 | – | 0.929 |" in md

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from wgp.config import RunConfig, config_to_dict
+from wgp.config import RunConfig, config_hash, config_to_dict
 from wgp.dataset import FAIL_REASONS, MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, open_dataset, write_json_atomic, write_shard
 from wgp.errors import ConfigError, DatasetError
 from wgp.train import (
@@ -16,7 +16,11 @@ from wgp.train import (
     _loss,
     evaluate,
     load_model,
+    lookup_baseline,
+    lookup_scores,
+    pose_split,
     route_split,
+    split_overlap,
     score,
     score_pool,
     train_model,
@@ -57,7 +61,7 @@ def synthetic_dataset(path, n=6000, *, seed=0, shuffle_labels=False, unknown_col
     write_json_atomic(path / MANIFEST_NAME, {
         "format": "wgp-label-dataset", "schema_version": SCHEMA_VERSION,
         "complete": True, "shards_total": 1, "shards": [entry], "config": config_to_dict(RunConfig()),
-        "config_hash": "synthetic", "candidates_total": n, "bins": {"distance_edges": [0.1], "angle_edges": [1.0]}})
+        "config_hash": config_hash(RunConfig()), "candidates_total": n, "bins": {"distance_edges": [0.1], "angle_edges": [1.0]}})
     return path
 
 
@@ -203,3 +207,73 @@ def test_score_pool_ranks_the_grasps_the_labels_favour(run):
     np.testing.assert_allclose(scores, p_ik * p_col, rtol=1e-6)
     top = rank_pool(scores, surviving_pool(grasps.face, 1), k=3)
     assert (grasps.face[top] % 2 == 0).all() and (grasps.face[top] != 1).all()
+
+
+def test_weights_repeat_at_each_thread_count_and_the_count_is_recorded(data, tmp_path):
+    """Two trainings at 1 thread give the same weights bit for bit, and so do two at 2; run.json records the count
+    and the caller's torch thread count is restored."""
+    before = torch.get_num_threads()
+    cfg = dict(FAST, max_epochs=6)
+    for threads in (1, 2):
+        runs = [train_model(data, tmp_path / f"t{threads}-{k}", TrainConfig(**cfg, threads=threads)) for k in range(2)]
+        a, b = (torch.load(tmp_path / f"t{threads}-{k}" / "model.pt", weights_only=True) for k in range(2))
+        assert all(torch.equal(a[k], b[k]) for k in a), threads
+        assert [r["resolved"]["threads"] for r in runs] == [threads, threads]
+        assert torch.get_num_threads() == before
+
+
+def test_a_small_training_split_still_takes_min_steps_an_epoch(data, tmp_path):
+    """4,800-odd training rows at batch 4096 would be 2 steps an epoch: the batch shrinks to keep 32, and 8 epochs
+    then learn the synthetic rule that 2 steps an epoch cannot."""
+    cfg = dict(FAST, max_epochs=8, warmup_epochs=1, batch_size=4096)
+    info = train_model(data, tmp_path / "small", TrainConfig(**cfg))
+    n_train = info["split_rows"]["train"]
+    assert info["resolved"]["batch_size"] == -(-n_train // 32) and info["resolved"]["steps_per_epoch"] == 32
+    starved = train_model(data, tmp_path / "starved", TrainConfig(**cfg, min_steps=1))
+    assert starved["resolved"]["steps_per_epoch"] == 2
+    assert info["test_metrics"]["col"]["balanced_accuracy"] > 0.95 > starved["test_metrics"]["col"]["balanced_accuracy"]
+
+
+def _pose_keys(rng, n, poses):
+    """Random rows over `poses` (P, 3) (pedestal, face, spin) at both ends, with grasps 0..5 on faces grasp // 2."""
+    i, f, g = rng.integers(0, len(poses), n), rng.integers(0, len(poses), n), rng.integers(0, 6, n)
+    keys = {c: poses[i, k] for k, c in enumerate(("pedestal_i", "support_face_i", "spin_i"))}
+    keys.update({c: poses[f, k] for k, c in enumerate(("pedestal_f", "support_face_f", "spin_f"))})
+    keys.update(grasp_id=g, grasp_face=g // 2)
+    return keys, i, f
+
+
+def test_pose_split_holds_out_whole_poses_at_both_ends():
+    rng = np.random.default_rng(0)
+    poses = np.stack([rng.integers(0, 16, 400), rng.integers(0, 6, 400), rng.uniform(0, 6.28, 400)], axis=1)
+    poses = np.unique(poses, axis=0)
+    keys, i, f = _pose_keys(rng, 20000, poses)
+    split = pose_split(keys, (0.8, 0.1, 0.1), seed=3)
+    seen = {name: set(i[rows]) | set(f[rows]) for name, rows in split.items()}
+    assert not (seen["test"] & seen["train"]) and not (seen["val"] & seen["train"]) and not (seen["val"] & seen["test"])
+    n = {name: len(rows) for name, rows in split.items()}
+    kept = sum(n.values())
+    assert 0.3 < kept / 20000 < 0.6  # rows whose two poses fall in different splits are left out
+    assert abs(n["train"] / kept - 0.8) < 0.06 and abs(n["test"] / kept - 0.1) < 0.04
+    again = pose_split(keys, (0.8, 0.1, 0.1), seed=3)
+    assert all(np.array_equal(split[k], again[k]) for k in split)
+    assert not np.array_equal(pose_split(keys, (0.8, 0.1, 0.1), seed=4)["test"], split["test"])
+    overlap = split_overlap(keys, split["train"], split["test"])
+    assert overlap == {"place_episodes_seen": 0.0, "pick_episodes_seen": 0.0}
+    assert split_overlap(keys, np.arange(20000), split["test"])["place_episodes_seen"] == 1.0
+
+
+def test_lookup_baseline_reads_the_finest_level_training_saw():
+    # place episodes: (pedestal_f, face_f, spin_f, grasp); coarse level (pedestal_f, face_f, grasp face)
+    keys = {"pedestal_i": np.zeros(7), "support_face_i": np.zeros(7), "spin_i": np.zeros(7),
+            "pedestal_f": np.array([1, 1, 1, 1, 2, 1, 3]), "support_face_f": np.zeros(7),
+            "spin_f": np.array([0.5, 0.5, 0.5, 0.7, 0.5, 0.5, 0.5]), "grasp_id": np.array([0, 0, 0, 1, 0, 1, 0]),
+            "grasp_face": np.array([0, 0, 0, 0, 0, 0, 0])}
+    y = np.array([[1, 1], [1, 0], [0, -1], [0, 0], [1, 1], [0, 1], [1, 0]], np.int8)
+    train, test = np.array([0, 1, 2, 3, 4]), np.array([1, 5, 6])
+    # test row 1: its exact episode (1, 0, 0.5, 0) holds rows 0-2: IK 2/3, COL 1/2 (row 2's COL unknown)
+    # test row 5: episode (1, 0, 0.5, 1) unseen, coarse (1, 0, face 0) holds rows 0-3: IK 2/4, COL 1/3
+    # test row 6: pedestal 3 unseen at both levels: overall training rate IK 3/5, COL 2/4
+    np.testing.assert_allclose(lookup_scores(keys, y, train, test), [[2 / 3, 1 / 2], [2 / 4, 1 / 3], [3 / 5, 2 / 4]])
+    m = lookup_baseline(keys, y, train, test)
+    assert m["ik"]["n"] == 3 and m["col"]["n"] == 3

@@ -22,8 +22,6 @@ stores both, and resuming a run checks the hash.
 """
 
 import dataclasses
-import hashlib
-import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -33,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ._fields import integer
+from .dataset import canonical_sha256
 from .episodes import EpisodeConfig
 from .errors import ConfigError
 from .grasps import GraspConfig
@@ -88,21 +87,20 @@ PRESETS: dict[str, dict] = {
         "episodes": {"pedestals": [9, 11, 12, 16], "spin_count": 3, "max_grasps": 12},
         "pairing": {"pairs_per_pick": 16, "reuse_cap": 32},
     },
-    # 1,013,760 candidates sampled as the paper's "Object pose and pedestal generation" does: its
-    # layout (workspace x in [0, 0.8] m, the base at (0, 0) on the top edge, no pedestal behind it:
-    # 4 × 6 cells less the 2 under the base = 22 pedestals), all six support faces (training data;
-    # ±X/±Y only is the trials' restriction), 4 spins per face drawn uniformly in [0, 2π) from the
-    # seed, all 72 grasps (54 clear a ±X/±Y support, 72 a ±Z one): 22 × (4 × 54 + 2 × 72) × 4 =
-    # 31,680 valid picks × K = 32. Random pick and place spins differ, so all 16 bins are non-empty
-    # (K >= 16). The default angle edges stay: every bin holds a spread of angles and >= 1.5 % of
-    # the rows for seeds 0-3 (the < 30° bin only same-face spin changes: 2-3 % of the orientation
-    # pairs, 9-13 % of the rows). R_cap = 2K: R_cap = K would leave ~200 picks short of K.
+    # 921,600 candidates sampled as the paper's "Object pose and pedestal generation" does, across the
+    # *reachable* workspace (L188, L192): the span x in [0, 0.6] m, y in [-0.6, 0.6] m is the largest
+    # rectangle of cells (the base on its top edge) where at least half of the side-support poses and
+    # grasp faces have a feasible pick template (`wgp reach`, wgp.reach; docs/scene.md): 3 × 6 cells less
+    # the 2 at the base = 16 pedestals, centres at most 0.71 m out. All six support faces (training data;
+    # ±X/±Y only is what is executed), 5 spins per face drawn uniformly in [0, 2π) from the seed, all 72
+    # grasps (54 clear a ±X/±Y support, 72 a ±Z one): 16 × (4 × 54 + 2 × 72) × 5 = 28,800 valid picks ×
+    # K = 32. Random pick and place spins differ, so all 16 bins are non-empty (K >= 16). R_cap = 2K.
     # The library default workspace stays x in [-0.2, 0.8] (26 pedestals): pedestal indices (the
     # quick preset's, users' TOML files) number that grid, and a new default would move them silently.
     "paper": {
         "shard_candidates": 5000,
-        "scene": {"workspace_x": [0.0, 0.8]},
-        "episodes": {"support_faces": [0, 1, 2, 3, 4, 5], "spin_count": 4, "spin_mode": "random"},
+        "scene": {"workspace_x": [0.0, 0.6], "workspace_y": [-0.6, 0.6]},
+        "episodes": {"support_faces": [0, 1, 2, 3, 4, 5], "spin_count": 5, "spin_mode": "random"},
         "pairing": {"pairs_per_pick": 32, "reuse_cap": 64},
     },
 }
@@ -149,6 +147,8 @@ def read_toml(path) -> dict:
         raise ConfigError(f"config file {path} does not exist") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {path} is not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config file {path} is not valid TOML: not UTF-8 text (byte {e.start})") from None
     except OSError as e:
         raise ConfigError(f"config file {path} cannot be read: {e}") from None
 
@@ -201,5 +201,4 @@ def config_to_dict(config: RunConfig) -> dict:
 
 def config_hash(config: RunConfig) -> str:
     """sha256 (hex) of the canonical JSON of `config_to_dict(config)`."""
-    text = json.dumps(config_to_dict(config), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    return canonical_sha256(config_to_dict(config))

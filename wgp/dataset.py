@@ -360,7 +360,40 @@ def read_manifest(path) -> dict:
         raise DatasetError(f"{file} cannot be read: {e}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != "wgp-label-dataset":
         raise DatasetError(f"{file} is not a wgp label dataset manifest")
+    _check_manifest(file, manifest)
     return manifest
+
+
+def canonical_sha256(obj) -> str:
+    """sha256 (hex) of the canonical JSON of `obj` (sorted keys, no spaces): the hash of a stored config."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _check_manifest(file: Path, m: dict) -> None:
+    """DatasetError (one line) unless the manifest is consistent: field types, each shard once at its own path inside
+    the dataset, as many shards as `shards_total` when complete, and the stored config matching its hash."""
+    def bad(what):
+        return DatasetError(f"{file} is not a valid manifest: {what}")
+
+    total, shards = m.get("shards_total"), m.get("shards")
+    if type(total) is not int or total < 0:
+        raise bad(f"shards_total must be a count, got {total!r}")
+    if not isinstance(shards, list):
+        raise bad(f"shards must be a list, got {type(shards).__name__}")
+    seen = set()
+    for e in shards:
+        if not (isinstance(e, dict) and type(e.get("index")) is int and type(e.get("rows")) is int and e["rows"] >= 0
+                and isinstance(e.get("sha256"), str) and isinstance(e.get("file"), str)):
+            raise bad(f"a shard entry needs an integer index and rows, a file and a sha256, got {e!r}")
+        if not 0 <= e["index"] < total or e["index"] in seen:
+            raise bad(f"shard index {e['index']} is {'listed twice' if e['index'] in seen else f'outside [0, {total})'}")
+        if e["file"] != f"{SHARD_DIR}/{shard_name(e['index'])}":
+            raise bad(f"shard {e['index']} must be the file {SHARD_DIR}/{shard_name(e['index'])} of the dataset, got {e['file']!r}")
+        seen.add(e["index"])
+    if m.get("complete") is not (len(shards) == total):
+        raise bad(f"complete is {m.get('complete')!r} with {len(shards)} of {total} shards listed")
+    if "config" in m and canonical_sha256(m["config"]) != m.get("config_hash"):
+        raise bad("the stored config does not match its config_hash (edited?)")
 
 
 def _column_numpy(col: pa.ChunkedArray) -> np.ndarray:
@@ -504,4 +537,14 @@ def open_dataset(path, *, verify: bool = True, allow_incomplete: bool = False) -
             if rows != entry["rows"]:
                 raise DatasetError(f"shard {file} has {rows} rows, the manifest says {entry['rows']}")
         paths.append(file)
+    if verify and paths:
+        ids = []
+        for f in paths:
+            try:
+                ids.append(pq.read_table(f, columns=["candidate_id"]).column(0).to_numpy())
+            except (OSError, pa.ArrowException) as e:
+                raise DatasetError(f"shard {f} cannot be read: {e}") from None
+        ids = np.concatenate(ids)
+        if len(np.unique(ids)) != len(ids):
+            raise DatasetError(f"{path} holds a candidate_id more than once; its shards are not one run's")
     return LabelDataset(path=path, manifest=manifest, shard_paths=tuple(paths))

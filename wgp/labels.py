@@ -36,8 +36,10 @@ the gripper at G(i); the held object may sink `support_tol` into its support at 
 the final approach P(f)→G(f), where it slides in at its resting height (on a zero-gap pedestal grid
 its bottom face touches the neighbouring pedestal tops) and is released.
 
-Order independence: every random IK start is keyed by the candidate's `candidate_id` (place side) or
-the pick's `pick_id` (pick side), so a row's labels do not depend on the shard it is in or its position.
+Content-keyed: every random IK start is keyed by what the candidate is (`content_keys` of its poses), never
+by a row id: the pick side by the pick episode (ᵂT_Oi, ᴼT_G), the place-side search by the place episode
+(ᵂT_Of, ᴼT_G), the chain over L(i) → G(f) by the pair. The same candidate gets the same labels in any
+dataset, shard or position, under any run seed and any pairing.
 Pick-side work (P(i), G(i), L(i)) is done once per pick and reused by all its pairs.
 """
 
@@ -68,9 +70,9 @@ from .robot import Robot, load_robot
 from .template import SEGMENTS, TemplateConfig, template_path, template_waypoints
 
 __all__ = ["LABELLER_VERSION", "LabelConfig", "LabelContext", "make_label_context", "label_definition", "label_shard",
-           "FAIL_REASONS", "seed_keys", "track_ik"]
+           "FAIL_REASONS", "content_keys", "seed_keys", "track_ik", "pick_side", "pick_feasible"]
 
-LABELLER_VERSION = 2
+LABELLER_VERSION = 3
 """Bumped whenever the label definition changes in a way no config field expresses; part of a run's identity."""
 _HIT_REASON = {hit: FAIL_REASONS.index(name) for hit, name in
                ((HIT_ROBOT_ENV, "robot_env"), (HIT_OBJECT_ENV, "object_env"), (HIT_SELF, "self"), (HIT_ROBOT_OBJECT, "robot_object"))}
@@ -193,6 +195,23 @@ def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, 
                                clearance=labels.clearance, narrow_tol=labels.narrow_tol,
                                surface_spacing=labels.sphere_spacing, device=device)
     return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels))
+
+
+def content_keys(*arrays: np.ndarray) -> np.ndarray:
+    """(n,) uint64 keys of the rows of float arrays (n, k_j): a splitmix64 hash of their float64 bits.
+
+    Equal rows give equal keys in any dataset and order; -0.0 is taken as 0.0.
+    """
+    cols = np.concatenate([np.asarray(a, np.float64).reshape(len(a), -1) for a in arrays], axis=1) + 0.0
+    bits = np.ascontiguousarray(cols).view(np.uint64)
+    h = np.full(len(cols), 0x243F6A8885A308D3, np.uint64)
+    with np.errstate(over="ignore"):
+        for c in bits.T:
+            z = (h ^ c) + np.uint64(0x9E3779B97F4A7C15)
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = z ^ (z >> np.uint64(31))
+    return h
 
 
 def seed_keys(ids: np.ndarray, salt: int) -> np.ndarray:
@@ -425,6 +444,34 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     return out
 
 
+def pick_side(ctx: LabelContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> tuple:
+    """The pick template P(i) -> G(i) -> L(i) of n picks: its path, IK track and collision sweep.
+
+    Args:
+        T_W_Oi: (n, 7) object poses; T_O_G (n, 7) grasps. The IK starts are keyed by them (`content_keys`).
+
+    Returns:
+        (path, ik, sweep): the template `Path`, `track_ik`'s dict (seeded at P(i)) and the sweep of the samples
+        the track reached (the resting object is touched only by the gripper; at G(i) it may sink `support_tol`).
+    """
+    t0 = time.perf_counter()
+    pick = template_path(T_W_Oi, None, T_O_G, ctx.template, "pick")
+    ctx.timings["template"] += time.perf_counter() - t0
+    ik_p = track_ik(ctx, pick.samples, None, ctx.ik["fresh"], seed_keys(content_keys(T_W_Oi, T_O_G), SALT_PICK))
+    mode_p = np.where(pick.segment == _APPROACH_I, OBJECT_FIXED, OBJECT_HELD).astype(np.int32)
+    tol_p = np.zeros(pick.samples.shape[:2], np.float32)
+    tol_p[np.arange(len(tol_p)), np.argmax(mode_p == OBJECT_HELD, axis=1)] = ctx.labels.support_tol  # G(i): on its support
+    col_p = _sweep(ctx, ik_p["q"], pick.segment, T_O_G, mode_p, T_W_Oi, tol_p, np.minimum(pick.counts, _first_true(ik_p["bad"])))
+    return pick, ik_p, col_p
+
+
+def pick_feasible(ctx: LabelContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> np.ndarray:
+    """(n,) bool: the pick template P(i) -> G(i) -> L(i) of poses T_W_Oi (n, 7) and grasps T_O_G (n, 7) has an
+    in-limit IK branch free of collisions (`pick_side`)."""
+    _, ik_p, col_p = pick_side(ctx, np.asarray(T_W_Oi, np.float64), np.asarray(T_O_G, np.float64))
+    return ~ik_p["bad"].any(axis=1) & ~(col_p.hit_kind != 0).any(axis=1)
+
+
 def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     """Labels and diagnostics of the pairs of one shard.
 
@@ -442,30 +489,25 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     _check_inputs(picks, pairs)
     tcfg, lcfg = ctx.template, ctx.labels
     r = np.asarray(pairs["pick_row"], dtype=np.int64)
-    pick_id, cand = np.asarray(picks["pick_id"], np.int64), np.asarray(pairs["candidate_id"], np.int64)
-    T_W_Oi, T_O_G = np.asarray(picks["T_W_Oi"]), np.asarray(picks["T_O_G"])
-    T_W_Of = np.asarray(pairs["T_W_Of"])
+    T_W_Oi, T_O_G = np.asarray(picks["T_W_Oi"], np.float64), np.asarray(picks["T_O_G"], np.float64)
+    T_W_Of = np.asarray(pairs["T_W_Of"], np.float64)
     m = len(r)
+    key_pick, key_place = content_keys(T_W_Oi, T_O_G), content_keys(T_W_Of, T_O_G[r])
+    key_pair = content_keys(T_W_Oi[r], T_O_G[r], T_W_Of)
 
     # Pick side, once per pick: P(i) -> G(i) -> L(i), seeded at P(i).
+    pick, ik_p, col_p = pick_side(ctx, T_W_Oi, T_O_G)
     t0 = time.perf_counter()
-    pick = template_path(T_W_Oi, None, T_O_G, tcfg, "pick")
     W_pick = template_waypoints(T_W_Oi, None, T_O_G, tcfg, "pick")  # P(i), G(i), L(i)
     W_place = template_waypoints(T_W_Oi[r], T_W_Of, T_O_G[r], tcfg, "collision")[:, 1:]  # L(f), P(f), G(f)
     ctx.timings["template"] += time.perf_counter() - t0
-    ik_p = track_ik(ctx, pick.samples, None, ctx.ik["fresh"], seed_keys(pick_id, SALT_PICK))
-    mode_p = np.where(pick.segment == _APPROACH_I, OBJECT_FIXED, OBJECT_HELD).astype(np.int32)
-    tol_p = np.zeros(pick.samples.shape[:2], np.float32)
-    tol_p[np.arange(len(tol_p)), np.argmax(mode_p == OBJECT_HELD, axis=1)] = lcfg.support_tol  # G(i): still on its support
-    first_bad_p = _first_true(ik_p["bad"])
-    col_p = _sweep(ctx, ik_p["q"], pick.segment, T_O_G, mode_p, T_W_Oi, tol_p, np.minimum(pick.counts, first_bad_p))
 
     # The ground-truth chain: P(i) = the pick track's first sample (a fresh solve), then G(i), L(i) per pick,
     # then L(f), P(f), G(f) per pair.
     q_P_i = np.where(ik_p["success"][:, :1], ik_p["q"][:, 0], np.nan).astype(np.float32)
-    q_pick, _ = _chain(ctx, W_pick[:, 1:], q_P_i, pick_id, _SALT_CHAIN)
+    q_pick, _ = _chain(ctx, W_pick[:, 1:], q_P_i, key_pick, _SALT_CHAIN)
     q_L_i = q_pick[r, -1]
-    q_place, _ = _chain(ctx, W_place, q_L_i, cand, _SALT_CHAIN + 2)
+    q_place, _ = _chain(ctx, W_place, q_L_i, key_pair, _SALT_CHAIN + 2)
     q_wp = np.concatenate([np.broadcast_to(q_P_i[r, None], (m, 1, 7)), q_pick[r], q_place], axis=1)  # (m, 6, 7)
     ok_wp = ~np.isnan(q_wp[..., 0])
     q_gt, row_gt, seg_gt = _joint_segments(q_wp[:, 2:], lcfg.gt_joint_step)  # L(i) -> L(f) -> P(f) -> G(f)
@@ -487,7 +529,7 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     ik_c["path_success"] &= ik_p["path_success"][r]  # the branch is one branch from P(i) only if the pick side held
 
     # The paper's raw flags and targets, on the place sweep P(f) -> G(f).
-    place = _place_flags(ctx, cand, T_W_Of, T_O_G[r], coll, ik_c, col_c, q_wp)
+    place = _place_flags(ctx, key_place, T_W_Of, T_O_G[r], coll, ik_c, col_c, q_wp)
     ik, pt_collision, col_collision, col_known = place["ik"], place["pt_collision"], place["col_collision"], place["col_known"]
     y_col = np.where(ik, ~pt_collision, np.where(col_known, ~col_collision, False)).astype(np.int8)
     y_col[~ik & ~col_known] = UNKNOWN

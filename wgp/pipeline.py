@@ -33,8 +33,8 @@ stand-in). `label_shard` gets:
   (rad), ``dist_bin``, ``ang_bin``, ``route_id`` (each (m,));
 
 and returns the `wgp.dataset.LABEL_COLUMNS` for the m candidates (flags and targets required). A
-row's labels must depend only on that row (random streams keyed by ``candidate_id`` / ``pick_id``),
-so shard size and order change nothing. A labeller may expose ``label_definition(labels) -> dict``
+row's labels must depend only on what that row is (the real labeller keys its random streams by the
+candidate's poses, `wgp.labels.content_keys`), so shard size, order and run seed change nothing. A labeller may expose ``label_definition(labels) -> dict``
 (everything its labels depend on beyond the config: its version, library defaults) and
 ``LABELLER_VERSION``; both are part of the run's identity.
 If the context has a ``timings`` dict (seconds by stage, e.g. "ik", "collision", accumulated over
@@ -73,6 +73,7 @@ from .errors import ConfigError, DatasetError
 from .grasps import GraspSet, generate_grasps
 from .pairing import PairSet, pair_episodes
 from .scene import Scene, build_scene
+from .runlock import writer_lock
 from .shards import check_backend, map_shards, verified_shards
 
 __all__ = ["DEFAULT_LABELLER", "RunPlan", "LabelSummary", "plan_run", "shard_inputs", "run_label", "summarize"]
@@ -134,6 +135,7 @@ def plan_run(config: RunConfig) -> RunPlan:
     grasps = generate_grasps(config.grasps, scene.cuboid_size)
     if len(grasps) == 0:
         raise ConfigError("the grasp config leaves no grasp that fits the gripper; widen grasps.v_fracs or max_opening")
+    _check_size(config, scene, len(grasps))
     picks = build_episodes(scene, grasps, config.episodes, seed=config.seed, role="pick")
     places = build_episodes(scene, grasps, config.episodes, seed=config.seed, role="place")
     pairs = pair_episodes(picks, places, scene.pedestal_centers, config.pairing, seed=config.seed)
@@ -141,6 +143,25 @@ def plan_run(config: RunConfig) -> RunPlan:
         raise ConfigError("the config gives no candidate pairs (check episodes.pedestals, pairing routes and distances)")
     bounds = _shard_bounds(pairs.pick, config.shard_candidates)
     return RunPlan(config=config, scene=scene, grasps=grasps, picks=picks, places=places, pairs=pairs, shard_bounds=bounds)
+
+
+MAX_CANDIDATES = 10**8
+"""Most candidates a run may plan (about 100 x the paper preset)."""
+_BYTES_PER_CANDIDATE = 113  # the paper preset's shards: 104 MB for 921,600 candidates
+
+
+def _check_size(config: RunConfig, scene: Scene, grasps: int) -> None:
+    """ConfigError before any episode is built where an upper bound on the candidates (pedestals x support faces
+    x spins x grasps x pairs_per_pick) is above MAX_CANDIDATES."""
+    e = config.episodes
+    pedestals = len(e.pedestals) or scene.pedestal_count
+    per_pick = config.pairing.pairs_per_pick
+    bound = pedestals * len(e.support_faces) * e.spin_count * (min(e.max_grasps, grasps) or grasps) * per_pick
+    if bound > MAX_CANDIDATES:
+        raise ConfigError(f"the config could plan up to {bound:,} candidates ({pedestals} pedestals x {len(e.support_faces)} "
+                          f"support faces x {e.spin_count} spins x {min(e.max_grasps, grasps) or grasps} grasps x "
+                          f"{per_pick} pairs per pick, about {bound * _BYTES_PER_CANDIDATE / 1e9:,.0f} GB of shards); at most {MAX_CANDIDATES:,} "
+                          "are allowed")
 
 
 _POSE_COLUMNS = ("pedestal", "support_face", "spin")  # an episode's object pose, as the dataset stores it
@@ -361,7 +382,7 @@ def _rate(y: np.ndarray) -> float:
 
 def summarize(path, **run_info) -> LabelSummary:
     """Positive rates per target (over its known rows) overall and per (distance, angle) bin of the dataset at `path`."""
-    ds = open_dataset(path, verify=False)
+    ds = open_dataset(path)  # every shard checked against its sha256
     cols = ds.to_numpy([*TARGET_COLUMNS, "dist_bin", "ang_bin"])
     n = len(cols["y_ik"])
     bins = []
@@ -454,20 +475,18 @@ def run_label(
     t_plan = time.perf_counter() - t_start
     out = Path(out_dir)
     identity = _identity(plan, labeller, module, device)
-    created = not out.exists()
-    done = _prepare_output(out, identity, overwrite)
-    skipped = len(done)
-    timings: dict[str, float] = {"plan": t_plan}
-    try:
-        _write_manifest(out, plan, identity, done, preset=preset)
-        labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers, progress=progress,
-                                 timings=timings, preset=preset, backend=backend, address=address)
-    except BaseException:
-        if created and not done and out.is_dir():  # failed before any shard (e.g. a bad device): leave nothing behind
-            _remove_dataset_files(out)
-            if not any(out.iterdir()):
-                out.rmdir()
-        raise
-    seconds = time.perf_counter() - t_start
-    rate = labelled / timings["label_wall"] if labelled else 0.0
-    return summarize(out, shards_skipped=skipped, seconds=seconds, candidates_per_s=rate, timings=timings)
+    with writer_lock(out) as created:
+        done = _prepare_output(out, identity, overwrite)
+        skipped = len(done)
+        timings: dict[str, float] = {"plan": t_plan}
+        try:
+            _write_manifest(out, plan, identity, done, preset=preset)
+            labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers, progress=progress,
+                                     timings=timings, preset=preset, backend=backend, address=address)
+        except BaseException:
+            if created and not done:  # failed before any shard (e.g. a bad device): leave nothing behind
+                _remove_dataset_files(out)
+            raise
+        seconds = time.perf_counter() - t_start
+        rate = labelled / timings["label_wall"] if labelled else 0.0
+        return summarize(out, shards_skipped=skipped, seconds=seconds, candidates_per_s=rate, timings=timings)

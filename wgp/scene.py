@@ -13,8 +13,8 @@ The pedestals form the largest zero-gap grid of `pedestal_size` cells that fits 
 span (centred in it); every cell whose footprint overlaps the robot base footprint (positive area)
 is dropped. With the defaults (1.0 × 1.2 m span, 0.2 m cells) the grid is 5 × 6 = 30 cells; the
 base sits on the corner shared by four of them, so 26 pedestals remain. The paper's layout puts the
-base on the top edge (workspace_x = (0, 0.8), the `paper` preset): 4 × 6 cells, the two at the
-base dropped, 22 pedestals, none behind the base.
+base on the top edge; the `paper` preset's span is the reachable one of `wgp.reach` (x ∈ [0, 0.6],
+y ∈ [-0.6, 0.6]): 3 × 6 cells, the two at the base dropped, 16 pedestals, none behind the base.
 
 Cuboid: frame O at its geometric centre, edges along its axes, `size = (sx, sy, sz)`. Faces are
 indexed 0..5 = +X, -X, +Y, -Y, +Z, -Z everywhere (`FACES`). Corners follow the paper's figure
@@ -44,6 +44,8 @@ from .transforms import quat_from_axis_angle, quat_mul, pose_apply
 __all__ = [
     "FACES",
     "FACE_NORMALS",
+    "SIDE_SUPPORTS",
+    "MAX_GRID_CELLS",
     "CORNER_NAMES",
     "CORNER_SIGNS",
     "SceneConfig",
@@ -58,6 +60,10 @@ FACE_NORMALS = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )  # (6, 3) outward normals in the object frame
 FACE_NORMALS.flags.writeable = False
+MAX_GRID_CELLS = 10_000
+"""Most pedestal grid cells a scene may have (the paper preset has 18)."""
+SIDE_SUPPORTS = (0, 1, 2, 3)
+"""Support faces ±X, ±Y: resting on one leaves three grasp faces (paper L374, L380); what is executed uses them."""
 
 CORNER_NAMES = ("e", "a", "d", "h", "f", "b", "c", "g")
 CORNER_SIGNS = np.array(
@@ -246,6 +252,9 @@ def build_scene(config: SceneConfig | None = None) -> Scene:
     sx, sy = config.pedestal_size
     fx0, fx1, fy0, fy1 = config.base_footprint
     ex, ey = _grid_axis(x0, x1, sx), _grid_axis(y0, y1, sy)
+    if len(ex) * len(ey) > MAX_GRID_CELLS:
+        raise ConfigError(f"the workspace holds a {len(ex)} x {len(ey)} grid of {sx} x {sy} m pedestals; at most "
+                          f"{MAX_GRID_CELLS:,} cells are allowed (larger pedestals or a smaller workspace)")
     ix, iy = np.meshgrid(np.arange(len(ex)), np.arange(len(ey)), indexing="ij")
     ix, iy = ix.ravel(), iy.ravel()
     cx0, cy0 = ex[ix], ey[iy]

@@ -5,7 +5,8 @@ task `task(state, *task_args(i)) -> result` per shard. Both must be module-level
 uses `spawn`). Each worker's Warp kernels get cores // workers CPU threads, so the processes do not
 oversubscribe the cores. Results reach `on_result` in the calling process as shards finish; that is
 where the caller records them (its manifest), so a killed job resumes from the shards it recorded.
-A worker process that dies (killed, out of memory, a crash in native code) takes its pool down: the
+A worker ends with its driver (`_die_with_parent`): killing the driver, even with SIGKILL, leaves no
+process behind and no shard written after it. A worker process that dies (killed, out of memory, a crash in native code) takes its pool down: the
 shards that were in flight are run again on a new pool, each at most `RETRIES` times. An error that
 `setup` or `task` raises is raised in the calling process, as with workers = 1.
 
@@ -16,10 +17,14 @@ starts a local one bound to 127.0.0.1 (shut down at the end); the tasks write th
 so every node must see the output directory (one machine, or a shared filesystem).
 """
 
+import ctypes
 import math
 import multiprocessing
 import os
+import signal
 import socket
+import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -42,10 +47,31 @@ RETRIES = 3
 """Reruns of a shard whose worker process died (local: on a new pool; Ray: on the restarted actor)."""
 
 _STATE: dict = {}
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_PARENT_POLL_S = 0.5
+
+
+def _die_with_parent() -> None:
+    """End this process as soon as the process that started it dies, whatever the signal, so that no worker
+    writes a shard for a driver that is gone: the kernel's parent-death signal where there is one (Linux),
+    and a watcher thread that checks the parent every `_PARENT_POLL_S` everywhere."""
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(_PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="wgp-parent-watch", daemon=True).start()
 
 
 def _init(setup: Callable, setup_args: tuple, threads: int) -> None:
     """A worker process's start: its state, or the error `setup` raised (raised again by each `_run`)."""
+    _die_with_parent()
     init_warp()  # no Warp banner or CUDA-driver warning from every worker process
     os.environ["WARP_KERNELS_THREADS"] = str(threads)
     try:

@@ -53,18 +53,19 @@ class TemplateConfig:
     lift_height: float = 0.15
     """Lift L height above G along world +Z (m), in (0, 1]."""
     step_position: float = 0.01
-    """Largest translation between consecutive samples (m), in (0, 0.5]."""
+    """Largest translation between consecutive samples (m), in [0.001, 0.5] (finer steps would take
+    gigabytes per shard)."""
     step_angle: float = math.radians(5.0)
-    """Largest rotation between consecutive samples (rad), in (0, π]."""
+    """Largest rotation between consecutive samples (rad), in [0.1°, π]."""
 
     def __post_init__(self):
-        for name, hi, text in (
-            ("approach_distance", 1.0, "(0, 1] m"),
-            ("lift_height", 1.0, "(0, 1] m"),
-            ("step_position", 0.5, "(0, 0.5] m"),
-            ("step_angle", math.pi + 1e-12, "(0, π] rad"),
+        for name, lo, hi, text in (
+            ("approach_distance", 0.0, 1.0, "(0, 1] m"),
+            ("lift_height", 0.0, 1.0, "(0, 1] m"),
+            ("step_position", 1e-3, 0.5, "[0.001, 0.5] m"),
+            ("step_angle", math.radians(0.1), math.pi + 1e-12, "[0.1°, π] rad"),
         ):
-            object.__setattr__(self, name, number(name, getattr(self, name), 0.0, hi, open_lo=True, text=text))
+            object.__setattr__(self, name, number(name, getattr(self, name), lo, hi, open_lo=lo == 0.0, text=text))
 
 
 class Segment(NamedTuple):

@@ -1,6 +1,7 @@
 """Training, evaluation and checkpoints of the feasibility model (paper, "Training and evaluation").
 
-Recipe: AdamW (lr 1e-3, weight decay 3e-4), batch 4096, global grad-norm clip 2.0, a 5-epoch linear
+Recipe: AdamW (lr 1e-3, weight decay 3e-4), batch 4096 (smaller on a small training split: at least
+`min_steps` = 32 steps per epoch), global grad-norm clip 2.0, a 5-epoch linear
 warm-up then cosine decay to 0 at `max_epochs` (per epoch), early stopping on the validation loss
 (patience 10; the best epoch's weights are kept). Loss: the sum of two class-weighted BCE terms
 (IK, COL); each class of a head is weighted n_known / (2 n_class) from the training split's label
@@ -15,8 +16,9 @@ the executed simulation also counts (docs/dataset.md). The model code is the sam
 
 A run directory holds ``model.pt`` (the state_dict, loaded with ``weights_only=True``) and
 ``run.json`` (feature variant, rotation, target set, normalisation constants, the train config, the
-split, the dataset's identity, package versions, history and test metrics). Same data, config and
-seed ⇒ the same weights, bit for bit, on the CPU.
+split, the dataset's identity, package versions, history and test metrics). Same data, config, seed and
+torch thread count (`TrainConfig.threads`; the count used is in run.json `resolved`) ⇒ the same weights,
+bit for bit, on the CPU; another thread count sums in another order and gives other weights.
 """
 
 import dataclasses
@@ -34,19 +36,26 @@ import torch.nn.functional as F
 from ._fields import integer, number
 from ._versions import package_versions
 from .config import run_config_from_dict
-from .dataset import MANIFEST_NAME, TARGET_SETS, atomic_file, open_dataset, write_json_atomic
+from .dataset import MANIFEST_NAME, TARGET_SETS, UNKNOWN, atomic_file, open_dataset, write_json_atomic
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
 from .model import FeasibilityMLP
+from .runlock import writer_lock
 from .scene import build_scene
 
-__all__ = ["TARGETS", "TrainConfig", "CheckpointError", "route_split", "train_model", "load_model", "evaluate",
+__all__ = ["TARGETS", "SPLITS", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
+           "lookup_scores", "lookup_baseline", "train_model", "load_model", "evaluate",
            "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 TARGETS = TARGET_SETS
 """Target set -> (IK column, COL column) of the dataset (`wgp.dataset.TARGET_SETS`)."""
 HEADS = ("ik", "col")
+SPLITS = ("route", "pose")
+"""Split kinds: route-disjoint (the paper's) or pose-disjoint (`pose_split`)."""
 _INPUT_COLUMNS = ("T_W_Oi", "T_Oi_G", "T_W_Of", "meta")
+_POSE_I, _POSE_F = ("pedestal_i", "support_face_i", "spin_i"), ("pedestal_f", "support_face_f", "spin_f")
+_KEY_COLUMNS = (*_POSE_I, *_POSE_F, "grasp_id", "grasp_face")
+_RUN_FIELDS = ("feature", "normalization", "train", "dataset")  # run.json objects every reader needs
 
 
 class CheckpointError(WgpError):
@@ -81,13 +90,24 @@ class TrainConfig:
     """Early stopping: epochs without a better validation loss, in [1, 1000]."""
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     """Row fractions of the train / val / test routes, each in (0, 1), summing to 1."""
+    split_kind: str = "route"
+    """route (the paper's: whole routes held out) or pose (whole object poses held out, `pose_split`)."""
+    min_steps: int = 32
+    """Least optimiser steps per epoch, in [1, 10**6]: on a small training split the batch shrinks to
+    ceil(train rows / min_steps), so an epoch budget cannot starve the model (run.json `resolved`)."""
+    threads: int = 0
+    """torch CPU threads while training, in [0, 1024]; 0 = torch's default here (the core count). The
+    count used is recorded (run.json `resolved`): weights are reproducible at a fixed thread count."""
 
     def __post_init__(self):
         feature_spec(self.variant, self.rotation)  # validates both
         if self.target not in TARGETS:
             raise ConfigError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
+        if self.split_kind not in SPLITS:
+            raise ConfigError(f"split_kind must be one of {', '.join(SPLITS)}, got {self.split_kind!r}")
         for name, lo, hi in (("seed", 0, 2**31 - 1), ("batch_size", 1, 10**6), ("warmup_epochs", 0, 1000),
-                             ("max_epochs", 1, 10000), ("patience", 1, 1000)):
+                             ("max_epochs", 1, 10000), ("patience", 1, 1000), ("min_steps", 1, 10**6),
+                             ("threads", 0, 1024)):
             object.__setattr__(self, name, integer(name, getattr(self, name), lo, hi))
         for name, lo, hi, open_lo in (("lr", 0.0, 1.0, True), ("weight_decay", 0.0, 1.0, False), ("grad_clip", 0.0, 100.0, True)):
             object.__setattr__(self, name, number(name, getattr(self, name), lo, hi, open_lo=open_lo))
@@ -113,6 +133,73 @@ def route_split(route_id: np.ndarray, fractions, seed: int) -> dict[str, np.ndar
     split_of = dict(zip(routes[order].tolist(), part.tolist()))
     parts = np.array([split_of[r] for r in route_id.tolist()]) if len(route_id) else np.zeros(0, int)
     return {name: np.flatnonzero(parts == k) for k, name in enumerate(("train", "val", "test"))}
+
+
+def pose_split(keys: dict, fractions, seed: int) -> dict[str, np.ndarray]:
+    """Pose-disjoint {"train", "val", "test"} row indices.
+
+    Every distinct object pose (pedestal, support face, spin), at either end of a row, goes to one split in a
+    seeded order, the splits' shares of the poses in proportion to the square roots of `fractions`. A row
+    belongs to a split when its start and its target pose both do, so no test row's pick or place episode
+    occurs in a training row at either end; rows whose two poses fall in different splits are left out (about
+    half of them at 0.8 / 0.1 / 0.1). keys: the (n,) `_KEY_COLUMNS` of the rows."""
+    ends = [np.stack([np.asarray(keys[c], np.float64) for c in cols], axis=1) for cols in (_POSE_I, _POSE_F)]
+    n = len(ends[0])
+    poses, inv = np.unique(np.concatenate(ends), axis=0, return_inverse=True)
+    if len(poses) < 3:
+        raise DatasetError(f"a pose-disjoint split needs at least 3 object poses, the data has {len(poses)}")
+    share = np.sqrt(np.asarray(fractions, np.float64))
+    bounds = np.cumsum(share / share.sum())[:2] * len(poses)
+    part = np.empty(len(poses), np.int64)
+    part[np.random.default_rng(seed).permutation(len(poses))] = np.searchsorted(bounds, np.arange(len(poses)) + 0.5)
+    start, target = part[inv.reshape(-1)[:n]], part[inv.reshape(-1)[n:]]
+    return {name: np.flatnonzero((start == k) & (target == k)) for k, name in enumerate(("train", "val", "test"))}
+
+
+def make_split(kind: str, routes: np.ndarray, keys: dict, fractions, seed: int) -> dict[str, np.ndarray]:
+    """The rows of each split of `kind` (`SPLITS`): `route_split` or `pose_split`."""
+    return route_split(routes, fractions, seed) if kind == "route" else pose_split(keys, fractions, seed)
+
+
+def _episode_ids(keys: dict, columns) -> np.ndarray:
+    """(n,) int id of each row's combination of `columns` (equal combinations, equal ids)."""
+    return np.unique(np.stack([np.asarray(keys[c], np.float64) for c in columns], axis=1), axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def split_overlap(keys: dict, train: np.ndarray, test: np.ndarray) -> dict:
+    """Fractions of the `test` rows whose exact place episode (target pose, grasp) / pick episode (start pose,
+    grasp) is also a training row's place / pick episode."""
+    out = {}
+    for side, cols in (("place", (*_POSE_F, "grasp_id")), ("pick", (*_POSE_I, "grasp_id"))):
+        ids = _episode_ids(keys, cols)
+        out[f"{side}_episodes_seen"] = float(np.isin(ids[test], ids[train]).mean()) if len(test) else math.nan
+    return out
+
+
+def lookup_scores(keys: dict, y: np.ndarray, train: np.ndarray, test: np.ndarray) -> np.ndarray:
+    """(len(test), 2) scores of a lookup table, per head: the positive rate of the training rows of the same exact
+    place episode (target pose, grasp), else of the same (target pedestal, support face, grasp face), else of all
+    training rows (unknown targets left out). The simplest model of what training saw."""
+    levels = [_episode_ids(keys, cols) for cols in ((*_POSE_F, "grasp_id"), ("pedestal_f", "support_face_f", "grasp_face"))]
+    prob = np.empty((len(test), len(HEADS)))
+    for k in range(len(HEADS)):
+        known = train[y[train, k] != UNKNOWN]
+        prob[:, k] = float((y[known, k] == 1).mean()) if len(known) else 0.5
+        found = np.zeros(len(test), bool)
+        for ids in levels:  # finest first
+            pos = np.bincount(ids[known], weights=(y[known, k] == 1), minlength=ids.max() + 1)
+            cnt = np.bincount(ids[known], minlength=ids.max() + 1)
+            t = ids[test]
+            hit = ~found & (cnt[t] > 0)
+            prob[hit, k] = pos[t[hit]] / cnt[t[hit]]
+            found |= hit
+    return prob
+
+
+def lookup_baseline(keys: dict, y: np.ndarray, train: np.ndarray, test: np.ndarray) -> dict:
+    """Per head, the `head_metrics` of `lookup_scores` on the `test` rows."""
+    prob = lookup_scores(keys, y, train, test)
+    return {head: head_metrics(prob[:, k], y[test, k]) for k, head in enumerate(HEADS)}
 
 
 def head_metrics(prob: np.ndarray, y: np.ndarray) -> dict:
@@ -158,19 +245,21 @@ def _dataset_identity(path: Path, manifest: dict) -> dict:
 
 
 def _load(data, spec, target: str, norm: Normalization | None = None):
-    """(blocks as float32 tensors, (n, 2) int8 targets, route ids, normalisation, dataset identity) of a dataset."""
+    """(blocks as float32 tensors, (n, 2) int8 targets, route ids, {`_KEY_COLUMNS`: (n,)}, normalisation, dataset
+    identity) of a dataset."""
     ds = open_dataset(data)
     data_norm = _data_normalization(ds.manifest)
     if norm is not None and norm != data_norm:
         raise CheckpointError(f"the checkpoint was trained with {norm.to_dict()}, the data at {data} has {data_norm.to_dict()}")
-    cols = ds.to_numpy([*_INPUT_COLUMNS, "route_id", *TARGETS[target]])
+    cols = ds.to_numpy([*_INPUT_COLUMNS, "route_id", *_KEY_COLUMNS, *TARGETS[target]])
     if len(cols["route_id"]) == 0:
         raise DatasetError(f"{data} has no rows")
     y = np.stack([cols[c] for c in TARGETS[target]], axis=1)
     if np.isnan(y.astype(np.float32)).any():
         raise DatasetError(f"{data} has no {'/'.join(TARGETS[target])} targets (labeller v1 data?); relabel or use --target paper")
     blocks = encode(spec, data_norm, cols["T_W_Oi"], cols["T_Oi_G"], cols["T_W_Of"], cols["meta"])
-    return ({k: torch.from_numpy(v) for k, v in blocks.items()}, y.astype(np.int8), cols["route_id"], data_norm,
+    keys = {c: cols[c] for c in _KEY_COLUMNS}
+    return ({k: torch.from_numpy(v) for k, v in blocks.items()}, y.astype(np.int8), cols["route_id"], keys, data_norm,
             _dataset_identity(Path(data), ds.manifest))
 
 
@@ -221,16 +310,29 @@ val_accuracy_ik, val_accuracy_col."""
 
 
 def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Progress | None = None, overwrite: bool = False) -> dict:
-    """Train on the dataset at `data` and write the run to `out` (see the module docstring); returns run.json's content."""
+    """Train on the dataset at `data` and write the run to `out` (see the module docstring); returns run.json's content.
+
+    torch runs on `config.threads` threads meanwhile (the caller's count is restored after)."""
     out = Path(out)
-    if (out / "model.pt").exists() and not overwrite:
-        raise CheckpointError(f"{out} already holds a trained model; pass --overwrite to replace it or choose another --out")
     existing = next(p for p in (out, *out.parents) if p.exists())  # out, or the folder it would be made in
     if not existing.is_dir():
         raise CheckpointError(f"--out {existing} exists and is not a directory")
+    threads = config.threads or torch.get_num_threads()
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with writer_lock(out):
+            if (out / "model.pt").exists() and not overwrite:
+                raise CheckpointError(f"{out} already holds a trained model; pass --overwrite to replace it or choose another --out")
+            return _train(data, out, config, threads, progress)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
     spec = feature_spec(config.variant, config.rotation)
-    blocks, y, routes, norm, identity = _load(data, spec, config.target)
-    split = route_split(routes, config.split, config.seed)
+    blocks, y, routes, keys, norm, identity = _load(data, spec, config.target)
+    split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
         if rows.size == 0:
             raise DatasetError(f"the {name} split of {data} is empty")
@@ -245,14 +347,15 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
     y_t = torch.from_numpy(y)
     gen = torch.Generator().manual_seed(config.seed)
     train_rows = torch.from_numpy(split["train"])
+    batch_size = min(config.batch_size, math.ceil(len(train_rows) / config.min_steps))
     best, best_state, since, history = math.inf, None, 0, []
     for epoch in range(config.max_epochs):
         t0 = time.perf_counter()
         model.train()
         order = train_rows[torch.randperm(len(train_rows), generator=gen)]
         total, seen = 0.0, 0
-        for a in range(0, len(order), config.batch_size):
-            rows = order[a:a + config.batch_size]
+        for a in range(0, len(order), batch_size):
+            rows = order[a:a + batch_size]
             loss = _loss(_forward(model, blocks, rows), y_t[rows], weights)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -289,13 +392,16 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
         "target": config.target,
         "target_columns": list(TARGETS[config.target]),
         "train": {**dataclasses.asdict(config), "split": list(config.split)},
+        "resolved": {"threads": threads, "batch_size": batch_size, "steps_per_epoch": math.ceil(len(train_rows) / batch_size)},
         "dataset": identity,
-        "split_routes": {k: sorted(np.unique(routes[v]).tolist()) for k, v in split.items()},
+        "split_routes": {k: sorted(np.unique(routes[v]).tolist()) for k, v in split.items()} if config.split_kind == "route" else None,
         "split_rows": {k: int(len(v)) for k, v in split.items()},
         "packages": package_versions("torch", "numpy"),
         "best_epoch": int(np.argmin([h["val_loss"] for h in history]) + 1),
         "history": history,
         "test_metrics": {h: head_metrics(p_test[:, k], y[split["test"], k]) for k, h in enumerate(HEADS)},
+        "test_overlap": split_overlap(keys, split["train"], split["test"]),
+        "test_lookup": lookup_baseline(keys, y, split["train"], split["test"]),
     }
     with atomic_file(out / "model.pt") as tmp:
         torch.save(model.state_dict(), tmp)
@@ -322,8 +428,12 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
                               f"torch.load(weights_only=True) refuses it") from None
     except (OSError, ValueError, RuntimeError) as e:
         raise CheckpointError(f"{run} cannot be read: {str(e).splitlines()[0]}") from None
-    if info.get("format") != "wgp-feasibility-model":
+    if not isinstance(info, dict) or info.get("format") != "wgp-feasibility-model":
         raise CheckpointError(f"{run}/run.json is not a wgp model run")
+    missing = [k for k in _RUN_FIELDS if not isinstance(info.get(k), dict)]
+    if missing or not all(isinstance(info["feature"].get(k), str) for k in ("variant", "rotation")):
+        raise CheckpointError(f"{run}/run.json is not a complete wgp model run: {', '.join(missing) or 'feature'} "
+                              f"missing or malformed (it needs {', '.join(_RUN_FIELDS)})")
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
     model = FeasibilityMLP(spec.dims)
     try:
@@ -340,21 +450,34 @@ def _normalization(info: dict) -> Normalization:
 
 
 def evaluate(run, data, *, split: str = "test") -> dict:
-    """Metrics per head of the run `run` on the dataset `data`: its stored `split` routes ("test", "val",
-    "train"), or "all" rows; the data's scene must match the run's normalisation."""
+    """Metrics per head ("ik", "col") of the run `run` on the dataset `data`: its `split` ("test", "val",
+    "train": the run's stored routes, or the pose split made again from its seed), or "all" rows; the data's
+    scene must match the run's normalisation. Also "split_kind"; and, on a split, "overlap"
+    (`split_overlap` with the training rows) and "lookup" (`lookup_baseline`'s metrics on the same rows)."""
     model, info = load_model(run)
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    blocks, y, routes, _, _ = _load(data, spec, info["target"], _normalization(info))
+    blocks, y, routes, keys, _, _ = _load(data, spec, info["target"], _normalization(info))
+    train_cfg = info["train"]
+    kind = train_cfg.get("split_kind", "route")
     if split == "all":
-        rows = np.arange(len(y))
-    elif split in info["split_routes"]:
-        rows = np.flatnonzero(np.isin(routes, info["split_routes"][split]))
+        rows, parts = np.arange(len(y)), None
+    elif split in ("train", "val", "test"):
+        if kind == "route":
+            parts = {k: np.flatnonzero(np.isin(routes, v)) for k, v in info["split_routes"].items()}
+        else:
+            parts = pose_split(keys, train_cfg["split"], train_cfg["seed"])
+        rows = parts[split]
     else:
-        raise CheckpointError(f"split must be one of all, {', '.join(info['split_routes'])}, got {split!r}")
+        raise CheckpointError(f"split must be one of all, train, val, test, got {split!r}")
     if rows.size == 0:
         raise DatasetError(f"the {split} split of {data} is empty")
     p = _predict(model, blocks, rows)
-    return {h: head_metrics(p[:, k], y[rows, k]) for k, h in enumerate(HEADS)}
+    out = {h: head_metrics(p[:, k], y[rows, k]) for k, h in enumerate(HEADS)}
+    out["split_kind"] = kind
+    if parts is not None:
+        out["overlap"] = split_overlap(keys, parts["train"], rows)
+        out["lookup"] = lookup_baseline(keys, y, parts["train"], rows)
+    return out
 
 
 def score_pool(model: FeasibilityMLP, info: dict, T_W_Oi, T_W_Of, grasps, *, rule: str = "product") -> np.ndarray:
@@ -400,6 +523,13 @@ def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, ove
     The trajectory-set columns come from `trajectory(run_dir) -> {"ik", "col"}` (the executed simulation's
     `sims.exec_sim.trajectory_accuracy` on an exec-sim run); they are left empty where it is None."""
     out = Path(out)
+    with writer_lock(out):
+        rows, lookup = _ablate(data, out, config, progress, overwrite, trajectory)
+        _write_table(out, rows, config, lookup)
+    return rows
+
+
+def _ablate(data, out: Path, config: TrainConfig, progress, overwrite: bool, trajectory) -> list[dict]:
     rows = []
     for variant, rotation in ABLATIONS:
         name = f"{variant}-{rotation}"
@@ -418,11 +548,10 @@ def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, ove
         if trajectory is not None:
             acc = trajectory(out / name)
             rows[-1].update(trajectory_ik=acc["ik"], trajectory_col=acc["col"])
-    _write_table(out, rows, config.target)
-    return rows
+    return rows, info["test_lookup"]  # the same split for every run
 
 
-def _write_table(out: Path, rows: list[dict], target: str) -> None:
+def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict) -> None:
     import csv
 
     def mark(v):
@@ -431,9 +560,14 @@ def _write_table(out: Path, rows: list[dict], target: str) -> None:
     def acc(v):
         return "–" if v is None else f"{v:.3f}"
 
-    lines = [f"Label-set accuracy on the route-disjoint test split (targets: {target}, {' / '.join(TARGETS[target])}); "
-             "paper: its Table 2 (quat encodings). Trajectory set: accuracy on executed candidates (`wgp ablate --exec`; "
-             "IK = gate and planner success, COL = no executed collision), – where not run.", "",
+    target = config.target
+    lines = [f"Label-set accuracy on the {config.split_kind}-disjoint test split (targets: {target}, "
+             f"{' / '.join(TARGETS[target])}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
+             "rows' positive rate of the same place episode (`wgp.train.lookup_baseline`), the simplest model of what "
+             f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
+             f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f}). Trajectory set: accuracy "
+             "on executed candidates (`wgp ablate --exec`; IK = gate and planner success, COL = no executed collision), "
+             "– where not run.", "",
              "| run | Frms | Meta | Crn | Gpose | dims | IK | COL | paper IK | paper COL | IK AUROC | COL AUROC "
              "| traj IK | traj COL | paper traj IK | paper traj COL |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
