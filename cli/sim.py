@@ -100,6 +100,8 @@ def compare(
     workers: int = typer.Option(1, min=1, max=256, help="Processes."),
     data: Path = typer.Option(None, "--data", help="Label dataset (default: the one the model was trained on)."),
     seed: int = typer.Option(0, help="Seed of the trials, the baseline and the planner."),
+    rank: str = typer.Option("top", help="The model's attempts: top (the paper's pure top-k) or diverse (ours: the best "
+                             "grasp of each surviving face first)."),
     solvable: bool = typer.Option(False, "--solvable", metavar="", help="Ours, not the paper's: only pairs with a candidate feasible "
                                   "by y_ik_gt and y_col_exec."),
     config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys (ExecConfig), \\[sim] (SimConfig), \\[planner] (PlannerConfig)."),
@@ -116,7 +118,7 @@ def compare(
     bar, progress = _progress_bar(console, "trials", "attempts")
     with bar:
         rows = run_compare(ckpt, out, trials=trials, workers=workers, seed=seed, attempts=attempts, data=data,
-                           exec_dir=exec_dir, solvable=solvable, config=cfg, device=device, overwrite=overwrite,
+                           exec_dir=exec_dir, rank=rank, solvable=solvable, config=cfg, device=device, overwrite=overwrite,
                            progress=progress)
     heads = [f"succ@{k}" for k in range(1, attempts + 1)] + ["fail"]
     for measure in MEASURES:

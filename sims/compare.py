@@ -8,7 +8,8 @@
    the run's grasp set without the support face at ᵂT_Oi and ±Z, with no filter by ᵂT_Of
    (`wgp.ranking.surviving_pool`, L378). `solvable` (ours, not the paper's) keeps only pairs for which the
    dataset holds a candidate feasible by the labels that track execution (y_ik_gt = 1 and y_col_exec = 1).
-2. **Attempts**: the model takes the top `attempts` of the pool by score (`wgp.train.score_pool`); the
+2. **Attempts**: the model takes the top `attempts` of the pool by score (`wgp.train.score_pool`; with
+   `rank="diverse"`, ours, the best of each surviving face first, `wgp.ranking.rank_pool_diverse`); the
    baseline draws one grasp per surviving face (`wgp.ranking.baseline_per_face`, seeded per trial).
    Each method tries its grasps in order until one succeeds in physics: the IK gate, the planner and
    physics (`sims.execute.Executor`) with the same settings. An attempt's outcome depends only on (trial,
@@ -45,7 +46,7 @@ from wgp.dataset import MANIFEST_NAME, TARGET_SETS, atomic_file, file_sha256, op
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
-from wgp.ranking import baseline_per_face, rank_pool, surviving_pool
+from wgp.ranking import RANKINGS, baseline_per_face, rank_pool, rank_pool_diverse, surviving_pool
 from wgp.scene import SIDE_SUPPORTS
 from wgp.train import load_model, score_pool
 
@@ -112,11 +113,14 @@ def _executed_rows(exec_dir, cols: dict, manifest_sha: str, test: np.ndarray) ->
 
 
 def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=None, exec_dir=None, shard_size: int = 2,
-                 rule: str = "product", solvable: bool = False, supports=SIDE_SUPPORTS, config: ExecConfig = ExecConfig(),
+                 rule: str = "product", rank: str = "top", solvable: bool = False, supports=SIDE_SUPPORTS,
+                 config: ExecConfig = ExecConfig(),
                  device: str = "cpu") -> ComparePlan:
     """Sample the trials and both methods' attempts (see the module docstring)."""
     trials = integer("trials", trials, 1, 10**6)
     attempts = integer("attempts", attempts, 1, 16)
+    if rank not in RANKINGS:
+        raise InputError(f"rank must be one of {', '.join(RANKINGS)}, got {rank!r}")
     supports = check_supports(supports)
     model, info = load_model(ckpt)
     data = Path(data if data is not None else info["dataset"]["path"])
@@ -154,13 +158,15 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     chosen = {m: np.zeros((trials, attempts), np.int64) for m in METHODS}
     pool = np.stack([surviving_pool(grasps.face, int(cols["support_face_i"][r])) for r in rows])
     for t in range(trials):
-        chosen["model"][t] = rank_pool(score_pool(model, info, T_W_Oi[t], T_W_Of[t], grasps, rule=rule), pool[t], attempts)
+        scores = score_pool(model, info, T_W_Oi[t], T_W_Of[t], grasps, rule=rule)
+        chosen["model"][t] = (rank_pool(scores, pool[t], attempts) if rank == "top"
+                              else rank_pool_diverse(scores, grasps.face, pool[t], attempts))
         chosen["baseline"][t] = baseline_per_face(grasps.face, pool[t], attempts=attempts,
                                                   rng=seeded_rng(seed, "baseline", str(t)))
     shard_rows = [min(shard_size, trials - s) for s in range(0, trials, shard_size)]
     identity = {
         "format": COMPARE_FORMAT, "ckpt_sha256": file_sha256(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
-        "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "solvable": bool(solvable), "device": device,
+        "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "rank": rank, "solvable": bool(solvable), "device": device,
         "supports": list(supports), "exec_candidates_sha256": exec_sha,
         "exec_config": json.loads(json.dumps(dataclasses.asdict(config))),
         "chosen_sha256": hashlib.sha256(b"".join(chosen[m].tobytes() for m in METHODS)).hexdigest(),
@@ -208,7 +214,7 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
 
 
 def run_compare(ckpt, out, *, trials: int = 100, workers: int = 1, seed: int = 0, attempts: int = 3, data=None,
-                exec_dir=None, rule: str = "product", solvable: bool = False, supports=SIDE_SUPPORTS,
+                exec_dir=None, rule: str = "product", rank: str = "top", solvable: bool = False, supports=SIDE_SUPPORTS,
                 config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
                 progress: Callable | None = None) -> list[dict]:
     """Run the comparison into `out` and write table1.md / table1.csv / trials.csv; returns the Table 1 rows.
@@ -218,7 +224,7 @@ def run_compare(ckpt, out, *, trials: int = 100, workers: int = 1, seed: int = 0
         progress: called as progress(trials_done, trials_total, successful attempts so far).
     """
     workers = integer("workers", workers, 1, 256)
-    plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, exec_dir=exec_dir, rule=rule,
+    plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, exec_dir=exec_dir, rule=rule, rank=rank,
                         solvable=solvable, supports=supports, config=config, device=device)
     info = {"ckpt": str(Path(ckpt).resolve()), "exec": None if exec_dir is None else str(Path(exec_dir).resolve())}
     run = RunDir(out, COMPARE_MANIFEST, COMPARE_FORMAT, plan.identity, info)

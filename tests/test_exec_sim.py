@@ -299,6 +299,21 @@ def test_no_flat_support_reaches_the_executed_set(data):
     assert (every.rows["support_face_i"] >= 4).any() or (every.rows["support_face_f"] >= 4).any()
 
 
+def test_compare_rank_diverse_puts_the_models_attempts_on_distinct_faces(model_run):
+    """`--rank diverse` (ours): the same trials and baseline, the model's attempts one per surviving face."""
+    top, diverse = plan_compare(model_run, 2), plan_compare(model_run, 2, rank="diverse")
+    assert diverse.identity["rank"] == "diverse" and top.identity["chosen_sha256"] != diverse.identity["chosen_sha256"]
+    np.testing.assert_array_equal(top.attempts["baseline"], diverse.attempts["baseline"])
+    grasps = generate_grasps(top.run_config.grasps, np.asarray(top.run_config.scene.cuboid_size))
+    face = grasps.take(np.isin(grasps.grasp_id, top.grasp_id)).face
+    for t in range(2):
+        picked = diverse.attempts["model"][t]
+        assert len(set(face[picked])) == min(3, len(set(face[diverse.pool[t]])))
+        assert picked[0] == top.attempts["model"][t][0]  # the best grasp still goes first
+    with pytest.raises(InputError, match="rank must be one of top, diverse"):
+        plan_compare(model_run, 2, rank="mmr")
+
+
 def test_compare_draws_its_trials_from_an_executed_run(data, model_run, tmp_path):
     ex = tmp_path / "ex"
     run_exec_sim(data, ex, n=6, split_run=model_run, shard_size=6)

@@ -8,7 +8,7 @@ import pytest
 
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
-from wgp.ranking import baseline_per_face, combine_scores, rank_pool, surviving_pool, top_k
+from wgp.ranking import baseline_per_face, combine_scores, rank_pool, rank_pool_diverse, surviving_pool, top_k
 
 PX, MX, PY, MY, PZ, MZ = range(6)
 
@@ -244,3 +244,17 @@ def test_rank_pool_bad_inputs():
 def test_no_torch_import():
     code = "import sys, wgp.ranking; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_diverse_ranking_takes_each_faces_best_first():
+    faces = np.array([0, 0, 0, 1, 1, 2])
+    scores = np.array([0.9, 0.8, 0.7, 0.6, 0.5, 0.1])
+    everything = np.ones(6, bool)
+    assert rank_pool(scores, everything, 3).tolist() == [0, 1, 2]  # the pure top 3: one face
+    assert rank_pool_diverse(scores, faces, everything, 3).tolist() == [0, 3, 5]  # one per face, best face first
+    assert rank_pool_diverse(scores, faces, everything, 5).tolist() == [0, 3, 5, 1, 2]  # then the best of the rest
+    no_face_2 = faces != 2
+    assert rank_pool_diverse(scores, faces, no_face_2, 3).tolist() == [0, 3, 1]  # only the pooled faces count
+    assert rank_pool_diverse(scores[::-1].copy(), faces, everything, 3).tolist() == [5, 4, 2]  # face 2 now leads
+    with pytest.raises(InputError, match="grasp_face must have the shape of scores"):
+        rank_pool_diverse(scores, faces[:5], everything, 3)

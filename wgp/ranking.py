@@ -9,7 +9,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["RULES", "combine_scores", "top_k", "surviving_pool", "baseline_per_face", "rank_pool"]
+__all__ = ["RULES", "RANKINGS", "combine_scores", "top_k", "surviving_pool", "baseline_per_face", "rank_pool",
+           "rank_pool_diverse"]
 
 RULES = ("product", "min", "ik", "col")
 _N_FACES = 6
@@ -129,3 +130,23 @@ def rank_pool(scores, pool_mask, k: int = 3) -> np.ndarray:
     s = _vector("scores", scores)
     pool = np.flatnonzero(_mask(pool_mask, s.size))
     return pool[top_k(s[pool], k)]
+
+
+RANKINGS = ("top", "diverse")
+"""How the model's attempts are chosen: the pure top-k (the paper's) or `rank_pool_diverse` (ours)."""
+
+
+def rank_pool_diverse(scores, grasp_face, pool_mask, k: int = 3) -> np.ndarray:
+    """(k,) int64 indices into the (G,) grasp arrays: the best-scoring grasp of each face of `pool_mask`, best
+    face first, at most one per face until every surviving face is used; then the best of the rest.
+    `grasp_face` (G,) int. Ties as in `top_k`."""
+    s = _vector("scores", scores)
+    f = _faces(grasp_face)
+    if f.shape != s.shape:
+        raise InputError(f"grasp_face must have the shape of scores {s.shape}, got {f.shape}")
+    pool = np.flatnonzero(_mask(pool_mask, s.size))
+    k = _count(f"k (pool of {pool.size} grasps)", k, 1, pool.size)
+    order = pool[top_k(s[pool], pool.size)]  # every pooled grasp, best first
+    leaders = np.sort(np.unique(f[order], return_index=True)[1])  # positions of each face's best, in score order
+    rest = np.delete(np.arange(order.size), leaders)
+    return order[np.concatenate([leaders, rest])[:k]].astype(np.int64)
