@@ -17,7 +17,17 @@ from wgp._warp import init_warp
 from wgp.errors import WgpError
 
 
-class _OneLineUsageErrors(typer.core.TyperGroup):
+class _PlainHelp:
+    """--help shows no "<bool>" metavar: help text renders as written."""
+
+    def get_help_option(self, ctx):
+        option = super().get_help_option(ctx)
+        if option is not None:
+            option.metavar = ""
+        return option
+
+
+class _OneLineUsageErrors(_PlainHelp, typer.core.TyperGroup):
     """A usage error (an option value out of range, an unknown option or command) is one line on stderr and exit code 2."""
 
     def parse_args(self, ctx, args):
@@ -39,6 +49,10 @@ def _one_line_usage_error():
         hint = f" (see {e.ctx.command_path} --help)" if e.ctx is not None else ""
         typer.echo(f"error: {' '.join(e.format_message().split())}{hint}", err=True)
         raise typer.Exit(code=2) from None
+
+
+class _Command(_PlainHelp, typer.core.TyperCommand):
+    """A command whose --help shows no "<bool>" metavar."""
 
 
 app = typer.Typer(cls=_OneLineUsageErrors, add_completion=False, no_args_is_help=True,
@@ -80,7 +94,7 @@ def fail_cleanly(fn):
     return wrapper
 
 
-@app.command()
+@app.command(cls=_Command)
 @fail_cleanly
 def robot(
     urdf: str = typer.Option(None, help="URDF file (default: the example-robot-data Panda)."),
@@ -108,26 +122,30 @@ def robot(
 
 from cli.label import label, reach  # noqa: E402  (after fail_cleanly; cli.label does not import cli.main)
 
-app.command()(fail_cleanly(label))
-app.command()(fail_cleanly(reach))
+app.command(cls=_Command)(fail_cleanly(label))
+app.command(cls=_Command)(fail_cleanly(reach))
 
 from cli.learn import ablate, evaluate, train  # noqa: E402
 
 for _command in (train, evaluate, ablate):
-    app.command()(fail_cleanly(_command))
+    app.command(cls=_Command)(fail_cleanly(_command))
 
 from cli.sim import compare, exec_sim  # noqa: E402
 
-app.command("exec-sim")(fail_cleanly(exec_sim))
-app.command()(fail_cleanly(compare))
+app.command("exec-sim", cls=_Command)(fail_cleanly(exec_sim))
+app.command(cls=_Command)(fail_cleanly(compare))
+
+from cli.rank import rank  # noqa: E402
+
+app.command(cls=_Command)(fail_cleanly(rank))
 
 from cli.view import view  # noqa: E402
 
-app.command()(fail_cleanly(view))
+app.command(cls=_Command)(fail_cleanly(view))
 
 from cli.report import report  # noqa: E402
 
-app.command()(fail_cleanly(report))
+app.command(cls=_Command)(fail_cleanly(report))
 
 
 def main():

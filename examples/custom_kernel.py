@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-wp.config.log_level = wp.LOG_WARNING  # before wgp starts Warp: no banner or kernel-cache lines
+wp.config.log_level = wp.LOG_WARNING  # no banner or kernel-cache lines (on a machine without CUDA, Warp itself still prints one no-driver line)
 import warp_kernels as wk  # noqa: E402
 from wgp.collision import CollisionChecker  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402

@@ -34,9 +34,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import warp as wp
+from wgp import init_warp
 
-wp.config.log_level = wp.LOG_WARNING  # before wgp starts Warp: no banner or kernel-cache lines
+init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
 from sims.execute import PHASES, Executor  # noqa: E402
 from sims.viewer import LocalMeshcat, animate_trajectory, draw_object, draw_robot, draw_scene  # noqa: E402
 from wgp.grasps import generate_grasps  # noqa: E402

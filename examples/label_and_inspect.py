@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import warp as wp
+from wgp import init_warp
 
-wp.config.log_level = wp.LOG_WARNING  # before wgp starts Warp: no banner or kernel-cache lines
+init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
 from wgp.config import load_run_config  # noqa: E402
 from wgp.pipeline import run_label  # noqa: E402
 

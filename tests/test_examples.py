@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-EXAMPLES = ("label_and_inspect.py", "score_and_view.py", "execute_one.py", "custom_kernel.py")
+EXAMPLES = ("label_and_inspect.py", "score_and_view.py", "execute_one.py", "custom_kernel.py", "rank_my_poses.py")
 
 
 @pytest.mark.parametrize("script", EXAMPLES)

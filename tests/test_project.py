@@ -38,3 +38,26 @@ def test_readme_has_two_setup_commands_and_ci_runs_the_test_one():
     test_cmd = next(c for c in commands if "pytest" in c)
     ci = (ROOT / ".ci" / "run").read_text()
     assert test_cmd in ci, f".ci/run must run the README's test command: {test_cmd}"
+
+
+def test_help_text_renders_as_written():
+    """Every command's --help, rendered by rich at a fixed width: no "<bool>" on flags, no markup eaten into
+    empty list items (", ," or ", ."), and every option has its help sentence."""
+    import click
+    import typer
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    group = typer.main.get_command(app)
+    names = [None, *group.commands]
+    for name in names:
+        args = [name, "--help"] if name else ["--help"]
+        r = CliRunner().invoke(app, args, env={"COLUMNS": "200", "TERM": "dumb"})
+        assert r.exit_code == 0, (name, r.output)
+        text = " ".join(r.output.split())
+        assert "<bool>" not in text and ", ," not in text and ", ." not in text and ": , " not in text, (name, text)
+        if name:
+            for p in group.commands[name].params:
+                if isinstance(p, click.Option):
+                    assert p.help, f"wgp {name} {p.opts[0]} has no help text"

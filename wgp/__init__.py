@@ -1,6 +1,16 @@
 """wgp: grasp-dependent placement feasibility for a Franka Panda moving a cuboid between pedestals."""
 
+from ._warp import init_warp
 from .errors import WgpError
 
 __version__ = "0.1.0"
-__all__ = ["WgpError", "__version__"]
+__all__ = ["WgpError", "init_warp", "rank", "Ranker", "__version__"]
+
+
+def __getattr__(name: str):
+    """`wgp.rank` and `wgp.Ranker` (`wgp.ranker`), imported on first use: torch loads only when asked for."""
+    if name in ("rank", "Ranker"):
+        from . import ranker
+
+        return getattr(ranker, name)
+    raise AttributeError(f"module 'wgp' has no attribute {name!r}")

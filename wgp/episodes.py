@@ -45,6 +45,7 @@ __all__ = [
     "EpisodeSet",
     "seeded_rng",
     "select_grasps",
+    "episode_spins",
     "build_episodes",
     "valid_pick_basic",
     "valid_place_basic",
@@ -155,8 +156,8 @@ def select_grasps(grasps: GraspSet, config: EpisodeConfig) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, config.max_grasps)).astype(np.int64))
 
 
-def _spins(config: EpisodeConfig, *, seed: int, role: str) -> np.ndarray:
-    """(F, S) spins of each configured support face."""
+def episode_spins(config: EpisodeConfig, *, seed: int, role: str) -> np.ndarray:
+    """(F, S) spins (rad) of each configured support face (F = len(config.support_faces)) for `role` "pick" or "place"."""
     F, S = len(config.support_faces), config.spin_count
     if config.spin_mode is SpinMode.GRID:
         grid = config.spin_offset + 2 * math.pi * np.arange(S) / S
@@ -202,7 +203,7 @@ def build_episodes(scene: Scene, grasps: GraspSet, config: EpisodeConfig, *, see
             f"got {list(config.pedestals)}"
         )
     rows = select_grasps(grasps, config)
-    spins = _spins(config, seed=seed, role=role)
+    spins = episode_spins(config, seed=seed, role=role)
     o_face = np.repeat(np.array(config.support_faces, dtype=np.int64), config.spin_count)
     o_spin = spins.reshape(-1)
     P, O, G = len(pedestals), len(o_face), len(rows)

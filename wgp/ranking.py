@@ -10,7 +10,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["RULES", "RANKINGS", "combine_scores", "top_k", "surviving_pool", "baseline_per_face", "rank_pool",
-           "rank_pool_diverse"]
+           "rank_pools", "rank_pool_diverse"]
 
 RULES = ("product", "min", "ik", "col")
 _N_FACES = 6
@@ -128,8 +128,22 @@ def baseline_per_face(grasp_face, pool_mask, *, attempts: int = 3, rng: np.rando
 def rank_pool(scores, pool_mask, k: int = 3) -> np.ndarray:
     """(k,) int64 indices into the (G,) grasp arrays: the top-k `scores` (G,) among `pool_mask` (G,) bool."""
     s = _vector("scores", scores)
-    pool = np.flatnonzero(_mask(pool_mask, s.size))
-    return pool[top_k(s[pool], k)]
+    return rank_pools(s[None], _mask(pool_mask, s.size)[None], k)[0]
+
+
+def rank_pools(scores, pool_mask, k: int = 3) -> np.ndarray:
+    """(Q, k) int64 grasp indices: `rank_pool` of each row of the (Q, G) `scores` and (Q, G) bool `pool_mask`, in
+    one sort. Equal scores keep the lower index first, as in `top_k`."""
+    s = np.asarray(scores, dtype=np.float64)
+    m = np.asarray(pool_mask)
+    if s.ndim != 2 or m.shape != s.shape or m.dtype != np.bool_:
+        raise InputError(f"scores and pool_mask must be (Q, G) float and bool arrays, got {s.shape} and {m.shape} {m.dtype}")
+    if not np.isfinite(s).all():
+        raise InputError("scores must be finite")
+    smallest = int(m.sum(axis=1).min()) if len(m) else 0
+    k = _count(f"k (smallest pool of {smallest} grasps)", k, 1, smallest)
+    order = np.argsort(np.where(m, -s, np.inf), axis=1, kind="stable")
+    return order[:, :k].astype(np.int64)
 
 
 RANKINGS = ("top", "diverse")
