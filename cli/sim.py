@@ -104,6 +104,8 @@ def compare(
                              "grasp of each surviving face first)."),
     solvable: bool = typer.Option(False, "--solvable", metavar="", help="Ours, not the paper's: only pairs with a candidate feasible "
                                   "by y_ik_gt and y_col_exec."),
+    free_spin: int = typer.Option(0, "--free-spin", min=0, max=360, help="Ours: also model_free, which chooses the place's "
+                                  "spin (of N evenly spaced on its pedestal and support face) and the grasp jointly."),
     config: Path = typer.Option(None, "--config", help="TOML file of exec settings: top-level keys (ExecConfig), \\[sim] (SimConfig), \\[planner] (PlannerConfig)."),
     device: str = typer.Option("cpu", help="Warp device of the gate and the collision checks."),
     overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a comparison with other settings in --out."),
@@ -118,8 +120,8 @@ def compare(
     bar, progress = _progress_bar(console, "trials", "attempts")
     with bar:
         rows = run_compare(ckpt, out, trials=trials, workers=workers, seed=seed, attempts=attempts, data=data,
-                           exec_dir=exec_dir, rank=rank, solvable=solvable, config=cfg, device=device, overwrite=overwrite,
-                           progress=progress)
+                           exec_dir=exec_dir, rank=rank, solvable=solvable, free_spin=free_spin, config=cfg, device=device,
+                           overwrite=overwrite, progress=progress)
     heads = [f"succ@{k}" for k in range(1, attempts + 1)] + ["fail"]
     for measure in MEASURES:
         what = ("paper's Succ@K: IK gate + planner success" if measure == "paper"

@@ -11,6 +11,11 @@
 2. **Attempts**: the model takes the top `attempts` of the pool by score (`wgp.train.score_pool`; with
    `rank="diverse"`, ours, the best of each surviving face first, `wgp.ranking.rank_pool_diverse`); the
    baseline draws one grasp per surviving face (`wgp.ranking.baseline_per_face`, seeded per trial).
+   With `free_spin` N (ours, not the paper's), a third method, ``model_free``, chooses where to place as well as
+   how to hold: the top `attempts` (spin, grasp) pairs over N evenly spaced spins of the trial's place pedestal
+   and support face, ranked jointly (`wgp.ranker.Ranker.choose`). Its pick poses, pool and budget are the
+   trial's; beside it, ``model`` ranks grasps for the trial's fixed (randomly drawn) target and ``baseline``
+   takes random grasps there.
    Each method tries its grasps in order until one succeeds in physics: the IK gate, the planner and
    physics (`sims.execute.Executor`) with the same settings. An attempt's outcome depends only on (trial,
    grasp), so a grasp both methods pick is executed once and its outcome shared.
@@ -46,6 +51,7 @@ from wgp.dataset import MANIFEST_NAME, TARGET_SETS, atomic_file, file_sha256, op
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
+from wgp.ranker import Ranker
 from wgp.ranking import RANKINGS, baseline_per_face, rank_pool, rank_pool_diverse, surviving_pool
 from wgp.scene import SIDE_SUPPORTS
 from wgp.train import load_model, score_pool
@@ -54,12 +60,14 @@ from .exec_sim import check_supports, make_executor, plan_seeds, read_exec_resul
 from .execute import ExecConfig, Executor
 from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
 
-__all__ = ["COMPARE_MANIFEST", "MEASURES", "METHODS", "PAPER_TABLE1", "ComparePlan", "plan_compare", "run_compare", "table1",
+__all__ = ["COMPARE_MANIFEST", "MEASURES", "METHODS", "FREE_METHOD", "PAPER_TABLE1", "ComparePlan", "plan_compare", "run_compare", "table1",
            "wilson_interval"]
 
 COMPARE_FORMAT = "wgp-compare"
 COMPARE_MANIFEST = "compare.json"
 METHODS = ("baseline", "model")
+FREE_METHOD = "model_free"
+"""The model choosing the place's spin and the grasp jointly (`free_spin`, ours)."""
 MEASURES = ("paper", "executed")
 """Succ@K counted the paper's way (gate and planner success) and ours (executed physics success)."""
 PAPER_TABLE1 = {  # % of 100 trials first solved at attempt 1, 2, 3, and failed (the paper's Table 1)
@@ -75,7 +83,9 @@ _TRIAL_COLUMNS = ("candidate_id", "T_W_Oi", "T_W_Of", *_POSE_KEY, "dist_bin", "a
 class ComparePlan:
     """The trials of a comparison: the candidate each was drawn from (t,), poses (t, 7), the surviving pool (t, G)
     bool, and each method's grasp rows (t, attempts) into the pool's `T_O_G` (G, 7) / `grasp_id` (G,).
-    `trials` holds the trials' dataset columns (`_TRIAL_COLUMNS`), for trials.csv."""
+    `place` holds each method's place of each attempt (t, attempts) int: -1 = the trial's T_W_Of, s >= 0 = the
+    free-spin target `free_targets` (t, N, 7) [:, s]. `trials` holds the trials' dataset columns
+    (`_TRIAL_COLUMNS`), for trials.csv."""
 
     run_config: RunConfig
     candidate_id: np.ndarray
@@ -85,6 +95,8 @@ class ComparePlan:
     grasp_id: np.ndarray
     pool: np.ndarray
     attempts: dict
+    place: dict
+    free_targets: np.ndarray
     trials: dict
     shard_rows: list
     identity: dict
@@ -94,7 +106,8 @@ class ComparePlan:
         rows = slice(start, start + self.shard_rows[i])
         return {"trial": np.arange(start, start + self.shard_rows[i]), "candidate_id": self.candidate_id[rows],
                 "T_W_Oi": self.T_W_Oi[rows], "T_W_Of": self.T_W_Of[rows], "T_O_G": self.T_O_G, "grasp_id": self.grasp_id,
-                **{m: a[rows] for m, a in self.attempts.items()}}
+                "attempts": {m: a[rows] for m, a in self.attempts.items()},
+                "place": {m: p[rows] for m, p in self.place.items()}, "free_targets": self.free_targets[rows]}
 
 
 def _executed_rows(exec_dir, cols: dict, manifest_sha: str, test: np.ndarray) -> tuple[np.ndarray, str]:
@@ -114,11 +127,11 @@ def _executed_rows(exec_dir, cols: dict, manifest_sha: str, test: np.ndarray) ->
 
 def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=None, exec_dir=None, shard_size: int = 2,
                  rule: str = "product", rank: str = "top", solvable: bool = False, supports=SIDE_SUPPORTS,
-                 config: ExecConfig = ExecConfig(),
-                 device: str = "cpu") -> ComparePlan:
-    """Sample the trials and both methods' attempts (see the module docstring)."""
+                 free_spin: int = 0, config: ExecConfig = ExecConfig(), device: str = "cpu") -> ComparePlan:
+    """Sample the trials and each method's attempts (see the module docstring)."""
     trials = integer("trials", trials, 1, 10**6)
     attempts = integer("attempts", attempts, 1, 16)
+    free_spin = integer("free_spin", free_spin, 0, 360)
     if rank not in RANKINGS:
         raise InputError(f"rank must be one of {', '.join(RANKINGS)}, got {rank!r}")
     supports = check_supports(supports)
@@ -155,8 +168,17 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
     grasps = generate_grasps(run_config.grasps, np.asarray(run_config.scene.cuboid_size))
     grasps = grasps.take(select_grasps(grasps, run_config.episodes))
     T_W_Oi, T_W_Of = cols["T_W_Oi"][rows].astype(np.float64), cols["T_W_Of"][rows].astype(np.float64)
-    chosen = {m: np.zeros((trials, attempts), np.int64) for m in METHODS}
+    methods = METHODS + ((FREE_METHOD,) if free_spin else ())
+    chosen = {m: np.zeros((trials, attempts), np.int64) for m in methods}
+    place = {m: np.full((trials, attempts), -1, np.int64) for m in methods}
     pool = np.stack([surviving_pool(grasps.face, int(cols["support_face_i"][r])) for r in rows])
+    free_targets = np.zeros((trials, free_spin, 7))
+    if free_spin:
+        ranker = Ranker.from_model(model, info, run_config, rule=rule)
+        for t in range(trials):
+            free_targets[t] = ranker.spin_targets(T_W_Of[t], free_spin)
+            best = ranker.choose(T_W_Oi[t], free_targets[t], attempts)
+            chosen[FREE_METHOD][t], place[FREE_METHOD][t] = grasps.index_of(best.grasp_id[0]), best.target[0]
     for t in range(trials):
         scores = score_pool(model, info, T_W_Oi[t], T_W_Of[t], grasps, rule=rule)
         chosen["model"][t] = (rank_pool(scores, pool[t], attempts) if rank == "top"
@@ -169,12 +191,16 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
         "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "rank": rank, "solvable": bool(solvable), "device": device,
         "supports": list(supports), "exec_candidates_sha256": exec_sha,
         "exec_config": json.loads(json.dumps(dataclasses.asdict(config))),
-        "chosen_sha256": hashlib.sha256(b"".join(chosen[m].tobytes() for m in METHODS)).hexdigest(),
+        "chosen_sha256": hashlib.sha256(b"".join(chosen[m].tobytes() for m in methods)
+                                        + (place[FREE_METHOD].tobytes() if free_spin else b"")).hexdigest(),
         "shard_rows": shard_rows,
     }
+    if free_spin:  # only then: a fixed-target comparison keeps the identity it had before free_spin existed
+        identity["free_spin"] = free_spin
     return ComparePlan(run_config=run_config, candidate_id=cols["candidate_id"][rows].astype(np.int64), T_W_Oi=T_W_Oi,
                        T_W_Of=T_W_Of, T_O_G=np.asarray(grasps.T_O_G, np.float64), grasp_id=np.asarray(grasps.grasp_id),
-                       pool=pool, attempts=chosen, trials={k: cols[k][rows] for k in _TRIAL_COLUMNS},
+                       pool=pool, attempts=chosen, place=place, free_targets=free_targets,
+                       trials={k: cols[k][rows] for k in _TRIAL_COLUMNS},
                        shard_rows=shard_rows, identity=identity)
 
 
@@ -182,28 +208,31 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
     """Both methods' attempts of one shard of trials; writes one results row per (method, attempt) executed."""
     t0 = time.perf_counter()
     G = len(shard["T_O_G"])
-    cand = {}  # (trial, grasp row) -> row of the shard's gate batch
+    cand = {}  # (trial, grasp row, place) -> row of the shard's gate batch
     for j, t in enumerate(shard["trial"]):
-        for m in METHODS:
-            for g in shard[m][j]:
-                cand.setdefault((int(t), int(g)), len(cand))
-    pairs = np.array(list(cand), np.int64).reshape(-1, 2)
-    local = pairs[:, 0] - shard["trial"][0]
-    keys = pairs[:, 0] * G + pairs[:, 1]  # a stable id per (trial, grasp)
-    T_W_Oi, T_O_G, T_W_Of = shard["T_W_Oi"][local], shard["T_O_G"][pairs[:, 1]], shard["T_W_Of"][local]
+        for m, grasps in shard["attempts"].items():
+            for g, p in zip(grasps[j], shard["place"][m][j]):
+                cand.setdefault((int(t), int(g), int(p)), len(cand))
+    triples = np.array(list(cand), np.int64).reshape(-1, 3)
+    local = triples[:, 0] - shard["trial"][0]
+    free = triples[:, 2] >= 0
+    # a stable id per (trial, grasp), and per (trial, grasp, free-spin target) above bit 48
+    keys = triples[:, 0] * G + triples[:, 1] + np.where(free, (triples[:, 2] + 1) << 48, 0)
+    T_W_Oi, T_O_G, T_W_Of = shard["T_W_Oi"][local], shard["T_O_G"][triples[:, 1]], shard["T_W_Of"][local].copy()
+    T_W_Of[free] = shard["free_targets"][local[free], triples[free, 2]]
     gate = executor.gate(T_W_Oi, T_O_G, T_W_Of)
     seeds = plan_seeds(keys, seed)
     done: dict[int, dict] = {}
-    meta = {"trial": [], "candidate_id": [], "method": [], "attempt": [], "grasp_id": []}
+    meta = {"trial": [], "candidate_id": [], "method": [], "attempt": [], "grasp_id": [], "place": []}
     records = []
     for j, t in enumerate(shard["trial"]):
-        for m in METHODS:
-            for a, g in enumerate(shard[m][j]):
-                k = cand[(int(t), int(g))]
+        for m, grasps in shard["attempts"].items():
+            for a, (g, p) in enumerate(zip(grasps[j], shard["place"][m][j])):
+                k = cand[(int(t), int(g), int(p))]
                 if k not in done:
                     done[k] = executor.run(gate, k, {"T_W_Oi": T_W_Oi[k], "T_O_G": T_O_G[k], "T_W_Of": T_W_Of[k]}, int(seeds[k]))[0]
                 for name, v in (("trial", int(t)), ("candidate_id", int(shard["candidate_id"][j])), ("method", m),
-                                ("attempt", a + 1), ("grasp_id", int(shard["grasp_id"][g]))):
+                                ("attempt", a + 1), ("grasp_id", int(shard["grasp_id"][g])), ("place", int(p))):
                     meta[name].append(v)
                 records.append(done[k])
                 if done[k]["success"]:
@@ -215,17 +244,18 @@ def _run_trials(executor: Executor, run: RunDir, index: int, shard: dict, seed: 
 
 def run_compare(ckpt, out, *, trials: int = 100, workers: int = 1, seed: int = 0, attempts: int = 3, data=None,
                 exec_dir=None, rule: str = "product", rank: str = "top", solvable: bool = False, supports=SIDE_SUPPORTS,
-                config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
+                free_spin: int = 0, config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
                 progress: Callable | None = None) -> list[dict]:
     """Run the comparison into `out` and write table1.md / table1.csv / trials.csv; returns the Table 1 rows.
 
     Args:
         exec_dir: an exec-sim run to draw the trials from (None: sample them the executed set's way).
+        free_spin: with N > 0, also the `FREE_METHOD` choosing among N spins of each trial's place (ours).
         progress: called as progress(trials_done, trials_total, successful attempts so far).
     """
     workers = integer("workers", workers, 1, 256)
     plan = plan_compare(ckpt, trials, seed=seed, attempts=attempts, data=data, exec_dir=exec_dir, rule=rule, rank=rank,
-                        solvable=solvable, supports=supports, config=config, device=device)
+                        solvable=solvable, supports=supports, free_spin=free_spin, config=config, device=device)
     info = {"ckpt": str(Path(ckpt).resolve()), "exec": None if exec_dir is None else str(Path(exec_dir).resolve())}
     run = RunDir(out, COMPARE_MANIFEST, COMPARE_FORMAT, plan.identity, info)
     run.run(lambda i: (run, i, plan.shard(i), seed), setup=make_executor, setup_args=(plan.run_config, config, device),
@@ -273,7 +303,7 @@ def table1(res: dict, *, trials: int, attempts: int) -> list[dict]:
     gate_plan = res["gate"].astype(bool) & res["plan"].astype(bool)
     physics = res["success"].astype(bool)
     rows = []
-    for m in METHODS:
+    for m in (m for m in (*METHODS, FREE_METHOD) if np.any(res["method"] == m)):
         mine = res["method"] == m
         planned = mine & gate_plan
         for measure, solved in (("paper", gate_plan), ("executed", physics)):
@@ -298,7 +328,7 @@ def table1(res: dict, *, trials: int, attempts: int) -> list[dict]:
                 "e_R_deg": float(np.degrees(average(res["e_R"][wins][e]))) if e.any() else math.nan,
                 "attempts_executed": int(mine.sum()),
             }
-            if attempts == 3:
+            if attempts == 3 and m in PAPER_TABLE1:
                 r |= {f"paper_succ@{k}": PAPER_TABLE1[m][k - 1] / 100 for k in range(1, 4)} | {"paper_fail": PAPER_TABLE1[m][3] / 100}
             rows.append(r)
     return rows

@@ -471,7 +471,7 @@ def _table1_section(rep: _Report, sec: _Section, compare: Path) -> None:
     plt = _plt()
     fig, axes = plt.subplots(1, len(measures), figsize=(6.0 * len(measures), 4.4), constrained_layout=True, sharey=True,
                              squeeze=False)
-    colors = {"baseline": "tab:orange", "model": "tab:blue"}
+    colors = {"baseline": "tab:orange", "model": "tab:blue", "model_free": "tab:green"}
     x = np.arange(len(keys))
     for ax, measure in zip(axes[0], measures):
         series = [(r["method"], [_float(r[k]) for k in keys], [(_float(r[k + "_lo"]), _float(r[k + "_hi"])) for k in keys], None)

@@ -314,6 +314,37 @@ def test_compare_rank_diverse_puts_the_models_attempts_on_distinct_faces(model_r
         plan_compare(model_run, 2, rank="mmr")
 
 
+def test_compare_free_spin_chooses_the_place_and_the_grasp_jointly(model_run, tmp_path):
+    """`--free-spin 4` (ours): the same trials, baseline and model; model_free's attempts are the best (spin, grasp)
+    pairs over 4 spins of the trial's place pedestal and support face, by the model's score of each pair."""
+    fixed, free = plan_compare(model_run, 1), plan_compare(model_run, 1, free_spin=4)
+    assert "free_spin" not in fixed.identity and free.identity["free_spin"] == 4
+    for m in METHODS:
+        np.testing.assert_array_equal(fixed.attempts[m], free.attempts[m])
+        assert (free.place[m] == -1).all()
+    model, info = load_model(model_run)
+    grasps = generate_grasps(free.run_config.grasps, np.asarray(free.run_config.scene.cuboid_size))
+    grasps = grasps.take(np.isin(grasps.grasp_id, free.grasp_id))
+    scene = build_scene(free.run_config.scene)
+    pedestal, face = int(free.trials["pedestal_f"][0]), int(free.trials["support_face_f"][0])
+    targets = scene.object_pose(np.full(4, pedestal), np.full(4, face), np.arange(4) * np.pi / 2)
+    np.testing.assert_allclose(free.free_targets[0], targets, atol=1e-12)
+    scores = np.stack([score_pool(model, info, free.T_W_Oi[0], t, grasps) for t in targets])  # (4, G), one target at a time
+    scores[:, ~free.pool[0]] = -1
+    best = np.sort(scores.ravel())[::-1][:3]
+    chosen = scores[free.place["model_free"][0], free.attempts["model_free"][0]]
+    np.testing.assert_allclose(chosen, best, atol=1e-6)
+    out = tmp_path / "free"
+    r = _run_cli("compare", "--ckpt", str(model_run), "--trials", "1", "--free-spin", "4", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(out / "results").to_pydict()
+    mine = [i for i, m in enumerate(rows["method"]) if m == "model_free"]
+    assert mine and all(0 <= rows["place"][i] < 4 for i in mine)
+    assert all(rows["place"][i] == -1 for i, m in enumerate(rows["method"]) if m != "model_free")
+    with open(out / "table1.csv") as f:
+        assert {(r["method"], r["measure"]) for r in csv.DictReader(f)} >= {("model_free", k) for k in MEASURES}
+
+
 def test_compare_draws_its_trials_from_an_executed_run(data, model_run, tmp_path):
     ex = tmp_path / "ex"
     run_exec_sim(data, ex, n=6, split_run=model_run, shard_size=6)

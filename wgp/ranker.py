@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import run_config_from_dict
+from .config import RunConfig, run_config_from_dict
 from .dataset import MANIFEST_NAME, file_sha256, read_manifest
 from .episodes import episode_spins, select_grasps
 from .errors import InputError
@@ -110,14 +110,23 @@ class Ranker:
     def __init__(self, ckpt, *, data=None, rule: str = "product"):
         from .train import load_model
 
-        self.model, self.info = load_model(ckpt)
-        data = Path(data if data is not None else self.info["dataset"]["path"])
+        model, info = load_model(ckpt)
+        data = Path(data if data is not None else info["dataset"]["path"])
         manifest = read_manifest(data)
-        if file_sha256(data / MANIFEST_NAME) != self.info["dataset"]["manifest_sha256"]:
-            raise InputError(f"{ckpt} was trained on another dataset ({self.info['dataset']['path']}), not {data}")
+        if file_sha256(data / MANIFEST_NAME) != info["dataset"]["manifest_sha256"]:
+            raise InputError(f"{ckpt} was trained on another dataset ({info['dataset']['path']}), not {data}")
+        self._setup(model, info, run_config_from_dict(manifest["config"]), rule)
+
+    @classmethod
+    def from_model(cls, model, info: dict, config: RunConfig, *, rule: str = "product") -> "Ranker":
+        """A Ranker of an already loaded model (`wgp.train.load_model`) and its dataset's RunConfig."""
+        ranker = cls.__new__(cls)
+        ranker._setup(model, info, config, rule)
+        return ranker
+
+    def _setup(self, model, info: dict, config: RunConfig, rule: str) -> None:
         combine_scores([1.0], [1.0], rule=rule)  # an unknown rule fails here, not at the first query
-        self.rule = rule
-        config = run_config_from_dict(manifest["config"])
+        self.model, self.info, self.rule = model, info, rule
         self.scene = build_scene(config.scene)
         grasps = generate_grasps(config.grasps, self.scene.cuboid_size)
         self.grasps = grasps.take(select_grasps(grasps, config.episodes))
