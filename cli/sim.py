@@ -62,7 +62,8 @@ def print_exec_summary(s: dict, console: Console) -> None:
 def exec_sim(
     data: Path = typer.Option(..., "--data", help="Label dataset directory (from `wgp label`)."),
     out: Path = typer.Option(..., "--out", help="Run directory (created; rerun the same command to resume)."),
-    n: int = typer.Option(10000, "--n", min=1, help="Candidates to execute, stratified over the distance × angle bins."),
+    n: int = typer.Option(None, "--n", min=1, help="Candidates to execute, stratified over the distance × angle bins "
+                          "(default: 10,000, or every available one where fewer)."),
     workers: int = typer.Option(1, min=1, max=256, help="Processes (or Ray actors with --backend ray)."),
     backend: str = typer.Option("local", help="Where the shards run: local (a process pool) or ray (Ray actors)."),
     address: str = typer.Option("auto", help="Ray cluster for --backend ray: auto joins a running one or starts a local one."),

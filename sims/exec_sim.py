@@ -46,7 +46,7 @@ from wgp.transforms import check_poses
 from .execute import FAILURES, RECORD_TYPES, ExecConfig, Executor
 from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
 
-__all__ = ["EXEC_MANIFEST", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "sample_order", "check_supports", "run_exec_sim", "read_exec_results",
+__all__ = ["EXEC_MANIFEST", "DEFAULT_N", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "sample_order", "check_supports", "run_exec_sim", "read_exec_results",
            "executed_outcomes", "make_executor", "stratified_order", "label_agreement", "summarize_exec", "plan_seeds", "results_table", "trajectory_table", "trajectory_accuracy"]
 
 LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
@@ -128,10 +128,16 @@ def sample_order(cols: dict, pool: np.ndarray, seed: int, supports=SIDE_SUPPORTS
     return pool[stratified_order(cols["dist_bin"][pool].astype(np.int64) * n_ang + cols["ang_bin"][pool], seed)]
 
 
-def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 20, supports=SIDE_SUPPORTS,
+DEFAULT_N = 10_000
+"""Candidates executed when none are asked for (or every available one, where fewer): the paper's trajectory set."""
+
+
+def plan_exec(data, n: int | None = None, *, seed: int = 0, split_run=None, shard_size: int = 20, supports=SIDE_SUPPORTS,
               config: ExecConfig = ExecConfig(), device: str = "cpu") -> ExecPlan:
-    """Sample n candidates of the dataset `data` (see the module docstring); `supports` (faces 0..5) at both ends."""
-    n = integer("n", n, 1, 10**8)
+    """Sample n candidates of the dataset `data` (see the module docstring); `supports` (faces 0..5) at both ends.
+    n None: `DEFAULT_N`, or every available candidate where fewer."""
+    if n is not None:
+        n = integer("n", n, 1, 10**8)
     shard_size = integer("shard_size", shard_size, 1, 10**6)
     supports = check_supports(supports)
     data = Path(data)
@@ -146,10 +152,14 @@ def plan_exec(data, n: int, *, seed: int = 0, split_run=None, shard_size: int = 
             raise InputError(f"--split {split_run} was trained on another dataset ({run_data.get('path')}), not {data}")
         pool = np.flatnonzero(np.isin(cols["route_id"], routes))
         split = str(Path(split_run).resolve())
-    take = sample_order(cols, pool, seed, supports)[:n]
+    take = sample_order(cols, pool, seed, supports)
+    where = f"{data}" + (" (test routes)" if split else "") + f" with support faces {list(supports)} at both ends"
+    if take.size == 0:
+        raise InputError(f"no candidates are available in {where}")
+    n = min(DEFAULT_N, take.size) if n is None else n
     if take.size < n:
-        raise InputError(f"--n {n} is more than the {take.size} candidates available in {data}"
-                         + (" (test routes)" if split else "") + f" with support faces {list(supports)} at both ends")
+        raise InputError(f"--n {n} is more than the {take.size} candidates available in {where}")
+    take = take[:n]
     rows = {k: v[take] for k, v in cols.items()}
     for k in ("T_W_Oi", "T_Oi_G", "T_W_Of"):  # a bad pose is an error before anything is drawn or written
         check_poses(f"{data} column {k}", rows[k])
@@ -232,7 +242,7 @@ def results_table(columns: dict, records: list[dict]) -> pa.Table:
                      **{k: pa.array([r[k] for r in records], type=t) for k, t in RECORD_TYPES.items()}})
 
 
-def run_exec_sim(data, out, *, n: int, workers: int = 1, seed: int = 0, split_run=None, shard_size: int = 20,
+def run_exec_sim(data, out, *, n: int | None = None, workers: int = 1, seed: int = 0, split_run=None, shard_size: int = 20,
                  supports=SIDE_SUPPORTS, config: ExecConfig = ExecConfig(), device: str = "cpu", overwrite: bool = False,
                  progress: Callable | None = None, backend: str = "local", address: str = "auto") -> dict:
     """Execute n sampled candidates of the dataset `data` into `out` (see the module docstring); returns the summary.

@@ -293,6 +293,7 @@ def test_no_flat_support_reaches_the_executed_set(data):
     plan = plan_exec(data, int(side.sum()))
     assert (plan.rows["support_face_i"] < 4).all() and (plan.rows["support_face_f"] < 4).all()
     assert plan.identity["supports"] == [0, 1, 2, 3]
+    assert plan_exec(data).identity["n"] == int(side.sum()) < 10_000  # no --n: every available one, up to 10,000
     with pytest.raises(InputError, match="support faces"):
         plan_exec(data, int(side.sum()) + 1)
     every = plan_exec(data, int(side.sum()) + 1, supports=(0, 1, 2, 3, 4, 5))  # the setting is what filters
