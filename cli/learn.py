@@ -148,8 +148,10 @@ def ablate(
     epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
-    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace trained models in --out."),
-    exec_dir: Path = typer.Option(None, "--exec", help="An exec-sim run of the same dataset: fill the trajectory-set columns."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Retrain every run in --out (without it, a rerun "
+                                   "keeps the runs already trained with the same settings)."),
+    exec_dir: Path = typer.Option(None, "--exec", help="An exec-sim run of the same dataset: fill the trajectory-set columns "
+                                  "(also of an existing ablation, without retraining)."),
 ):
     """Train the five Table 2 variants and the quaternion main one; write Table 2 (its trajectory set with --exec)."""
     from wgp.train import ablate as run_ablate

@@ -166,8 +166,9 @@ def test_bad_config_and_checkpoints(run, data, tmp_path):
 
 
 def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
-    """`wgp label --preset quick`, `wgp exec-sim` of 3 candidates, then `wgp ablate --exec` in CI size: six runs
-    and Table 2 (md + csv), both halves."""
+    """`wgp label --preset quick`, `wgp exec-sim` of 3 candidates, then `wgp ablate` in CI size: six runs and
+    Table 2 (md + csv); rerun with `--exec`, it adds the trajectory half without retraining; with other settings, it
+    refuses."""
     import csv
     import subprocess
     import sys
@@ -178,9 +179,16 @@ def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
     ex = subprocess.run([*wgp, "exec-sim", "--data", str(data), "--n", "3", "--out", str(tmp_path / "exec")],
                         capture_output=True, text=True, timeout=600)
     assert ex.returncode == 0, ex.stderr
-    r = subprocess.run([*wgp, "ablate", "--data", str(data), "--out", str(out), "--epochs", "8", "--batch-size", "512",
-                        "--exec", str(tmp_path / "exec")], capture_output=True, text=True, timeout=600)
+    ablate = [*wgp, "ablate", "--data", str(data), "--out", str(out), "--epochs", "8", "--batch-size", "512"]
+    r = subprocess.run(ablate, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
+    assert all(row["trajectory_ik"] == "" for row in csv.DictReader(open(out / "table2.csv")))
+    weights = {p.parent.name: p.read_bytes() for p in out.glob("*/model.pt")}
+    r = subprocess.run([*ablate, "--exec", str(tmp_path / "exec")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert {p.parent.name: p.read_bytes() for p in out.glob("*/model.pt")} == weights, "a trained run was retrained"
+    other = subprocess.run([*ablate[:-4], "--epochs", "9", "--batch-size", "512"], capture_output=True, text=True, timeout=600)
+    assert other.returncode == 2 and "max_epochs differ" in other.stderr and other.stderr.count("\n") == 1, other.stderr
     rows = list(csv.DictReader(open(out / "table2.csv")))
     assert [row["run"] for row in rows] == ["main-6d", "a1-6d", "a2-6d", "a3-6d", "a4-6d", "main-quat"]
     assert [int(row["dims"]) for row in rows] == [59, 35, 50, 51, 59, 53]

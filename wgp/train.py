@@ -329,6 +329,11 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
         torch.set_num_threads(before)
 
 
+def _train_record(config: TrainConfig) -> dict:
+    """run.json's "train": the config as JSON values."""
+    return {**dataclasses.asdict(config), "split": list(config.split)}
+
+
 def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, keys, norm, identity = _load(data, spec, config.target)
@@ -391,7 +396,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         "normalization": norm.to_dict(),
         "target": config.target,
         "target_columns": list(TARGETS[config.target]),
-        "train": {**dataclasses.asdict(config), "split": list(config.split)},
+        "train": _train_record(config),
         "resolved": {"threads": threads, "batch_size": batch_size, "steps_per_epoch": math.ceil(len(train_rows) / batch_size)},
         "dataset": identity,
         "split_routes": {k: sorted(np.unique(routes[v]).tolist()) for k, v in split.items()} if config.split_kind == "route" else None,
@@ -520,6 +525,10 @@ def ablate(data, out, config: TrainConfig = TrainConfig(), *, progress=None, ove
     """Train every `ABLATIONS` run on the same split and seed into out/<variant>-<rotation>, then write
     Table 2 (out/table2.md, out/table2.csv). `progress(run_name, epoch record)`. Returns the table rows.
 
+    A run already trained in `out` on the same dataset with the same config is kept, not retrained: a rerun
+    resumes an interrupted ablation, and a rerun with `trajectory` adds the trajectory-set columns. A run
+    trained otherwise is an error unless `overwrite`.
+
     The trajectory-set columns come from `trajectory(run_dir) -> {"ik", "col"}` (the executed simulation's
     `sims.exec_sim.trajectory_accuracy` on an exec-sim run); they are left empty where it is None."""
     out = Path(out)
@@ -534,8 +543,10 @@ def _ablate(data, out: Path, config: TrainConfig, progress, overwrite: bool, tra
     for variant, rotation in ABLATIONS:
         name = f"{variant}-{rotation}"
         cfg = dataclasses.replace(config, variant=variant, rotation=rotation)
-        info = train_model(data, out / name, cfg, overwrite=overwrite,
-                           progress=None if progress is None else (lambda r, name=name: progress(name, r)))
+        info = None if overwrite else _trained(out / name, data, cfg)
+        if info is None:
+            info = train_model(data, out / name, cfg, overwrite=overwrite,
+                               progress=None if progress is None else (lambda r, name=name: progress(name, r)))
         spec = feature_spec(variant, rotation)
         m = info["test_metrics"]
         rows.append({"run": name, "variant": variant, "rotation": rotation, "frames": spec.frames, "meta": spec.meta,
@@ -549,6 +560,21 @@ def _ablate(data, out: Path, config: TrainConfig, progress, overwrite: bool, tra
             acc = trajectory(out / name)
             rows[-1].update(trajectory_ik=acc["ik"], trajectory_col=acc["col"])
     return rows, info["test_lookup"]  # the same split for every run
+
+
+def _trained(run: Path, data, config: TrainConfig) -> dict | None:
+    """run.json of the model in `run` if it was trained on `data` with `config`; None where `run` holds no model;
+    CheckpointError where it holds one trained otherwise."""
+    if not (run / "model.pt").exists():
+        return None
+    _, info = load_model(run)
+    same_data = info["dataset"].get("manifest_sha256") == hashlib.sha256((Path(data) / MANIFEST_NAME).read_bytes()).hexdigest()
+    stored, wanted = info["train"], _train_record(config)
+    differ = [k for k in wanted if stored.get(k) != wanted[k]] + ([] if same_data else ["dataset"])
+    if differ:
+        raise CheckpointError(f"{run} holds a model trained with other settings ({', '.join(differ)} differ); pass "
+                              "--overwrite to retrain it or choose another --out")
+    return info
 
 
 def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict) -> None:
