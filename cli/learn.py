@@ -80,7 +80,7 @@ def _config(variant, rot, target, seed, epochs, batch_size, threads, split):
 
 def train(
     data: Path = typer.Option(..., "--data", help="Label dataset directory (from `wgp label`)."),
-    out: Path = typer.Option(..., "--out", help="Run directory for model.pt and run.json."),
+    out: Path = typer.Option(..., "--out", help="Run directory for model.pt and run.json (rerun the same command to resume an interrupted training)."),
     variant: Variant = typer.Option(Variant.main, help="Feature variant (the paper's Table 2 rows)."),
     rot: Rot = typer.Option(Rot.sixd, "--rot", help="Rotation encoding."),
     target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec: gt plus the pick-side collisions)."),
@@ -89,7 +89,7 @@ def train(
     epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
-    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a trained model in --out."),
+    overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a trained model (or an interrupted training) in --out."),
 ):
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model

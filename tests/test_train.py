@@ -217,6 +217,49 @@ def test_score_pool_ranks_the_grasps_the_labels_favour(run):
     assert (grasps.face[top] % 2 == 0).all() and (grasps.face[top] != 1).all()
 
 
+def test_train_killed_and_rerun_ends_with_the_weights_of_an_uninterrupted_run(tmp_path):
+    """`wgp train` killed (SIGKILL) after a few epochs, then the same command again: it resumes from checkpoint.pt
+    and ends with the weights and history of a run never interrupted. Other settings are refused."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    data = synthetic_dataset(tmp_path / "big", n=40000)
+    args = ["--data", str(data), "--epochs", "12", "--batch-size", "256", "--threads", "1"]
+    reference = train_model(data, tmp_path / "ref", TrainConfig(max_epochs=12, batch_size=256, threads=1))
+    wgp = [sys.executable, "-c", "from cli.main import app; app()", "train"]
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*wgp, *args, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        ckpt = out / "checkpoint.pt"
+        try:
+            if ckpt.exists() and len(torch.load(ckpt, weights_only=True)["history"]) >= 3:
+                break
+        except Exception:  # being replaced right now
+            pass
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "model.pt").exists(), "the training ended before it could be interrupted"
+    epochs_done = len(torch.load(out / "checkpoint.pt", weights_only=True)["history"])
+    assert 3 <= epochs_done < len(reference["history"])
+    other = subprocess.run([*wgp, *args[:-4], "--batch-size", "128", "--threads", "1", "--out", str(out)],
+                           capture_output=True, text=True, timeout=300)
+    assert other.returncode == 2 and "interrupted training with other settings" in other.stderr, other.stderr
+    again = subprocess.run([*wgp, *args, "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    a, b = torch.load(tmp_path / "ref" / "model.pt", weights_only=True), torch.load(out / "model.pt", weights_only=True)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    resumed = json.loads((out / "run.json").read_text())
+    drop = lambda h: [{k: v for k, v in r.items() if k != "seconds"} for r in h]  # noqa: E731
+    assert drop(resumed["history"]) == drop(reference["history"]) and resumed["test_metrics"] == reference["test_metrics"]
+    assert not (out / "checkpoint.pt").exists()
+
+
 def test_weights_repeat_at_each_thread_count_and_the_count_is_recorded(data, tmp_path):
     """Two trainings at 1 thread give the same weights bit for bit, and so do two at 2; run.json records the count
     and the caller's torch thread count is restored."""

@@ -16,7 +16,9 @@ the executed simulation also counts (docs/dataset.md). The model code is the sam
 
 A run directory holds ``model.pt`` (the state_dict, loaded with ``weights_only=True``) and
 ``run.json`` (feature variant, rotation, target set, normalisation constants, the train config, the
-split, the dataset's identity, package versions, history and test metrics). Same data, config, seed and
+split, the dataset's identity, package versions, history and test metrics). While training, ``checkpoint.pt``
+holds the state after the last finished epoch (weights, optimiser, schedule, both RNGs, early-stopping
+state): the same command resumes from it after a kill, to the same final weights. Same data, config, seed and
 torch thread count (`TrainConfig.threads`; the count used is in run.json `resolved`) ⇒ the same weights,
 bit for bit, on the CPU; another thread count sums in another order and gives other weights.
 """
@@ -324,6 +326,8 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
         with writer_lock(out):
             if (out / "model.pt").exists() and not overwrite:
                 raise CheckpointError(f"{out} already holds a trained model; pass --overwrite to replace it or choose another --out")
+            if overwrite:
+                (out / CHECKPOINT).unlink(missing_ok=True)
             return _train(data, out, config, threads, progress)
     finally:
         torch.set_num_threads(before)
@@ -354,7 +358,18 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
     train_rows = torch.from_numpy(split["train"])
     batch_size = min(config.batch_size, math.ceil(len(train_rows) / config.min_steps))
     best, best_state, since, history = math.inf, None, 0, []
-    for epoch in range(config.max_epochs):
+    resume = {"train": _train_record(config), "dataset_manifest_sha256": identity["manifest_sha256"], "threads": threads}
+    state = _read_checkpoint(out, resume)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        gen.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])  # dropout's
+        best, best_state, since, history = state["best"], state["best_state"], state["since"], state["history"]
+    for epoch in range(len(history), config.max_epochs):
+        if since >= config.patience:
+            break
         t0 = time.perf_counter()
         model.train()
         order = train_rows[torch.randperm(len(train_rows), generator=gen)]
@@ -385,8 +400,9 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
             since += 1
-            if since >= config.patience:
-                break
+        _write_checkpoint(out, {**resume, "model": model.state_dict(), "optimizer": opt.state_dict(),
+                                "scheduler": sched.state_dict(), "generator": gen.get_state(), "torch_rng": torch.get_rng_state(),
+                                "best": best, "best_state": best_state, "since": since, "history": history})
     model.load_state_dict(best_state)
     model.eval()
     p_test = _predict(model, blocks, split["test"])
@@ -411,7 +427,35 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
     with atomic_file(out / "model.pt") as tmp:
         torch.save(model.state_dict(), tmp)
     write_json_atomic(out / "run.json", info)
+    (out / CHECKPOINT).unlink(missing_ok=True)
     return info
+
+
+CHECKPOINT = "checkpoint.pt"
+"""The state after the last finished epoch of an unfinished training (removed when model.pt is written)."""
+
+
+def _write_checkpoint(out: Path, state: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_file(out / CHECKPOINT) as tmp:
+        torch.save(state, tmp)
+
+
+def _read_checkpoint(out: Path, resume: dict) -> dict | None:
+    """The checkpoint of an interrupted training in `out` with the same settings `resume`; None where there is none,
+    CheckpointError where it was made with other settings or cannot be read."""
+    path = out / CHECKPOINT
+    if not path.exists():
+        return None
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as e:  # a torn or foreign file: torch raises several types
+        raise CheckpointError(f"{path} cannot be read ({str(e).splitlines()[0][:80]}); pass --overwrite to start again") from None
+    differ = [k for k in resume if state.get(k) != resume[k]]
+    if differ:
+        raise CheckpointError(f"{path} is an interrupted training with other settings ({', '.join(differ)} differ); pass "
+                              "--overwrite to start again or choose another --out")
+    return state
 
 
 def load_model(run) -> tuple[FeasibilityMLP, dict]:
