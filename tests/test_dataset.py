@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from wgp.dataset import (
@@ -15,10 +16,12 @@ from wgp.dataset import (
     REQUIRED_LABEL_COLUMNS,
     SCHEMA,
     SCHEMA_VERSION,
+    SHARD_DIR,
     UNKNOWN,
     build_table,
     file_sha256,
     open_dataset,
+    shard_name,
     write_json_atomic,
     write_shard,
     y_col_exec,
@@ -98,6 +101,22 @@ def test_missing_diagnostics_are_null(tmp_path):
     got = open_dataset(tmp_path).to_numpy(["min_clearance", "ik_full", "y_col"])
     assert np.isnan(got["min_clearance"]).all() and np.isnan(got["ik_full"]).all()
     assert set(np.unique(got["y_col"])) <= {0, 1}
+
+
+def test_unknown_diagnostics_written_as_nan_are_arrow_nulls(tmp_path):
+    """A labeller's NaN (min_clearance with no branch, cond_G_f with no IK at G(f)) is stored as an Arrow null, as
+    docs/dataset.md says: null_count counts it, no NaN is stored, polars' drop_nulls removes it, and to_numpy gives NaN."""
+    cols = _columns(30)
+    cols["min_clearance"][:7] = np.nan
+    cols["cond_G_f"][5:9] = np.nan
+    write_shard(tmp_path, 0, cols)
+    table = pq.read_table(tmp_path / SHARD_DIR / shard_name(0))
+    for name, nulls in (("min_clearance", 7), ("cond_G_f", 4), ("pos_err", 0)):
+        col = table.column(name)
+        assert col.null_count == nulls, name
+        assert not np.isnan(col.drop_null().to_numpy()).any(), f"{name} stores NaN"
+    pl = pytest.importorskip("polars")
+    assert pl.read_parquet(tmp_path / SHARD_DIR / shard_name(0))["min_clearance"].drop_nulls().len() == 23
 
 
 def test_pandas_and_polars_read_it(tmp_path):

@@ -284,9 +284,13 @@ def test_real_labeller_smoke(tmp_path):
     np.testing.assert_array_equal(cols["y_ik"] == 1, cols["ik"])
     assert pq.read_schema(ds.shard_paths[0]).metadata[b"wgp.schema_version"] == b"2"
     table = ds.read()
-    nullable = {"pt_collision", "col_collision", "q_waypoints"}  # unknown where no branch / no IK at G(f)
-    empty = [c for c in LABEL_COLUMNS if c not in nullable and table.column(c).null_count]
+    # unknown where there is no branch or no IK at G(f): null on some rows, never on all of them
+    nullable = {"pt_collision", "col_collision", "q_waypoints", "min_clearance", "cond_max", "cond_G_f"}
+    empty = [c for c in LABEL_COLUMNS if table.column(c).null_count == len(table)
+             or c not in nullable and table.column(c).null_count]
     assert not empty, f"the real labeller does not return {empty}"
+    for c in ("min_clearance", "cond_max", "cond_G_f"):  # unknown is an Arrow null, never a stored NaN
+        assert not np.isnan(table.column(c).drop_null().to_numpy()).any(), c
     manifest = json.loads((tmp_path / "o" / MANIFEST_NAME).read_text())
     assert manifest["labeller_version"] >= 2 and manifest["label_definition"]["ik"]["fresh"]["pos_tol"] == 1e-3
 

@@ -253,6 +253,8 @@ def _to_arrow(name: str, values, type_: pa.DataType, n: int) -> pa.Array:
         info = np.iinfo(type_.to_pandas_dtype())
         if arr.size and (arr.min() < info.min or arr.max() > info.max):
             raise DatasetError(f"column {name} has values outside {type_}")
+    if pa.types.is_floating(type_):  # NaN marks an unknown value: stored as an Arrow null
+        return pa.array(arr.astype(type_.to_pandas_dtype()), type=type_, mask=np.isnan(arr.astype(np.float64)))
     return pa.array(arr.astype(type_.to_pandas_dtype()), type=type_)
 
 
