@@ -47,7 +47,7 @@ import numpy as np
 
 from wgp._fields import integer
 from wgp.config import RunConfig, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, TARGET_SETS, atomic_file, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, atomic_file, file_sha256, open_dataset
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
@@ -75,7 +75,7 @@ PAPER_TABLE1 = {  # % of 100 trials first solved at attempt 1, 2, 3, and failed 
     "model": (53, 30, 4, 13),
 }
 _SOLVABLE_COLUMNS = TARGET_SETS["exec"]  # a candidate feasible by these: its pose pair is solvable
-_POSE_KEY = ("support_face_i", "pedestal_i", "spin_i", "pedestal_f", "support_face_f", "spin_f")  # one (ᵂT_Oi, ᵂT_Of)
+_POSE_KEY = (*POSE_COLUMNS["pick"], *POSE_COLUMNS["place"])  # one (ᵂT_Oi, ᵂT_Of)
 _TRIAL_COLUMNS = ("candidate_id", "T_W_Oi", "T_W_Of", *_POSE_KEY, "dist_bin", "ang_bin", "route_id")
 
 

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wgp.dataset import atomic_file
+from wgp.dataset import POSE_COLUMNS, atomic_file
 from wgp.errors import DatasetError, InputError, WgpError
 
 from .runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
@@ -269,7 +269,7 @@ class Candidate:
     pair_y_col: np.ndarray
 
 
-_POSE_KEYS = ("pedestal_i", "support_face_i", "spin_i", "pedestal_f", "support_face_f", "spin_f")
+_POSE_KEYS = (*POSE_COLUMNS["pick"], *POSE_COLUMNS["place"])
 
 
 def load_candidate(data, candidate_id: int) -> Candidate:

@@ -12,7 +12,7 @@ import pytest
 
 from test_train import FAST, synthetic_dataset
 from wgp.errors import InputError
-from wgp.ranker import Ranker, parse_pose, rank
+from wgp.ranker import Ranker, rank
 from wgp.ranking import rank_pool, surviving_pool
 from wgp.scene import FACES
 from wgp.train import TrainConfig, load_model, score_pool, train_model

@@ -95,6 +95,8 @@ __all__ = [
     "SCHEMA",
     "BASE_COLUMNS",
     "LABEL_COLUMNS",
+    "POSE_FIELDS",
+    "POSE_COLUMNS",
     "REQUIRED_LABEL_COLUMNS",
     "TARGET_COLUMNS",
     "DERIVED_COLUMNS",
@@ -185,6 +187,10 @@ _FIELDS = [
 SCHEMA = pa.schema(_FIELDS, metadata={"wgp.schema_version": str(SCHEMA_VERSION)})
 """The Arrow schema of every shard."""
 
+POSE_FIELDS = ("pedestal", "support_face", "spin")
+"""An object pose in episode terms: pedestal index, support face (0..5), spin (rad) about world +Z."""
+POSE_COLUMNS = {"pick": tuple(f"{k}_i" for k in POSE_FIELDS), "place": tuple(f"{k}_f" for k in POSE_FIELDS)}
+"""The columns of the pick pose ᵂT_Oi and of the place pose ᵂT_Of in `POSE_FIELDS` terms."""
 REQUIRED_LABEL_COLUMNS = ("ik", "pt_collision", "col_collision", "y_ik", "y_col")
 TARGET_COLUMNS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt", "y_col_exec")
 """The training targets: 1 = feasible, 0 = infeasible, `UNKNOWN` (-1) = undetermined (masked out of losses)."""

@@ -56,6 +56,7 @@ from .config import RunConfig, config_hash, config_to_dict
 from .dataset import (
     LABEL_COLUMNS,
     MANIFEST_NAME,
+    POSE_FIELDS,
     REQUIRED_LABEL_COLUMNS,
     SCHEMA_VERSION,
     SHARD_DIR,
@@ -164,13 +165,12 @@ def _check_size(config: RunConfig, scene: Scene, grasps: int) -> None:
                           "are allowed")
 
 
-_POSE_COLUMNS = ("pedestal", "support_face", "spin")  # an episode's object pose, as the dataset stores it
 _PAIR_COLUMNS = ("distance", "angle", "dist_bin", "ang_bin", "route_id")  # PairSet fields copied per candidate
 
 
 def _pose_columns(episodes: EpisodeSet, rows: np.ndarray, suffix: str = "") -> dict:
-    """The _POSE_COLUMNS of `episodes` at `rows`, each name followed by `suffix`."""
-    return {f"{k}{suffix}": getattr(episodes, k)[rows] for k in _POSE_COLUMNS}
+    """The `POSE_FIELDS` of `episodes` at `rows`, each name followed by `suffix`."""
+    return {f"{k}{suffix}": getattr(episodes, k)[rows] for k in POSE_FIELDS}
 
 
 def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
@@ -204,7 +204,7 @@ def shard_inputs(plan: RunPlan, index: int) -> tuple[dict, dict, dict]:
         "place_id": place_id,
         "grasp_id": E.grasp_id[pick_id],
         **_pose_columns(E, pick_id, "_i"),
-        **{f"{k}_f": pairs[k] for k in _POSE_COLUMNS},
+        **{f"{k}_f": pairs[k] for k in POSE_FIELDS},
         "T_W_Oi": E.T_W_O[pick_id],
         "T_Oi_G": G.T_O_G[gp],
         "T_W_Of": pairs["T_W_Of"],

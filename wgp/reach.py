@@ -115,7 +115,7 @@ def reachable_span(reach: ReachMap, *, threshold: float = 0.5) -> tuple[tuple[fl
     if not 0.0 < threshold <= 1.0:
         raise ConfigError(f"threshold must be in (0, 1], got {threshold!r}")
     _check_candidate_span(cfg)
-    x0, (y0, y1) = cfg.workspace_x[0], cfg.workspace_y
+    x0 = cfg.workspace_x[0]
     sx, sy = cfg.pedestal_size
     scene = build_scene(cfg)
     nx, ny = scene.grid_shape

@@ -38,7 +38,7 @@ import torch.nn.functional as F
 from ._fields import integer, number
 from ._versions import package_versions
 from .config import run_config_from_dict
-from .dataset import MANIFEST_NAME, TARGET_SETS, UNKNOWN, atomic_file, open_dataset, write_json_atomic
+from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, atomic_file, open_dataset, write_json_atomic
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
 from .model import FeasibilityMLP
@@ -55,7 +55,7 @@ HEADS = ("ik", "col")
 SPLITS = ("route", "pose")
 """Split kinds: route-disjoint (the paper's) or pose-disjoint (`pose_split`)."""
 _INPUT_COLUMNS = ("T_W_Oi", "T_Oi_G", "T_W_Of", "meta")
-_POSE_I, _POSE_F = ("pedestal_i", "support_face_i", "spin_i"), ("pedestal_f", "support_face_f", "spin_f")
+_POSE_I, _POSE_F = POSE_COLUMNS["pick"], POSE_COLUMNS["place"]
 _KEY_COLUMNS = (*_POSE_I, *_POSE_F, "grasp_id", "grasp_face")
 _RUN_FIELDS = ("feature", "normalization", "train", "dataset")  # run.json objects every reader needs
 
