@@ -6,10 +6,11 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, MofNCompleteColumn, ProgressColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
 from rich.text import Text
 
+from cli.progress import LazyProgress
 from wgp.dataset import TARGET_COLUMNS
 from wgp.pipeline import DEFAULT_LABELLER
 
@@ -82,7 +83,7 @@ def label(
     check_backend(backend)
     cfg = load_run_config(config, preset=preset.value, seed=seed)
     console = Console()
-    with Progress(
+    with LazyProgress(
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -132,7 +133,7 @@ def reach(
     cfg = load_run_config(config, preset=preset.value)
     candidate = dataclasses.replace(cfg.scene, workspace_x=workspace_x, workspace_y=workspace_y)
     console = Console()
-    with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
+    with LazyProgress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=console) as bar:
         task = None
 

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
+
+from cli.progress import LazyProgress
 
 
 class Variant(str, enum.Enum):
@@ -39,7 +41,7 @@ _SPLIT_HELP = ("route: whole routes held out (the paper's); pose: whole object p
 
 
 def _bar(console):
-    return Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
+    return LazyProgress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=console)
 
 

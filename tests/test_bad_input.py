@@ -443,7 +443,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(name, results):
     assert len(lines) == 1 and lines[0].startswith("error: ") and phrase in lines[0], r.stderr
     assert "Traceback" not in r.stderr, r.stderr
     assert "Warp CUDA" not in r.stdout + r.stderr and "CUDA driver" not in r.stdout + r.stderr.replace(lines[0], ""), r.stderr
-    assert r.stdout.strip() == "", f"drawn before the error: {r.stdout!r}"
+    assert r.stdout == "" and r.stderr.startswith("error: "), f"drawn before the error: {r.stdout!r} {r.stderr[:40]!r}"
     assert after == before, f"files changed: {sorted(set(after) ^ set(before)) or 'contents'}"
     assert not any(k.endswith("PWNED") for k in after), "a crafted pickle ran"
 
