@@ -52,7 +52,15 @@ def _one_line_usage_error():
 
 
 class _Command(_PlainHelp, typer.core.TyperCommand):
-    """A command whose --help shows no "<bool>" metavar."""
+    """A command whose --help shows no "<bool>" metavar, and which refuses an empty option value (`--out ''` would
+    otherwise mean the current folder)."""
+
+    def parse_args(self, ctx, args):
+        for i, a in enumerate(args):
+            name, eq, value = a.partition("=")
+            if a.startswith("--") and ((eq and value == "") or (not eq and i + 1 < len(args) and args[i + 1] == "")):
+                raise UsageError(f"{name} must not be empty", ctx=ctx)
+        return super().parse_args(ctx, args)
 
 
 app = typer.Typer(cls=_OneLineUsageErrors, add_completion=False, no_args_is_help=True,

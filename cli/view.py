@@ -24,6 +24,8 @@ def view(
     inputs = load_view(data=data, candidate_id=candidate, exec_dir=exec_dir, ckpt=ckpt)  # every input checked before the server starts
     if html is not None:
         check_html_path(html)
+    if screenshot is not None:
+        check_html_path(screenshot, option="--screenshot", suffixes=(".png",))
     with LocalMeshcat() as server:
         s = draw_view(server.vis, inputs)
         parts = [f"candidate {s['candidate_id']}" if s["candidate_id"] is not None else "scene only"]

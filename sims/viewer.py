@@ -137,13 +137,15 @@ def screenshot_html(html, png, *, window=(1200, 800), budget_ms: int = 8000) -> 
     return png
 
 
-def check_html_path(path) -> Path:
-    """`path` as a Path if an HTML file can be written there (InputError otherwise)."""
+def check_html_path(path, *, option: str = "--html", suffixes=(".html", ".htm")) -> Path:
+    """`path` as a Path if a file of one of `suffixes` can be written there for `option` (InputError otherwise)."""
     path = Path(path)
     if path.is_dir():
-        raise InputError(f"--html {path} is a directory")
+        raise InputError(f"{option} {path} is a directory")
     if not path.parent.is_dir():
-        raise InputError(f"--html {path}: folder {path.parent} does not exist")
+        raise InputError(f"{option} {path}: folder {path.parent} does not exist")
+    if path.suffix.lower() not in suffixes:
+        raise InputError(f"{option} {path} must end in {' or '.join(suffixes)}")
     return path
 
 

@@ -367,6 +367,11 @@ CASES = {
     "view-ckpt-is-a-file": (lambda b, r: _view(b / "data", r, "--ckpt", str(b / "main" / "model.pt")), "cannot be read"),
     "view-html-is-a-folder": (lambda b, r: ["view", "--data", str(b / "data"), "--candidate", "0", "--html", str(r)],
                               "is a directory"),
+    "view-html-not-html": (lambda b, r: ["view", "--data", str(b / "data"), "--candidate", "0", "--html", str(r / "v.txt")],
+                           "must end in .html or .htm"),
+    "view-screenshot-not-png": (lambda b, r: _view(b / "data", r, "--screenshot", str(r / "v.txt")), "must end in .png"),
+    "train-out-empty": (lambda b, r: ["train", "--data", str(b / "data"), "--out", ""], "--out must not be empty"),
+    "label-out-empty": (lambda b, r: ["label", "--out=", "--config", str(b / "tiny.toml")], "--out must not be empty"),
     # `wgp evaluate`, `wgp compare`: checkpoints, a crafted pickle among them
     "evaluate-crafted-pickle": (lambda b, r: ["evaluate", "--ckpt", str(crafted_pickle(b, r, zipped=False)), "--data",
                                               str(b / "data")], "model.pt is not a wgp checkpoint"),
