@@ -14,16 +14,20 @@ shards that were in flight are run again on a new pool, each at most `RETRIES` t
 `setup` once and pins its kernel threads the same way; a shard whose actor dies is retried on the
 restarted actor (`RETRIES` times). `address="auto"` joins a running cluster (one that answers) or
 starts a local one bound to 127.0.0.1 (shut down at the end); the tasks write their shards themselves,
-so every node must see the output directory (one machine, or a shared filesystem).
+so every node must see the output directory (one machine, or a shared filesystem). A local cluster lives in a
+private temp folder (`RAY_TEMP_PREFIX`, mode 0700, removed with its processes at the end); where its driver
+was killed instead, the next local start ends its processes and removes the folder (`reap_ray_leftovers`).
 """
 
 import ctypes
 import math
 import multiprocessing
 import os
+import shutil
 import signal
 import socket
 import sys
+import tempfile
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -38,7 +42,8 @@ from ._warp import init_warp
 from .dataset import file_sha256
 from .errors import ConfigError, WgpError
 
-__all__ = ["BACKENDS", "CHECKPOINT_SECONDS", "RETRIES", "check_backend", "map_shards", "ray_session", "verified_shards"]
+__all__ = ["BACKENDS", "CHECKPOINT_SECONDS", "RETRIES", "RAY_TEMP_PREFIX", "check_backend", "map_shards", "ray_session",
+           "reap_ray_leftovers", "verified_shards"]
 
 BACKENDS = ("local", "ray")
 CHECKPOINT_SECONDS = 1.0
@@ -243,18 +248,83 @@ def _running_cluster() -> str | None:
     return address
 
 
-def _ray_connect(ray, address: str, workers: int) -> bool:
-    """Connect to the cluster at `address`, or start a local one; True when this call started it."""
-    if ray.is_initialized():  # the caller's own ray.init()
+RAY_TEMP_PREFIX = "wgp-ray-"
+"""Name prefix of the temp folder of a local Ray cluster started here (its `owner.pid` names the driver)."""
+_RAY_OWNER = "owner.pid"
+
+
+def _processes_under(folder: str) -> list[int]:
+    """Pids of this user's other processes whose command line names `folder` or that hold a file in it (a Ray
+    cluster's processes name its temp dir or log into it; its agents rename themselves "ray::...")."""
+    found = []
+    for entry in Path("/proc").glob("[0-9]*"):
+        try:
+            if entry.stat().st_uid != os.getuid() or int(entry.name) == os.getpid():
+                continue
+            if folder.encode() in (entry / "cmdline").read_bytes() or any(
+                    os.readlink(fd).startswith(folder + "/") for fd in (entry / "fd").iterdir()):
+                found.append(int(entry.name))
+        except (OSError, ValueError):
+            continue
+    return found
+
+
+def _end_cluster(folder: str) -> None:
+    """SIGKILL the processes of the local cluster living in `folder`, then remove the folder."""
+    for pid in _processes_under(folder):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
         return False
+    except PermissionError:
+        return True
+    return True
+
+
+def reap_ray_leftovers() -> list[str]:
+    """End the local Ray clusters started here whose driver is gone (killed): their processes and temp folders.
+    Returns the folders removed."""
+    reaped = []
+    for folder in Path(tempfile.gettempdir()).glob(RAY_TEMP_PREFIX + "*"):
+        try:
+            if folder.stat().st_uid != os.getuid() or _alive(int((folder / _RAY_OWNER).read_text())):
+                continue
+        except (OSError, ValueError):
+            continue
+        _end_cluster(str(folder))
+        reaped.append(str(folder))
+    return reaped
+
+
+def _ray_connect(ray, address: str, workers: int) -> str | None:
+    """Connect to the cluster at `address`, or start a local one; the local cluster's temp folder when this call
+    started it, else None."""
+    if ray.is_initialized():  # the caller's own ray.init()
+        return None
     quiet = {"logging_level": "warning"}
     if address == "auto":
+        reap_ray_leftovers()  # first: a killed run's cluster must not be joined while it dies
         address = _running_cluster()
         if address is None:
-            with _loopback(True):
-                ray.init(address="local", num_cpus=max(workers, cpu_thread_count()), include_dashboard=False,
-                         dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", **quiet)  # "local": not a stale record
-            return True
+            folder = tempfile.mkdtemp(prefix=RAY_TEMP_PREFIX)  # mode 0700: not the world-writable /tmp/ray
+            (Path(folder) / _RAY_OWNER).write_text(str(os.getpid()))
+            try:
+                with _loopback(True):
+                    ray.init(address="local", num_cpus=max(workers, cpu_thread_count()), include_dashboard=False,
+                             dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", _temp_dir=folder,
+                             **quiet)  # "local": not a stale record
+            except BaseException:
+                _end_cluster(folder)
+                raise
+            return folder
     try:  # Ray itself retries an unreachable address for minutes
         host, port = _host_port(address)
         socket.create_connection((host, port), timeout=10).close()
@@ -265,7 +335,7 @@ def _ray_connect(ray, address: str, workers: int) -> bool:
             ray.init(address=address, **quiet)
     except ConnectionError as e:
         raise ConfigError(f"cannot join the Ray cluster at {address!r}: {e}") from None
-    return False
+    return None
 
 
 def _ray_threads(ray, workers: int) -> int:
@@ -286,12 +356,13 @@ def ray_session(address: str = "auto", workers: int = 1):
         import ray
     except ImportError:
         raise ConfigError("--backend ray needs the ray extra: pip install -e '.[ray]'") from None
-    started = _ray_connect(ray, address, workers)
+    folder = _ray_connect(ray, address, workers)
     try:
         yield ray
     finally:
-        if started:
+        if folder is not None:
             ray.shutdown()
+            _end_cluster(folder)  # what shutdown leaves (agents that outlive it), and the folder
 
 
 def _map_ray(todo: list[int], task_args: Callable[[int], tuple], *, setup: Callable, setup_args: tuple,
