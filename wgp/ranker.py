@@ -133,6 +133,8 @@ class Ranker:
         e = config.episodes
         self._pedestals = np.asarray(e.pedestals or range(self.scene.pedestal_count), np.int64)
         self._supports = e.support_faces
+        self._trained_pedestal = np.isin(np.arange(self.scene.pedestal_count), self._pedestals)  # (P,) lookups
+        self._trained_support = np.isin(np.arange(6), self._supports)  # (6,)
         self._spins = {role: dict(zip(e.support_faces, episode_spins(e, seed=config.seed, role=role)))
                        for role in ("pick", "place")}
 
@@ -159,7 +161,7 @@ class Ranker:
                                      "robot base have none)"),
             (tilt > REST_TILT, lambda r: f"does not rest on a face: its lowest face is {math.degrees(tilt[r]):.1f} deg "
                                          f"from straight down (at most {math.degrees(REST_TILT):g} deg)"),
-            (~np.isin(face, SIDE_SUPPORTS),
+            (~_SIDE[face],
              lambda r: f"rests on {FACES[face[r]]}: every grasp of its pool would close vertically with the lower finger "
                        f"in the pedestal; the supports allowed are {', '.join(FACES[f] for f in SIDE_SUPPORTS)}"),
             (np.abs(z - rest_z) > REST_HEIGHT,
@@ -187,14 +189,14 @@ class Ranker:
             on = face == f
             gap[on] = np.abs(np.angle(np.exp(1j * (spin[on, None] - spins[None])))).min(axis=1)
         checks = (
-            (~np.isin(pedestal, self._pedestals),
+            (~self._trained_pedestal[pedestal],
              lambda r: f"pedestal {pedestal[r]} is not in the training data (it held {', '.join(map(str, self._pedestals))})"),
             (off > CENTRE_OFFSET, lambda r: f"{off[r] * 100:.1f} cm from the centre of pedestal {pedestal[r]} (the "
                                             "training poses are at pedestal centres)"),
-            (~np.isin(face, self._supports),
+            (~self._trained_support[face],
              lambda r: f"support face {FACES[face[r]]} is not in the training data (it held "
                        f"{', '.join(FACES[f] for f in self._supports)})"),
-            (np.isin(face, self._supports) & (gap > SPIN_TOL),
+            (self._trained_support[face] & (gap > SPIN_TOL),
              lambda r: f"spin {math.degrees(spin[r]):.1f} deg on {FACES[face[r]]} is not within "
                        f"{math.degrees(SPIN_TOL):g} deg of a training spin "
                        f"({', '.join(f'{math.degrees(a):.0f}' for a in np.sort(self._spins[role][int(face[r])]))} deg)"),
@@ -283,9 +285,13 @@ class Ranker:
         return np.stack([self.pose(pedestal[0], face[0], a) for a in angles])
 
 
+_SIDE = np.isin(np.arange(6), SIDE_SUPPORTS)  # (6,) face -> a side support
+_BASE_CONJ = quat_conj(support_quat(np.arange(6), np.zeros(6)))  # (6, 4) inverse rest orientation per face
+
+
 def _spin(q: np.ndarray, face: np.ndarray) -> np.ndarray:
     """(n,) spin (rad, in [0, 2π)) about world +Z of (n, 4) quaternions resting on (n,) faces (`wgp.scene.support_quat`)."""
-    q_spin = quat_mul(q, quat_conj(support_quat(face, np.zeros(len(face)))))
+    q_spin = quat_mul(q, _BASE_CONJ[face])
     return np.mod(2.0 * np.arctan2(q_spin[:, 2], q_spin[:, 3]), 2 * math.pi)
 
 
