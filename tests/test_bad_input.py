@@ -282,6 +282,10 @@ def _report(data, r, *extra):
     return ["report", "--data", str(data), "--out", str(r / "out"), *extra]
 
 
+def _rank(b, *extra):
+    return ["rank", "--ckpt", str(b / "main"), *extra]
+
+
 def _robot(urdf, *extra):
     return ["robot", "--urdf", str(urdf), "--batch", "10", *extra]
 
@@ -383,6 +387,26 @@ CASES = {
                                                 str(r)], "--json"),
     "compare-ckpt-other-variant": (lambda b, r: _compare(other_variant(b, r), r), "model.pt does not match its feature variant"),
     "compare-out-is-a-file": (lambda b, r: _compare(b / "main", _text(r, "out", "mine\n").parent), "exists and is not a directory"),
+    "compare-free-spin-out-of-range": (lambda b, r: _compare(b / "main", r, "--free-spin", "400"), "--free-spin"),
+    # `wgp rank`: poses typed in or read from a file
+    "rank-pick-on-top-face": (lambda b, r: _rank(b, "--pick", "3:+Z:0", "--place", "3:+X:0"), "rests on +Z"),
+    "rank-pose-unknown-face": (lambda b, r: _rank(b, "--pick", "3:+W:0", "--place", "3:+X:0"), "PEDESTAL:FACE:SPIN_DEG"),
+    "rank-pose-six-numbers": (lambda b, r: _rank(b, "--pick", "0.5 0 0.2 0 0 1", "--place", "3:+X:0"), "must be 7 numbers"),
+    "rank-nonunit-quaternion": (lambda b, r: _rank(b, "--pick", "0.3 0.1 0.2 0 0 0 2", "--place", "3:+X:0"),
+                                "non-unit quaternion"),
+    "rank-nan-pose": (lambda b, r: _rank(b, "--pick", "nan 0.1 0.2 0 0 0 1", "--place", "3:+X:0"), "NaN"),
+    "rank-outside-workspace": (lambda b, r: _rank(b, "--pick", "3.0 0.1 0.2 0 0 0 1", "--place", "3:+X:0"),
+                               "outside the workspace"),
+    "rank-pedestal-out-of-range": (lambda b, r: _rank(b, "--pick", "999:+X:0", "--place", "3:+X:0"), "the pedestal must be in"),
+    "rank-k-above-the-pool": (lambda b, r: _rank(b, "--pick", "3:+X:0", "--place", "5:+X:0", "-k", "999"), "smallest pool"),
+    "rank-no-place": (lambda b, r: _rank(b, "--pick", "3:+X:0"), "give --pick with --place"),
+    "rank-queries-missing": (lambda b, r: _rank(b, "--queries", str(r / "none.csv")), "does not exist"),
+    "rank-queries-not-json": (lambda b, r: _rank(b, "--queries", str(_text(r, "q.json", "[{"))), "is not valid JSON"),
+    "rank-queries-bad-suffix": (lambda b, r: _rank(b, "--queries", str(_text(r, "q.txt", "x"))), "must end in .csv or .json"),
+    "rank-queries-short-pose": (lambda b, r: _rank(b, "--queries", str(_text(r, "q.csv", "T_W_Oi,T_W_Of\n0 0 0,1 2 3\n"))),
+                                "must be 7 numbers"),
+    "rank-ckpt-missing": (lambda b, r: ["rank", "--ckpt", str(r / "none"), "--pick", "3:+X:0", "--place", "3:+X:0"],
+                          "is not a trained run"),
     # `wgp ablate`, `wgp report`
     "ablate-out-is-a-file": (lambda b, r: _ablate(b / "data", _text(r, "out", "mine\n").parent), "exists and is not a directory"),
     "report-corrupt-shard": (lambda b, r: _report(corrupt_shard(b, r), r), "is corrupt: its sha256 does not match the manifest"),

@@ -317,7 +317,8 @@ def test_compare_rank_diverse_puts_the_models_attempts_on_distinct_faces(model_r
 
 def test_compare_free_spin_chooses_the_place_and_the_grasp_jointly(model_run, tmp_path):
     """`--free-spin 4` (ours): the same trials, baseline and model; model_free's attempts are the best (spin, grasp)
-    pairs over 4 spins of the trial's place pedestal and support face, by the model's score of each pair."""
+    pairs over 4 spins of the trial's place pedestal and support face, by the model's score of each pair. Then both
+    options of ours through the CLI: `--free-spin 4 --rank diverse`."""
     fixed, free = plan_compare(model_run, 1), plan_compare(model_run, 1, free_spin=4)
     assert "free_spin" not in fixed.identity and free.identity["free_spin"] == 4
     for m in METHODS:
@@ -336,7 +337,7 @@ def test_compare_free_spin_chooses_the_place_and_the_grasp_jointly(model_run, tm
     chosen = scores[free.place["model_free"][0], free.attempts["model_free"][0]]
     np.testing.assert_allclose(chosen, best, atol=1e-6)
     out = tmp_path / "free"
-    r = _run_cli("compare", "--ckpt", str(model_run), "--trials", "1", "--free-spin", "4", "--out", str(out))
+    r = _run_cli("compare", "--ckpt", str(model_run), "--trials", "1", "--free-spin", "4", "--rank", "diverse", "--out", str(out))
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(out / "results").to_pydict()
     mine = [i for i, m in enumerate(rows["method"]) if m == "model_free"]

@@ -23,6 +23,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,6 +37,7 @@ from wgp.config import load_run_config
 from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
 from wgp.errors import DatasetError
 from wgp.pipeline import run_label
+from wgp.shards import RAY_TEMP_PREFIX, _processes_under
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -192,6 +194,9 @@ def test_a_killed_label_run_resumes_to_the_uninterrupted_shards(toml, reference,
     ids = open_dataset(out).read(["candidate_id"]).column(0).to_numpy()
     np.testing.assert_array_equal(ids, np.arange(len(open_dataset(reference))))  # nothing lost or duplicated
     assert not list((out / "shards").glob(".*.tmp"))
+    unknown = open_dataset(out).read(["min_clearance", "cond_max", "cond_G_f"])  # diagnostics the labeller lacks
+    assert sum(c.null_count for c in unknown.columns) > 0, "no unknown diagnostic: the check below cannot tell"
+    assert not any(np.isnan(c.drop_null().to_numpy()).any() for c in unknown.columns), "an unknown stored as NaN"
 
 
 def _alive(pid: int) -> bool:
@@ -384,6 +389,33 @@ def test_ray_auto_with_a_dead_cluster_recorded_starts_a_local_one(toml, referenc
     run_label(load_run_config(toml), tmp_path / "ray", workers=2, backend="ray")
     assert addresses == ["local"]  # never the dead address, on which Ray would retry for minutes
     assert _digests(tmp_path / "ray") == _digests(reference)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (pip install -e '.[ray]')")
+@pytest.mark.usefixtures("ray_env")
+def test_a_killed_ray_driver_leaves_nothing_once_the_next_command_starts(toml, reference, tmp_path):
+    """`wgp label --backend ray` killed with SIGKILL leaves the processes of the cluster it started (some rename
+    themselves ray::...) and that cluster's private folder; the next `wgp label --backend ray` ends them before it
+    starts its own, resumes to the uninterrupted shards, and leaves no process and no folder behind."""
+    temp = Path(tempfile.gettempdir())
+    before = set(temp.glob(RAY_TEMP_PREFIX + "*"))
+    out = tmp_path / "o"
+    args = ("label", "--config", str(toml), "--out", str(out), "--workers", "2", "--backend", "ray")
+    p = _wgp(*args)
+    try:
+        _wait_for_shards(p, out, 1, timeout=300)
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        p.stdout.close()
+        p.stderr.close()
+    (folder,) = set(temp.glob(RAY_TEMP_PREFIX + "*")) - before
+    assert _processes_under(str(folder)), "nothing was left: the test cannot tell"
+    r = _finish(_wgp(*args))
+    assert r.returncode == 0, r.stderr
+    assert not folder.exists() and _processes_under(str(folder)) == []
+    assert set(temp.glob(RAY_TEMP_PREFIX + "*")) == before, "the second run left its cluster's folder"
+    assert _digests(out) == _digests(reference)
 
 
 # ---- exec-sim: one candidate's physics or planner fails --------------------------------------------------

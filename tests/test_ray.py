@@ -10,7 +10,6 @@ import importlib.util
 import json
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -23,7 +22,7 @@ from wgp.config import load_run_config
 from wgp.dataset import MANIFEST_NAME
 from wgp.errors import ConfigError
 from wgp.pipeline import run_label
-from wgp.shards import RAY_TEMP_PREFIX, _processes_under, map_shards, reap_ray_leftovers
+from wgp.shards import RAY_TEMP_PREFIX, map_shards
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -101,26 +100,6 @@ def test_ray_backend_gives_the_local_shards(tmp_path, ray_env):
     assert json.loads((tmp_path / "ray" / MANIFEST_NAME).read_text())["complete"]
     left = [f for f in Path(tempfile.gettempdir()).glob(RAY_TEMP_PREFIX + "*") if f.stat().st_mtime >= started]
     assert left == [], f"the local cluster's folder was left behind: {left}"
-
-
-@needs_ray
-def test_a_killed_drivers_cluster_is_ended_by_the_next_start(ray_env):
-    """SIGKILL of a driver that started its own cluster leaves its processes (some rename themselves ray::...) and
-    its temp folder; the next local start (`reap_ray_leftovers`, run first) ends every one and removes the folder."""
-    code = ("import os, signal, sys; from wgp.shards import ray_session\n"
-            "with ray_session('auto', 2) as ray:\n"
-            "    print(ray._private.worker.global_worker.node.get_temp_dir_path(), flush=True)\n"
-            "    os.kill(os.getpid(), signal.SIGKILL)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert r.returncode == -signal.SIGKILL, r.stderr
-    folder = r.stdout.split()[-1]
-    assert Path(folder).name.startswith(RAY_TEMP_PREFIX) and Path(folder).is_dir()
-    assert _processes_under(folder), "no process of the killed cluster is left: the test cannot tell"
-    t0 = time.monotonic()
-    assert folder in reap_ray_leftovers()
-    while _processes_under(folder) and time.monotonic() - t0 < 5:
-        time.sleep(0.1)
-    assert _processes_under(folder) == [] and not Path(folder).exists()
 
 
 @needs_ray
