@@ -18,11 +18,13 @@ cannot be read is an error, and so is a run with nothing to report. The ROC and 
 the model's test routes of its own dataset (``data``, else ``data/``, else the path in its run.json); a
 dataset with another manifest is not used for them.
 
-Output ``OUT`` (default ``DIR/report``): ``report.html``, ``report.md`` and the PNGs they show, built in
+Output ``OUT`` (default ``DIR/report``): ``report.html`` (one file to send: its images are embedded as data
+URIs), ``report.md`` and the PNGs it links, built in
 a temporary folder beside ``OUT`` and renamed into place, so a failed run leaves no partial report. An
 existing ``OUT`` is replaced only if it is empty or holds a report.
 """
 
+import base64
 import csv
 import html
 import itertools
@@ -393,6 +395,8 @@ def _exec_section(rep: _Report, sec: _Section, exec_dir: Path) -> None:
     ok = success & np.isfinite(res["e_t"]) & np.isfinite(res["e_R"])
     if ok.any():
         plt = _plt()
+        from matplotlib.ticker import MaxNLocator
+
         e_t, e_R = 1000.0 * res["e_t"][ok], np.degrees(res["e_R"][ok])
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
         for ax, v, tol, unit, what in ((ax1, e_t, 1000.0 * tol_t, "mm", "position error e_t"),
@@ -401,6 +405,7 @@ def _exec_section(rep: _Report, sec: _Section, exec_dir: Path) -> None:
             ax.axvline(tol, color="tab:red", ls="--", lw=2, label=f"tolerance {tol:.0f} {unit}")
             ax.set(xlabel=f"{what} ({unit})", ylabel="successful candidates (count)",
                    title=f"{what}: median {np.median(v):.2f} {unit}")
+            ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # counts: no fractional ticks
             ax.legend()
         title = f"Final object pose error of the {int(ok.sum()):,} executed successes"
         fig.suptitle(title)
@@ -546,7 +551,9 @@ def _render(rep: _Report, title: str, sources: list[str]) -> tuple[str, str]:
                        *("| " + " | ".join(_md_cell(c) for c in r) + " |" for r in rows), ""]
             else:
                 _, file, ftitle, caption = b
-                h += ["<figure>", f'<img src="{e(file)}" alt="{e(ftitle)}">', f"<figcaption>{e(caption)}</figcaption>", "</figure>"]
+                data = base64.b64encode((rep.tmp / file).read_bytes()).decode("ascii")
+                h += ["<figure>", f'<img src="data:image/png;base64,{data}" alt="{e(ftitle)}" data-file="{e(file)}">',
+                      f"<figcaption>{e(caption)}</figcaption>", "</figure>"]
                 md += [f"![{ftitle}]({file})", "", f"*{caption}*", ""]
     h.append("</body></html>")
     return "\n".join(h) + "\n", "\n".join(md)

@@ -6,6 +6,7 @@ The inputs are small and real: the synthetic dataset of `test_train` and a 2-epo
 exec-sim run written by the exec-sim writers (`RunDir`, `results_table`), Table 1 by `wgp compare`'s own
 `table1` / `_write_table1` on hand-made attempts, Table 2 by `wgp ablate`'s writer on hand-made rows."""
 
+import base64
 import json
 import math
 import os
@@ -112,18 +113,21 @@ def run_root(tmp_path_factory):
 
 
 class _Page(HTMLParser):
-    """The <img> sources and the <figure> blocks (their image and caption) of a page."""
+    """The <img> files (`data-file`) and their embedded bytes, and the <figure> blocks (image file and caption)."""
 
     def __init__(self):
         super().__init__()
-        self.images, self.figures, self._fig, self._in_caption = [], [], None, False
+        self.images, self.figures, self._fig, self._in_caption, self.embedded = [], [], None, False, {}
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
         if tag == "img":
-            self.images.append(a.get("src"))
+            src = a.get("src") or ""
+            assert src.startswith("data:image/png;base64,"), f"an image is not embedded: {src[:60]}"
+            self.images.append(a.get("data-file"))
+            self.embedded[a.get("data-file")] = base64.b64decode(src.split(",", 1)[1])
             if self._fig is not None:
-                self._fig["img"] = a.get("src")
+                self._fig["img"] = a.get("data-file")
         elif tag == "figure":
             self._fig = {"img": None, "caption": ""}
         elif tag == "figcaption":
@@ -155,6 +159,7 @@ def _check_images(out: Path, page: _Page) -> None:
         assert fig["img"] in pngs and len(fig["caption"].strip()) > 20, fig
     for name in pngs:
         assert (out / name).stat().st_size > MIN_PNG_BYTES, name
+        assert page.embedded[name] == (out / name).read_bytes(), f"report.html embeds another {name}"
         with Image.open(out / name) as im:
             im.verify()
         with Image.open(out / name) as im:
