@@ -13,7 +13,7 @@ except ImportError:
 
 from warp_kernels import InputError as KernelInputError
 from warp_kernels import resolve_device
-from wgp._warp import init_warp
+from wgp import init_warp
 from wgp.errors import WgpError
 
 

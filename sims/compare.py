@@ -45,7 +45,7 @@ from typing import Callable
 
 import numpy as np
 
-from wgp._fields import integer
+from wgp.fields import integer
 from wgp.config import RunConfig, run_config_from_dict
 from wgp.dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, atomic_file, file_sha256, open_dataset
 from wgp.episodes import seeded_rng, select_grasps

@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from wgp._fields import integer
+from wgp.fields import integer
 from wgp.config import RunConfig, config_hash, run_config_from_dict
 from wgp.dataset import MANIFEST_NAME, TARGET_COLUMNS, TARGET_SETS, file_sha256, open_dataset
 from wgp.errors import InputError

@@ -29,7 +29,7 @@ import numpy as np
 import pyarrow as pa
 
 from warp_kernels import eval_fk
-from wgp._fields import number
+from wgp.fields import number
 from wgp.config import config_section, read_toml
 from wgp.errors import ConfigError
 from wgp.labels import LabelContext

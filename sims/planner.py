@@ -55,7 +55,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from wgp._fields import integer, number, numbers
+from wgp.fields import integer, number, numbers
 from wgp.collision import CollisionChecker
 from wgp.errors import ConfigError, InputError
 from wgp.transforms import check_poses

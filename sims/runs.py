@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from wgp._versions import package_versions
+from wgp.versions import package_versions
 from wgp.dataset import remove_temp_files, write_json_atomic, write_table_atomic
 from wgp.errors import DatasetError, InputError
 from wgp.runlock import writer_lock

@@ -53,7 +53,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import warp as wp
 
-from wgp._fields import integer, number, numbers
+from wgp.fields import integer, number, numbers
 from wgp.errors import ConfigError, InputError
 from wgp.robot import Robot, load_robot
 from wgp.transforms import check_poses

@@ -61,3 +61,20 @@ def test_help_text_renders_as_written():
             for p in group.commands[name].params:
                 if isinstance(p, click.Option):
                     assert p.help, f"wgp {name} {p.opts[0]} has no help text"
+
+
+def test_no_package_imports_another_packages_private_module():
+    """wgp, sims, cli and warp_kernels use each other through public modules only: no `from other._private import`."""
+    packages = ("wgp", "sims", "cli", "warp_kernels")
+    found = []
+    for pkg in packages:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+                for name in names:
+                    top, *rest = name.split(".")
+                    if top in packages and top != pkg and any(part.startswith("_") for part in rest):
+                        found.append(f"{path.relative_to(ROOT)}: {name}")
+    assert found == []

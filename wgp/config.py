@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._fields import integer
+from .fields import integer
 from .dataset import canonical_sha256
 from .episodes import EpisodeConfig
 from .errors import ConfigError

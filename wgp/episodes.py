@@ -33,7 +33,7 @@ from enum import Enum
 
 import numpy as np
 
-from ._fields import integer, integers, member, number
+from .fields import integer, integers, member, number
 from .errors import ConfigError
 from .grasps import GraspSet
 from .scene import Scene

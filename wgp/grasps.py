@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fields import number, numbers
+from .fields import number, numbers
 from .errors import ConfigError, InputError
 from .robot import PANDA_MAX_OPENING, PANDA_TCP_OFFSET
 from .scene import FACE_NORMALS, SceneConfig

@@ -64,7 +64,7 @@ from .collision import (
     CollisionChecker,
     fit_link_spheres,
 )
-from ._fields import integer, number
+from .fields import integer, number
 from .errors import ConfigError, InputError
 from .robot import Robot, load_robot
 from .template import SEGMENTS, TemplateConfig, template_path, template_waypoints

@@ -40,7 +40,7 @@ from enum import Enum
 import numpy as np
 
 from .episodes import EpisodeSet, seeded_rng
-from ._fields import integer, member, number, numbers
+from .fields import integer, member, number, numbers
 from .errors import ConfigError
 from .transforms import quat_angle
 

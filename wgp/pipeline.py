@@ -50,8 +50,8 @@ from typing import Callable
 
 import numpy as np
 
-from ._versions import package_versions
-from ._fields import integer
+from .versions import package_versions
+from .fields import integer
 from .config import RunConfig, config_hash, config_to_dict
 from .dataset import (
     LABEL_COLUMNS,

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._fields import number, numbers
+from .fields import number, numbers
 from .errors import ConfigError, InputError
 from .transforms import quat_from_axis_angle, quat_mul, pose_apply
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._fields import number
+from .fields import number
 from .errors import InputError
 from .transforms import check_poses, pose_mul, quat_angle, quat_rotate
 

@@ -35,8 +35,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ._fields import integer, number
-from ._versions import package_versions
+from .fields import integer, number
+from .versions import package_versions
 from .config import run_config_from_dict
 from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, atomic_file, open_dataset, write_json_atomic
 from .errors import ConfigError, DatasetError, WgpError
