@@ -21,10 +21,12 @@ class Preset(str, Enum):
 
 
 class _RateColumn(ProgressColumn):
-    """Candidates per second."""
+    """Candidates labelled per second by this run so far, start-up and compilation included (the summary's figure)."""
 
     def render(self, task) -> Text:
-        return Text("—" if task.speed is None else f"{task.speed:,.0f} cand/s", style="progress.data.speed")
+        done = task.completed - task.fields.get("start", 0)
+        rate = done / task.elapsed if task.elapsed and done > 0 else None
+        return Text("—" if rate is None else f"{rate:,.0f} cand/s", style="progress.data.speed")
 
 
 def _bin_label(k: int, edges, unit: str, scale: float = 1.0) -> str:
@@ -41,7 +43,8 @@ def print_summary(summary, console: Console) -> None:
     console.print(
         f"[bold]{summary.candidates:,}[/] candidates in {summary.shards} shards at {summary.path} "
         f"({summary.shards_skipped} already done); {summary.seconds:.1f} s"
-        + (f", {summary.candidates_per_s:,.0f} candidates/s" if summary.candidates_per_s else "")
+        + (f", {summary.candidates_per_s:,.0f} candidates/s end to end (start-up and kernel compilation included)"
+           if summary.candidates_per_s else "")
     )
     if summary.timings:
         console.print("time (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(summary.timings.items())))
@@ -78,11 +81,15 @@ def label(
     from wgp.config import load_run_config
     from wgp.pipeline import run_label
 
+    from wgp import kernel_cache_is_cold
     from wgp.shards import check_backend
 
     check_backend(backend)
     cfg = load_run_config(config, preset=preset.value, seed=seed)
     console = Console()
+    if kernel_cache_is_cold():
+        console.print("compiling Warp kernels: the first run on this machine takes about a minute longer (the kernels "
+                      "are cached for later runs)")
     with LazyProgress(
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
@@ -98,7 +105,7 @@ def label(
         def progress(done: int, total: int) -> None:
             nonlocal task
             if task is None:
-                task = bar.add_task("labelling", total=total, completed=done)
+                task = bar.add_task("labelling", total=total, completed=done, start=done)
             else:
                 bar.update(task, completed=done)
 

@@ -334,3 +334,22 @@ def test_real_labeller_labels_depend_only_on_the_candidate(tmp_path):
         va, vb = tables[0].column(name).take(ia).to_pylist(), tables[7].column(name).take(ib).to_pylist()
         assert va == vb or np.array_equal(np.array(va, dtype=float), np.array(vb, dtype=float), equal_nan=True), name
     assert 0 < np.mean(tables[0].column("y_col").to_pylist()) < 1
+
+
+def test_a_cold_kernel_cache_is_announced(tmp_path):
+    """`wgp.kernel_cache_is_cold` (behind `wgp label`'s first-run line) is True for an empty Warp cache and False once
+    it holds the sweep kernels (a stand-in entry here: compiling them would take a minute)."""
+    import os
+    import subprocess
+    import sys
+
+    def cold() -> bool:
+        env = {**os.environ, "WARP_CACHE_PATH": str(tmp_path)}
+        r = subprocess.run([sys.executable, "-c", "import wgp; print(wgp.kernel_cache_is_cold())"], env=env,
+                           capture_output=True, text=True, check=True)
+        return r.stdout.strip().splitlines()[-1] == "True"
+
+    assert cold()
+    version_dirs = [p for p in tmp_path.iterdir() if p.is_dir()]  # Warp keeps one folder per Warp version
+    (version_dirs[0] if version_dirs else tmp_path).joinpath("wp_warp_kernels.sweep_0123abcd").mkdir()
+    assert not cold()

@@ -1,10 +1,10 @@
 """wgp: grasp-dependent placement feasibility for a Franka Panda moving a cuboid between pedestals."""
 
-from ._warp import init_warp
+from ._warp import init_warp, kernel_cache_is_cold
 from .errors import WgpError
 
 __version__ = "0.1.0"
-__all__ = ["WgpError", "init_warp", "rank", "Ranker", "__version__"]
+__all__ = ["WgpError", "init_warp", "kernel_cache_is_cold", "rank", "Ranker", "__version__"]
 
 
 def __getattr__(name: str):

@@ -10,7 +10,7 @@ import os
 import sys
 import tempfile
 
-__all__ = ["init_warp"]
+__all__ = ["init_warp", "kernel_cache_is_cold"]
 
 _NO_DRIVER = "Could not find or load the NVIDIA CUDA driver"
 _done = False
@@ -37,3 +37,22 @@ def init_warp() -> None:
         text = caught.read().decode(errors="replace")
     sys.stderr.write("".join(line for line in text.splitlines(keepends=True) if _NO_DRIVER not in line))
     _done = True
+
+
+def kernel_cache_is_cold() -> bool:
+    """True where Warp's kernel cache holds none of `warp_kernels`' sweep kernels: the next labelling run compiles
+    them (about a minute on 2 cores) before its first shard."""
+    import warp as wp
+
+    init_warp()
+    cache = wp.config.kernel_cache_dir
+    return not cache or not any(p.name.startswith("wp_warp_kernels.sweep") for p in _entries(cache))
+
+
+def _entries(folder: str):
+    from pathlib import Path
+
+    try:
+        return list(Path(folder).iterdir())
+    except OSError:
+        return []
