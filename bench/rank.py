@@ -26,7 +26,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import machine_info, median_time  # noqa: E402
+from _common import machine_info  # noqa: E402
 
 
 def _synthetic_ckpt(root: Path) -> Path:
@@ -36,6 +36,19 @@ def _synthetic_ckpt(root: Path) -> Path:
     data = synthetic_dataset(root / "data")
     train_model(data, root / "model", TrainConfig(**FAST))
     return root / "model"
+
+
+def _paired(a, b, *, repeats: int, warmup: int = 2) -> tuple[float, float]:
+    """Median wall times (s) of `a()` and `b()`, timed alternately (A B A B) so load changes hit both alike."""
+    for _ in range(warmup):
+        a(), b()
+    ta, tb = [], []
+    for _ in range(repeats):
+        for f, out in ((a, ta), (b, tb)):
+            t0 = time.perf_counter()
+            f()
+            out.append(time.perf_counter() - t0)
+    return statistics.median(ta), statistics.median(tb)
 
 
 def _queries(ranker, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -73,12 +86,11 @@ def main(argv=None):
             scores = score_pool(ranker.model, ranker.info, Oi[q], Of[q], ranker.grasps)
             return rank_pool(scores, surviving_pool(ranker.grasps.face, int(face)), 3)
 
-        ours_1 = median_time(lambda: ranker.rank(Oi[0], Of[0], 3), repeats=51, warmup=3)
-        ref_1 = median_time(lambda: reference(0), repeats=51, warmup=3)
+        ours_1, ref_1 = _paired(lambda: ranker.rank(Oi[0], Of[0], 3), lambda: reference(0), repeats=51)
         assert np.array_equal(ranker.grasps.grasp_id[reference(0)], ranker.rank(Oi[0], Of[0], 3).grasp_id[0])
-        ours_b = median_time(lambda: ranker.rank(Oi, Of, 3), repeats=3)
         sub = min(args.batch, 256)
-        ref_b = median_time(lambda: [reference(q) for q in range(sub)], repeats=3) * args.batch / sub
+        ours_b, ref_sub = _paired(lambda: ranker.rank(Oi, Of, 3), lambda: [reference(q) for q in range(sub)], repeats=3)
+        ref_b = ref_sub * args.batch / sub
 
         wgp = Path(sys.executable).with_name("wgp")
         cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
