@@ -24,7 +24,7 @@ class _RateColumn(ProgressColumn):
     """Candidates labelled per second by this run so far, start-up and compilation included (the summary's figure)."""
 
     def render(self, task) -> Text:
-        done = task.completed - task.fields.get("start", 0)
+        done = task.completed - task.fields.get("first", 0)
         rate = done / task.elapsed if task.elapsed and done > 0 else None
         return Text("—" if rate is None else f"{rate:,.0f} cand/s", style="progress.data.speed")
 
@@ -105,7 +105,7 @@ def label(
         def progress(done: int, total: int) -> None:
             nonlocal task
             if task is None:
-                task = bar.add_task("labelling", total=total, completed=done, start=done)
+                task = bar.add_task("labelling", total=total, completed=done, first=done)
             else:
                 bar.update(task, completed=done)
 

@@ -366,6 +366,21 @@ def test_a_read_only_output_dir_is_one_line_and_leaves_the_files_untouched(toml,
     assert _tree(out) == before
 
 
+@needs_unshare
+def test_a_complete_dataset_on_a_read_only_mount_is_summarised_not_rewritten(toml, reference, tmp_path):
+    """Rerunning `wgp label` on a finished dataset writes nothing, so it works on a read-only mount."""
+    out = tmp_path / "o"
+    shutil.copytree(reference, out)
+    before = _tree(out)
+    script = f'mount --bind "{out}" "{out}" && mount -o remount,bind,ro "{out}" && exec "$@"'
+    prefix = ["unshare", "--map-root-user", "--mount", "sh", "-c", script, "sh"]
+    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=prefix))
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())
+    assert f"{len(open_dataset(reference)):,} candidates in 7 shards" in text and "(7 already done)" in text, text
+    assert _tree(out) == before
+
+
 # ---- Ray: a cluster that died ------------------------------------------------------------------------------
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (pip install -e '.[ray]')")

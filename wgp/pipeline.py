@@ -480,9 +480,15 @@ def run_label(
         skipped = len(done)
         timings: dict[str, float] = {"plan": t_plan}
         try:
-            _write_manifest(out, plan, identity, done, preset=preset)
-            labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers, progress=progress,
-                                     timings=timings, preset=preset, backend=backend, address=address)
+            if len(done) == plan.shard_count and read_manifest(out).get("complete") is True:
+                labelled = 0  # a complete dataset: nothing is written (it may sit on a read-only mount)
+                if progress:
+                    progress(plan.candidates, plan.candidates)
+            else:
+                _write_manifest(out, plan, identity, done, preset=preset)
+                labelled = _label_shards(plan, module, out, identity, done, device=device, workers=workers,
+                                         progress=progress, timings=timings, preset=preset, backend=backend,
+                                         address=address)
         except BaseException:
             if created and not done:  # failed before any shard (e.g. a bad device): leave nothing behind
                 _remove_dataset_files(out)
