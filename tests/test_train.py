@@ -197,6 +197,12 @@ def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
     assert all(not (float(row["trajectory_col"]) < 0 or float(row["trajectory_col"]) > 1) for row in rows)  # NaN: none ran
     table = (out / "table2.md").read_text()
     assert "| main-quat | Abs | ✓ | ✓ | Pick | 53 |" in table and "0.982" in table and "0.899" in table  # next to the paper's
+    pose = subprocess.run([*wgp, "train", "--data", str(data), "--out", str(tmp_path / "pose"), "--split", "pose", "--epochs",
+                           "2", "--batch-size", "512"], capture_output=True, text=True, timeout=600)
+    assert pose.returncode == 0, pose.stderr
+    info = json.loads((tmp_path / "pose" / "run.json").read_text())  # no test row's pick or place episode seen in training
+    assert info["train"]["split_kind"] == "pose" and info["split_routes"] is None
+    assert info["test_overlap"] == {"place_episodes_seen": 0.0, "pick_episodes_seen": 0.0}
     bad = subprocess.run([*wgp, "evaluate", "--ckpt", str(out / "main-6d"), "--data", str(tmp_path / "missing")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [f"error: {tmp_path / 'missing'} is not a wgp label dataset: no manifest.json"]
