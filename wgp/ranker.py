@@ -111,6 +111,9 @@ class Ranker:
         from .train import load_model
 
         model, info = load_model(ckpt)
+        if data is None and not (Path(info["dataset"]["path"]) / MANIFEST_NAME).is_file():
+            raise InputError(f"the dataset {ckpt} was trained on, {info['dataset']['path']} (as run.json records it), is not "
+                             "found from here; pass its folder as data (--data)")
         data = Path(data if data is not None else info["dataset"]["path"])
         manifest = read_manifest(data)
         if file_sha256(data / MANIFEST_NAME) != info["dataset"]["manifest_sha256"]:
