@@ -23,7 +23,7 @@ with the same orientation. In library calls:
    and the trajectory (`q` (T, 9) arm rad + finger openings m, `object_pose` (T, 7), `phase`, `contacts`).
 4. `sims.viewer` — `draw_scene`, `draw_robot`, `draw_object` (the cuboid, and its target as a green ghost),
    then `animate_trajectory(vis, robot, q, object_pose, rate)`, a meshcat animation of every link and the
-   object (press play in the viewer's Animations panel); `server.write_html(path)` exports it.
+   object (press play in the viewer's Animations panel); `server.publish(html)` exports it to one HTML file, or serves it without one.
 
 `--test` asserts that the candidate succeeded, that the object ended within 2 cm of its target, that it
 was carried (lifted above its start during the transit), and that the HTML file holds the animation.
@@ -115,14 +115,7 @@ def main(argv=None):
 
     with LocalMeshcat() as server:
         draw(server.vis, scene, robot, candidate, traj, executor.rate)
-        if args.html is not None:
-            print(f"wrote {server.write_html(args.html)}")
-        else:
-            print(f"meshcat: {server.web_url}  (open it, press play under Animations; Ctrl-C to stop)")
-            try:
-                server.process.wait()
-            except KeyboardInterrupt:
-                pass
+        server.publish(args.html, hint="open it, press play under Animations; Ctrl-C to stop")
     if args.test:
         _self_check(candidate, record, traj, args.html)
         print("test passed")

@@ -90,14 +90,7 @@ def main(argv=None):
     if traj is not None:
         with LocalMeshcat() as server:
             draw(server.vis, scene, robot, candidate, traj, executor.rate)
-            if args.html is not None:
-                print(f"wrote {server.write_html(args.html)}")
-            else:
-                print(f"meshcat: {server.web_url}  (press play under Animations; Ctrl-C to stop)")
-                try:
-                    server.process.wait()
-                except KeyboardInterrupt:
-                    pass
+            server.publish(args.html, hint="press play under Animations; Ctrl-C to stop")
     if args.test:
         ids = list(ranker.grasps.grasp_id)
         assert all(pool[ids.index(g)] for g in fixed.grasp_id[0]), "a ranked grasp is outside the surviving pool"

@@ -20,7 +20,7 @@ good model; `wgp train` trains a real one). Then, in library calls:
    (not the face the object stands on, not ±Z); `wgp.ranking.rank_pool(scores, pool, 3)` — the top 3 of it.
 5. `sims.viewer.LocalMeshcat()` + `build_view(vis, data=..., candidate_id=..., ckpt=...)` — the scene, the
    Panda, the object and its green target ghost, every pooled grasp as a gripper marker coloured by score
-   (red 0 → green 1), the top 3 drawn larger; `server.write_html(path)` writes it as one HTML file.
+   (red 0 → green 1), the top 3 drawn larger; `server.publish(html)` writes it as one HTML file (or serves it without one).
    Without `--html` the viewer is served on 127.0.0.1 until Ctrl-C.
 
 `--test` asserts that the top 3 are in the surviving pool, sorted by score, that the viewer highlighted
@@ -128,15 +128,7 @@ def main(argv=None):
 
     with LocalMeshcat() as server:
         summary = build_view(server.vis, data=data, candidate_id=cid, ckpt=ckpt)
-        if args.html is not None:
-            html = server.write_html(args.html)
-            print(f"wrote {html}")
-        else:
-            print(f"meshcat: {server.web_url}  (Ctrl-C to stop)")
-            try:
-                server.process.wait()
-            except KeyboardInterrupt:
-                pass
+        server.publish(args.html)
     if args.test:
         _self_check(grasps, scores, pool, top, summary, args.html)
         print("test passed")

@@ -213,6 +213,18 @@ class LocalMeshcat:
             tmp.write_text(html, encoding="utf-8")
         return path
 
+    def publish(self, html=None, *, hint: str = "Ctrl-C to stop") -> None:
+        """Write the view to the HTML file `html` and say so, or, without one, print the URL (with `hint`) and serve
+        until the server stops or Ctrl-C: how the examples end."""
+        if html is not None:
+            print(f"wrote {self.write_html(html)}")
+            return
+        print(f"meshcat: {self.web_url}  ({hint})")
+        try:
+            self.process.wait()
+        except KeyboardInterrupt:
+            pass
+
     def close(self) -> None:
         """Terminate the server's process group and reap it (idempotent)."""
         window = getattr(self, "_window", None)

@@ -353,15 +353,19 @@ def test_a_full_tmpfs_is_one_line_and_leaves_the_files_untouched(toml, partial, 
     assert {k.removeprefix("./"): v for k, v in after.items()} == _sha256_tree(partial)
 
 
+def _read_only_mount(folder: Path) -> list[str]:
+    """A command prefix that runs the command with `folder` bind-mounted read-only onto itself (root ignores chmod)."""
+    script = f'mount --bind "{folder}" "{folder}" && mount -o remount,bind,ro "{folder}" && exec "$@"'
+    return ["unshare", "--map-root-user", "--mount", "sh", "-c", script, "sh"]
+
+
 @needs_unshare
 def test_a_read_only_output_dir_is_one_line_and_leaves_the_files_untouched(toml, partial, tmp_path):
     """The dataset directory bind-mounted read-only onto itself (root ignores chmod; not a read-only mount)."""
     out = tmp_path / "o"
     shutil.copytree(partial, out)
     before = _tree(out)
-    script = f'mount --bind "{out}" "{out}" && mount -o remount,bind,ro "{out}" && exec "$@"'
-    prefix = ["unshare", "--map-root-user", "--mount", "sh", "-c", script, "sh"]
-    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=prefix))
+    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=_read_only_mount(out)))
     _assert_one_line_error(r, "cannot write", str(out / MANIFEST_NAME), "Read-only file system")
     assert _tree(out) == before
 
@@ -372,9 +376,7 @@ def test_a_complete_dataset_on_a_read_only_mount_is_summarised_not_rewritten(tom
     out = tmp_path / "o"
     shutil.copytree(reference, out)
     before = _tree(out)
-    script = f'mount --bind "{out}" "{out}" && mount -o remount,bind,ro "{out}" && exec "$@"'
-    prefix = ["unshare", "--map-root-user", "--mount", "sh", "-c", script, "sh"]
-    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=prefix))
+    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=_read_only_mount(out)))
     assert r.returncode == 0, r.stderr
     text = " ".join(r.stdout.split())
     assert f"{len(open_dataset(reference)):,} candidates in 7 shards" in text and "(7 already done)" in text, text

@@ -299,19 +299,20 @@ def _remove_dataset_files(out: Path) -> None:
             shards.rmdir()
 
 
-def _prepare_output(out: Path, identity: dict, overwrite: bool) -> dict[int, dict]:
-    """Create or check the output directory; returns the verified finished shards {index: entry}."""
+def _prepare_output(out: Path, identity: dict, overwrite: bool) -> tuple[dict[int, dict], bool]:
+    """Create or check the output directory; returns the verified finished shards {index: entry} and whether the
+    stored manifest says the dataset is complete."""
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {out} exists and is not a directory")
     if not out.exists() or not any(out.iterdir()):
-        return {}
+        return {}, False
     if not (out / MANIFEST_NAME).is_file():
         raise DatasetError(f"--out {out} is not empty and holds no wgp dataset; choose a new or empty directory")
     manifest = read_manifest(out)
     same = all(manifest.get(k) == v for k, v in identity.items())
     if overwrite:
         _remove_dataset_files(out)
-        return {}
+        return {}, False
     if not same:
         diff = [k for k, v in identity.items() if manifest.get(k) != v]
         raise DatasetError(
@@ -319,7 +320,7 @@ def _prepare_output(out: Path, identity: dict, overwrite: bool) -> dict[int, dic
             f"pass --overwrite to replace it or choose another directory"
         )
     remove_temp_files(out / SHARD_DIR)
-    return verified_shards(out, manifest.get("shards", []), identity["shard_rows"])
+    return verified_shards(out, manifest.get("shards", []), identity["shard_rows"]), manifest.get("complete") is True
 
 
 def _write_manifest(out: Path, plan: RunPlan, identity: dict, done: dict[int, dict], *, preset: str | None) -> None:
@@ -476,11 +477,11 @@ def run_label(
     out = Path(out_dir)
     identity = _identity(plan, labeller, module, device)
     with writer_lock(out) as created:
-        done = _prepare_output(out, identity, overwrite)
+        done, complete = _prepare_output(out, identity, overwrite)
         skipped = len(done)
         timings: dict[str, float] = {"plan": t_plan}
         try:
-            if len(done) == plan.shard_count and read_manifest(out).get("complete") is True:
+            if complete and len(done) == plan.shard_count:
                 labelled = 0  # a complete dataset: nothing is written (it may sit on a read-only mount)
                 if progress:
                     progress(plan.candidates, plan.candidates)

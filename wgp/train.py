@@ -24,7 +24,6 @@ bit for bit, on the CPU; another thread count sums in another order and gives ot
 """
 
 import dataclasses
-import hashlib
 import math
 import time
 from dataclasses import dataclass
@@ -38,7 +37,7 @@ import torch.nn.functional as F
 from .fields import integer, number
 from .versions import package_versions
 from .config import run_config_from_dict
-from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, atomic_file, open_dataset, write_json_atomic
+from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, atomic_file, file_sha256, open_dataset, write_json_atomic
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
 from .model import FeasibilityMLP
@@ -243,7 +242,7 @@ def _data_normalization(manifest: dict) -> Normalization:
 
 def _dataset_identity(path: Path, manifest: dict) -> dict:
     return {"path": str(path), "config_hash": manifest.get("config_hash"), "candidates": manifest.get("candidates_total"),
-            "manifest_sha256": hashlib.sha256((path / MANIFEST_NAME).read_bytes()).hexdigest()}
+            "manifest_sha256": file_sha256(path / MANIFEST_NAME)}
 
 
 def _load(data, spec, target: str, norm: Normalization | None = None):
@@ -612,7 +611,7 @@ def _trained(run: Path, data, config: TrainConfig) -> dict | None:
     if not (run / "model.pt").exists():
         return None
     _, info = load_model(run)
-    same_data = info["dataset"].get("manifest_sha256") == hashlib.sha256((Path(data) / MANIFEST_NAME).read_bytes()).hexdigest()
+    same_data = info["dataset"].get("manifest_sha256") == file_sha256(Path(data) / MANIFEST_NAME)
     stored, wanted = info["train"], _train_record(config)
     differ = [k for k in wanted if stored.get(k) != wanted[k]] + ([] if same_data else ["dataset"])
     if differ:
