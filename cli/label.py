@@ -166,7 +166,7 @@ def reach(
     same = all(math.isclose(a, b, abs_tol=1e-9) for a, b in zip((*preset_span[0], *preset_span[1]), (x0, x1, y0, y1)))
     console.print(f"the {preset.value} preset's span {preset_span[0]}, {preset_span[1]} " + ("matches it" if same else "differs"), soft_wrap=True)
     if plot is not None:
-        from sims.report import plot_reach
+        from present.report import plot_reach
 
         plot_reach(rmap, span, plot, threshold=threshold)
         console.print(f"wrote {plot}")

@@ -1,4 +1,4 @@
-"""`wgp report`: an HTML and markdown report of a pipeline run, with plots (`sims.report`)."""
+"""`wgp report`: an HTML and markdown report of a pipeline run, with plots (`present.report`)."""
 
 from pathlib import Path
 
@@ -15,7 +15,7 @@ def report(
     out: Path = typer.Option(None, "--out", help="Output folder (default DIR/report); an older report there is replaced."),
 ):
     """Write report.html and report.md with PNG plots: label rates per bin, ROC and reliability, Succ@K, e_t / e_R, throughput, Tables 1 and 2."""
-    from sims.report import build_report
+    from present.report import build_report
 
     r = build_report(run, data=data, ckpt=ckpt, exec_dir=exec_dir, compare=compare, ablate=ablate, out=out)
     for line in r["skipped"]:

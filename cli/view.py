@@ -1,4 +1,4 @@
-"""`wgp view`: the scene, a candidate's grasps and template path, and an executed trajectory in meshcat (`sims.viewer`)."""
+"""`wgp view`: the scene, a candidate's grasps and template path, and an executed trajectory in meshcat (`present.viewer`)."""
 
 import time
 import webbrowser
@@ -19,7 +19,7 @@ def view(
     """Show the scene, the Panda, a candidate's grasp pool and template path, and its executed trajectory (meshcat on 127.0.0.1)."""
     import tempfile
 
-    from sims.viewer import LocalMeshcat, ViewerError, check_html_path, draw_view, load_view, screenshot_html
+    from present.viewer import LocalMeshcat, ViewerError, check_html_path, draw_view, load_view, screenshot_html
 
     inputs = load_view(data=data, candidate_id=candidate, exec_dir=exec_dir, ckpt=ckpt)  # every input checked before the server starts
     if html is not None:

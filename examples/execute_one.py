@@ -21,7 +21,7 @@ with the same orientation. In library calls:
    50 Hz (approach, close the fingers, lift, transit, descend, open, retreat, settle) and returns the
    outcome record (`success`, `failure`, the final position error `e_t` m and angle error `e_R` rad, ...)
    and the trajectory (`q` (T, 9) arm rad + finger openings m, `object_pose` (T, 7), `phase`, `contacts`).
-4. `sims.viewer` — `draw_scene`, `draw_robot`, `draw_object` (the cuboid, and its target as a green ghost),
+4. `present.viewer` — `draw_scene`, `draw_robot`, `draw_object` (the cuboid, and its target as a green ghost),
    then `animate_trajectory(vis, robot, q, object_pose, rate)`, a meshcat animation of every link and the
    object (press play in the viewer's Animations panel); `server.publish(html)` exports it to one HTML file, or serves it without one.
 
@@ -38,7 +38,7 @@ from wgp import init_warp
 
 init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
 from sims.execute import PHASES, Executor  # noqa: E402
-from sims.viewer import LocalMeshcat, animate_trajectory, draw_object, draw_robot, draw_scene  # noqa: E402
+from present.viewer import LocalMeshcat, animate_trajectory, draw_object, draw_robot, draw_scene  # noqa: E402
 from wgp.grasps import generate_grasps  # noqa: E402
 from wgp.labels import LabelConfig, make_label_context  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402

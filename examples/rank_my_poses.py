@@ -35,7 +35,7 @@ init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no
 from execute_one import draw  # noqa: E402
 from score_and_view import tiny_data, tiny_model  # noqa: E402
 from sims.execute import Executor  # noqa: E402
-from sims.viewer import LocalMeshcat  # noqa: E402
+from present.viewer import LocalMeshcat  # noqa: E402
 from wgp.labels import LabelConfig, make_label_context  # noqa: E402
 from wgp.ranker import Ranker, parse_pose  # noqa: E402
 from wgp.ranking import surviving_pool  # noqa: E402

@@ -11,14 +11,14 @@ Without `--data` it labels a tiny dataset into OUT/data (`wgp.pipeline.run_label
 trains a tiny model on it into OUT/model (`wgp.train.train_model`, 30 short epochs: enough to rank, not a
 good model; `wgp train` trains a real one). Then, in library calls:
 
-1. `sims.viewer.load_candidate(data, candidate_id)` — the row's pick pose ᵂT_Oi, place pose ᵂT_Of and
+1. `present.viewer.load_candidate(data, candidate_id)` — the row's pick pose ᵂT_Oi, place pose ᵂT_Of and
    the face the object stands on at pick (default: the dataset's first candidate).
 2. `wgp.grasps.generate_grasps(config.grasps, scene.cuboid_size)` — the whole grasp lattice ᴼT_G.
 3. `wgp.train.score_pool(model, info, T_W_Oi, T_W_Of, grasps)` — (G,) scores, the product of the IK and
    collision heads' probabilities, for that one pick/place.
 4. `wgp.ranking.surviving_pool(grasps.face, support_face_i)` — the grasps a gripper can reach at pick
    (not the face the object stands on, not ±Z); `wgp.ranking.rank_pool(scores, pool, 3)` — the top 3 of it.
-5. `sims.viewer.LocalMeshcat()` + `build_view(vis, data=..., candidate_id=..., ckpt=...)` — the scene, the
+5. `present.viewer.LocalMeshcat()` + `build_view(vis, data=..., candidate_id=..., ckpt=...)` — the scene, the
    Panda, the object and its green target ghost, every pooled grasp as a gripper marker coloured by score
    (red 0 → green 1), the top 3 drawn larger; `server.publish(html)` writes it as one HTML file (or serves it without one).
    Without `--html` the viewer is served on 127.0.0.1 until Ctrl-C.
@@ -35,7 +35,7 @@ import numpy as np
 from wgp import init_warp
 
 init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
-from sims.viewer import LocalMeshcat, build_view, load_candidate  # noqa: E402
+from present.viewer import LocalMeshcat, build_view, load_candidate  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
 from wgp.grasps import generate_grasps  # noqa: E402
 from wgp.pipeline import run_label  # noqa: E402

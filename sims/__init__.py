@@ -1,9 +1,10 @@
-"""The executed simulation and its presentation (the `sim` extra: Newton, OMPL, meshcat, matplotlib).
+"""The executed simulation (the `sim` extra: Newton with MuJoCo, OMPL): the labels' candidates run in physics.
 
 - `gate` (the IK gate along both template halves), `planner` (OMPL RRT-Connect checked by our Warp
   collision kernels), `world` (the Newton / MuJoCo world: the Panda and a cuboid held by friction),
   `execute` (one candidate: gate, plan, physics, outcome);
 - `exec_sim` (`wgp exec-sim`: the executed set and label agreement), `compare` (`wgp compare`: Table 1),
-  `runs` (their resumable run folders);
-- `viewer` (`wgp view`: meshcat) and `report` (`wgp report`: HTML and markdown with plots).
+  `runs` (their resumable run folders).
+
+What a user looks at (the viewer, the report) is in `present`, one layer up.
 """

@@ -14,7 +14,7 @@ and after the load event the state of every image, as data attributes of ``<html
 carries back. The console lines Chromium writes to stderr (``--enable-logging=stderr``) are scanned for
 "Uncaught" as well. A deliberately broken page checks that these detectors do fire.
 
-The report page is `sims.report.build_report`'s on a small synthetic label dataset (a stand-in page with
+The report page is `present.report.build_report`'s on a small synthetic label dataset (a stand-in page with
 two matplotlib PNGs where that module is absent); ``WGP_REPORT_HTML=/path/report.html`` checks any other
 report. Chromium is the Debian package `chromium` (``.ci/run`` installs it), or the browser that
 ``WGP_CHROMIUM`` names; if it is missing, the test installs it with apt-get where it can (root, apt-get
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sims.viewer import BROWSERS, headless_chromium_command
+from present.viewer import BROWSERS, headless_chromium_command
 WINDOW = (800, 600)
 MIN_STD = 10.0  # screenshot pixel std (0..255): a blank page is ~0, the meshcat background gradient ~59
 MIN_DRAWN = 0.005  # share of pixels that must differ from the empty scene's screenshot (the test scene: ~3 %)
@@ -162,7 +162,7 @@ def inspect_page(chromium: str, page: Path, work: Path) -> dict:
 def viewer_pages(tmp_path_factory) -> tuple[Path, Path]:
     """(an exported view: the scene, the Panda, the cuboid, its target, a few scored grasps and a short animation;
     the same viewer with an empty scene), both written by `LocalMeshcat.write_html`."""
-    from sims.viewer import READY_Q, LocalMeshcat, animate_trajectory, draw_grasps, draw_object, draw_robot, draw_scene
+    from present.viewer import READY_Q, LocalMeshcat, animate_trajectory, draw_grasps, draw_object, draw_robot, draw_scene
     from wgp.grasps import generate_grasps
     from wgp.robot import load_robot
     from wgp.scene import build_scene
@@ -216,16 +216,16 @@ def _stand_in_report(out: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def report_page(tmp_path_factory) -> Path:
-    """WGP_REPORT_HTML if set; else `sims.report.build_report` on a small synthetic label dataset (its heat maps);
+    """WGP_REPORT_HTML if set; else `present.report.build_report` on a small synthetic label dataset (its heat maps);
     else, without that module, the stand-in page."""
     env = os.environ.get("WGP_REPORT_HTML")
     if env:
         return Path(env)
     out = tmp_path_factory.mktemp("report")
     try:
-        from sims.report import build_report
+        from present.report import build_report
     except ModuleNotFoundError as e:
-        if e.name != "sims.report":
+        if e.name != "present.report":
             raise
         return _stand_in_report(out)
     from test_train import synthetic_dataset

@@ -63,18 +63,41 @@ def test_help_text_renders_as_written():
                     assert p.help, f"wgp {name} {p.opts[0]} has no help text"
 
 
+LAYERS = ("warp_kernels", "wgp", "sims", "present", "cli")
+"""The packages, bottom to top (docs/architecture.md): imports point down only."""
+
+
+def _absolute_imports(pkg: str):
+    """(file, imported name) of every absolute import in package `pkg`; `from a.b import c` gives a.b and a.b.c."""
+    for path in sorted((ROOT / pkg).rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            for name in names:
+                yield path.relative_to(ROOT), name
+
+
 def test_no_package_imports_another_packages_private_module():
-    """wgp, sims, cli and warp_kernels use each other through public modules only: no `from other._private import`."""
-    packages = ("wgp", "sims", "cli", "warp_kernels")
+    """The packages use each other through public modules only: no `from other._private import`."""
     found = []
-    for pkg in packages:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            for node in ast.walk(ast.parse(path.read_text())):
-                names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
-                if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-                for name in names:
-                    top, *rest = name.split(".")
-                    if top in packages and top != pkg and any(part.startswith("_") for part in rest):
-                        found.append(f"{path.relative_to(ROOT)}: {name}")
+    for pkg in LAYERS:
+        for path, name in _absolute_imports(pkg):
+            top, *rest = name.split(".")
+            if top in LAYERS and top != pkg and any(part.startswith("_") for part in rest):
+                found.append(f"{path}: {name}")
     assert found == []
+
+
+def test_imports_point_down():
+    """No package imports one above it in LAYERS (wgp and sims know nothing of present or cli)."""
+    found = [f"{path}: {name}" for pkg in LAYERS for path, name in _absolute_imports(pkg)
+             if name.split(".")[0] in LAYERS[LAYERS.index(pkg) + 1:]]
+    assert found == []
+
+
+def test_present_loads_meshcat_and_matplotlib_only_when_drawing():
+    code = "import sys, json, present.viewer, present.report; print(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    loaded = {m.split(".")[0] for m in json.loads(out.stdout.strip().splitlines()[-1])}
+    assert not loaded & {"meshcat", "matplotlib", "torch", "newton", "ompl", "mujoco"}, loaded

@@ -1,4 +1,4 @@
-"""`wgp report` (`sims.report`): a full run root gives an HTML and markdown report whose every PNG is a real
+"""`wgp report` (`present.report`): a full run root gives an HTML and markdown report whose every PNG is a real
 image with a caption; Tables 1 and 2 sit next to the paper's numbers; missing or unreadable parts are skipped
 with a line, explicit ones are errors; a failed run leaves nothing; an empty run is one line and exit code 2.
 
@@ -21,10 +21,7 @@ import pytest
 from PIL import Image
 from test_train import synthetic_dataset
 
-from sims.compare import _write_table1, table1
-from sims.exec_sim import EXEC_MANIFEST, read_exec_results, results_table
-from sims.execute import _empty_record
-from sims.report import (
+from present.report import (
     REPORT_HTML,
     REPORT_MD,
     _bin_labels,
@@ -33,6 +30,9 @@ from sims.report import (
     _roc,
     build_report,
 )
+from sims.compare import _write_table1, table1
+from sims.exec_sim import EXEC_MANIFEST, read_exec_results, results_table
+from sims.execute import _empty_record
 from sims.runs import RunDir
 from wgp.errors import InputError
 from wgp.train import PAPER_TABLE2, TrainConfig, _write_table, head_metrics, train_model

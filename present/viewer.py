@@ -9,7 +9,7 @@ and playback of an executed trajectory (`wgp view`).
 **Server.** meshcat 0.3.2's own `meshcat-server` binds its ZMQ socket to 127.0.0.1 but its HTTP /
 WebSocket server to every interface, and `Visualizer.close()` is broken. `LocalMeshcat` runs the same
 bridge (`meshcat.servers.zmqserver.ZMQWebSocketBridge`) in a subprocess of its own
-(``python -m sims.viewer --meshcat-server``) with both sockets bound to `LOCALHOST`, in a new process
+(``python -m present.viewer --meshcat-server``) with both sockets bound to `LOCALHOST`, in a new process
 group that `close()` (or leaving the `with` block, or interpreter exit) terminates and reaps; a server
 whose parent dies without closing it (SIGKILL) exits by itself within a second.
 `write_html` asks that server for `static_html()`, which needs no browser.
@@ -43,10 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sims.runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
 from wgp.dataset import POSE_COLUMNS, atomic_file
 from wgp.errors import DatasetError, InputError, WgpError
-
-from .runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
 
 __all__ = ["BROWSERS", "headless_chromium_command", "screenshot_html", "frame_camera", "LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
            "read_trajectory", "link_poses", "draw_scene", "draw_robot", "draw_object", "draw_grasps",
@@ -169,7 +168,7 @@ class LocalMeshcat:
 
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_REPO), env.get("PYTHONPATH", "")) if p)
-        self.process = subprocess.Popen([sys.executable, "-u", "-m", "sims.viewer", _SERVER_FLAG], stdin=subprocess.DEVNULL,
+        self.process = subprocess.Popen([sys.executable, "-u", "-m", "present.viewer", _SERVER_FLAG], stdin=subprocess.DEVNULL,
                                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
         atexit.register(self.close)
         lines: queue.Queue = queue.Queue()

@@ -371,9 +371,9 @@ def _model_section(rep: _Report, sec: _Section, ckpt: Path, data: Path | None) -
 # ---- executed simulation --------------------------------------------------------------------------
 
 def _exec_section(rep: _Report, sec: _Section, exec_dir: Path) -> None:
-    from .exec_sim import EXEC_FORMAT, EXEC_MANIFEST, label_agreement, read_exec_results
-    from .runs import read_run_manifest
-    from .execute import FAILURES
+    from sims.exec_sim import EXEC_FORMAT, EXEC_MANIFEST, label_agreement, read_exec_results
+    from sims.execute import FAILURES
+    from sims.runs import read_run_manifest
 
     res = read_exec_results(exec_dir)
     n = len(res["candidate_id"])
