@@ -9,9 +9,10 @@ import warp as wp
 
 from warp_kernels import InputError, KinematicChain, LinkHulls, value_checks
 from warp_kernels.sdf import BoxEnvironment, MeshEnvironment, ObjectGeometry
+from warp_kernels.spheres import SphereModel
 from warp_kernels.sweep import (
-    HIT_NONE, HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD, SphereModel, SweepResult,
-    check_collisions, sweep_collisions,
+    HIT_NONE, HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD, SweepResult, check_collisions,
+    sweep_collisions,
 )
 
 _TOL = 1e-5

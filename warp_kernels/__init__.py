@@ -46,6 +46,7 @@ from .sdf import (
     env_object_distance,
     eval_sdf,
 )
+from .spheres import SphereModel, SphereModelData
 from .sweep import (
     HIT_NONE,
     HIT_OBJECT_ENV,
@@ -55,8 +56,6 @@ from .sweep import (
     OBJECT_FIXED,
     OBJECT_HELD,
     OBJECT_NONE,
-    SphereModel,
-    SphereModelData,
     SweepResult,
     check_collisions,
     sweep_collisions,

@@ -31,6 +31,7 @@ import warp as wp
 from ._launch import chain_kernels
 from ._validate import check_poses, check_vec3
 from .chain import JOINT_FIXED, JOINT_REVOLUTE, KinematicChain, _link_arg, joint_transform
+from .spheres import SphereModelData, _link_spheres_distance
 
 __all__ = ["ChainFunctions", "chain_functions"]
 
@@ -108,8 +109,6 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
     vec_q = wp.types.vector(length=max(dof, 1), dtype=wp.float32)
     mat_J = wp.types.matrix(shape=(6, max(dof, 1)), dtype=wp.float32)
     mat_links = wp.types.matrix(shape=(n, 7), dtype=wp.float32)  # row i: link i's world pose [p, quat]
-
-    from .sweep import SphereModelData, _link_spheres_distance  # sweep builds its kernels on these functions
 
     @wp.func(module=module)
     def _row_pose(P: mat_links, i: int) -> wp.transform:
