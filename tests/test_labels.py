@@ -1,5 +1,7 @@
 """Path-aware labels on hand-made candidates whose answers are known from the geometry."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import warp as wp
@@ -157,6 +159,29 @@ def test_labels_do_not_depend_on_batch_order_or_company(ctx, scene, grasps):
         np.testing.assert_array_equal(shuffled[k], out[k][perm], err_msg=k)
         np.testing.assert_array_equal(half[k], out[k][: n // 2], err_msg=k)
     assert 0 < out["ik"].mean() < 1 and (out["ik_starts"] > 1).any(), "the mix must exercise the branch search"
+
+
+def test_the_reach_certificate_changes_no_label(ctx, scene, grasps):
+    """Labels with the reach certificate equal, column for column, the labels of the same context with a bound that
+    rejects nothing, on a random mix where it fires both ways: rows whose G(f) has IK but whose place sweep has a
+    certified sample (their extra starts are counted, not spent) and rows whose G(f) has none (no forward start)."""
+    from wgp.robot import ReachBound
+    from wgp.template import template_path
+
+    args = random_candidates(scene, grasps, 160, np.random.default_rng(11))
+    nothing = ReachBound(shoulder=np.zeros(3), r_min=0.0, r_max=np.inf, wrist_centre=np.zeros(3),
+                         wrist_normal=np.array([0.0, 0.0, 1.0]), wrist_radius=0.0)
+    plain = label(dataclasses.replace(ctx, reach=nothing), *args)
+    out = label(ctx, *args)
+    for k in plain:
+        np.testing.assert_array_equal(out[k], plain[k], err_msg=k)
+    place = template_path(None, args[2], args[1], TemplateConfig(), "place")
+    certified = ctx.reach.unreachable(place.samples, pos_tol=ctx.labels.ik_pos_tol, rot_tol=ctx.labels.ik_rot_tol).any(axis=1)
+    assert not out["ik"][certified].any()
+    known = np.array([c is not None for c in out["col_collision"]])
+    assert (certified & known & (out["ik_starts"] == ctx.labels.ik_starts)).sum() >= 3
+    assert (certified & ~known).sum() >= 3
+    assert out["ik"].sum() >= 0.5 * len(certified)  # and most rows are feasible ones the certificate let through
 
 
 def test_ik_negatives_have_no_branch_and_the_waypoint_chain_is_real(ctx, scene, grasps, pk_chain, robot):

@@ -41,6 +41,11 @@ by a row id: the pick side by the pick episode (ᵂT_Oi, ᴼT_G), the place-side
 (ᵂT_Of, ᴼT_G), the chain over L(i) → G(f) by the pair. The same candidate gets the same labels in any
 dataset, shard or position, under any run seed and any pairing.
 Pick-side work (P(i), G(i), L(i)) is done once per pick and reused by all its pairs.
+
+Certified unreachable targets (`wgp.robot.ReachBound`: the wrist cannot get there within the joint limits)
+get no IK solve that can only fail and whose result is not stored: no extra starts on a place sweep with such
+a sample (its `ik_starts` counts them all, as the search would), no forward start at P(f), no chain waypoint
+solve there. The labels are the same as without the certificate, byte for byte.
 """
 
 import dataclasses
@@ -66,7 +71,7 @@ from .collision import (
 )
 from .fields import integer, number
 from .errors import ConfigError, InputError
-from .robot import Robot, load_robot
+from .robot import ReachBound, Robot, load_robot, reach_bound
 from .template import SEGMENTS, TemplateConfig, template_path, template_waypoints
 
 __all__ = ["LABELLER_VERSION", "LabelConfig", "LabelContext", "make_label_context", "label_definition", "label_shard",
@@ -171,7 +176,7 @@ def label_definition(labels: LabelConfig) -> dict:
 
 @dataclass
 class LabelContext:
-    """What a worker builds once: the robot, its collision model, the template and IK settings.
+    """What a worker builds once: the robot, its collision model, the template, IK settings and reach certificate.
 
     `timings` accumulates seconds per stage ("template", "ik", "collision") over `label_shard` calls.
     """
@@ -181,6 +186,7 @@ class LabelContext:
     template: TemplateConfig
     labels: LabelConfig
     ik: dict  # name -> IKConfig, see `_ik_configs`
+    reach: ReachBound  # the robot's certificate of unreachable tool poses
     timings: dict = field(default_factory=lambda: {"template": 0.0, "ik": 0.0, "collision": 0.0})
 
     @property
@@ -194,7 +200,8 @@ def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, 
     checker = CollisionChecker(robot, scene, margin=labels.margin, finger_opening=labels.finger_opening,
                                clearance=labels.clearance, narrow_tol=labels.narrow_tol,
                                surface_spacing=labels.sphere_spacing, device=device)
-    return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels))
+    return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels),
+                        reach=reach_bound(robot))
 
 
 def content_keys(*arrays: np.ndarray) -> np.ndarray:
@@ -242,6 +249,11 @@ def _solve(ctx: LabelContext, targets: np.ndarray, seeds, config: IKConfig, keys
                    config=config, problem=keys).numpy()
     ctx.timings["ik"] += time.perf_counter() - t0
     return out
+
+
+def _unreachable(ctx: LabelContext, targets: np.ndarray) -> np.ndarray:
+    """(...) bool: tool targets (..., 7) that no IK solve can reach within the labeller's tolerances (`ctx.reach`)."""
+    return ctx.reach.unreachable(targets, pos_tol=ctx.labels.ik_pos_tol, rot_tol=ctx.labels.ik_rot_tol)
 
 
 def _conditioning(ctx: LabelContext, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -327,13 +339,15 @@ def _chain(ctx: LabelContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.
 
     Each waypoint is warm-started from the previous solution; where that does not converge, the converged
     solution of `ik_seeds` starts nearest to the previous one is kept. A row stops at its first unsolved
-    waypoint. Returns q (batch, K, dof) (NaN where unsolved) and ok (batch, K).
+    waypoint, or before a certified unreachable one (not solved: it would fail). Returns q (batch, K, dof)
+    (NaN where unsolved) and ok (batch, K).
     """
     b, K = targets.shape[:2]
     q = np.full((b, K, q_prev.shape[1]), np.nan, np.float32)
     ok = np.zeros((b, K), bool)
+    unreachable = _unreachable(ctx, targets)  # (b, K)
     for k in range(K):
-        rows = np.flatnonzero(~np.isnan(q_prev[:, 0]))
+        rows = np.flatnonzero(~np.isnan(q_prev[:, 0]) & ~unreachable[:, k])
         if rows.size == 0:
             break
         res = _solve(ctx, targets[rows, k], q_prev[rows], ctx.ik["chain"], seed_keys(keys[rows], salt + k))
@@ -409,6 +423,8 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     place = template_path(None, T_W_Of[todo], T_O_G[todo], ctx.template, "place")
     ctx.timings["template"] += time.perf_counter() - t0
     rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
+    hopeless = np.zeros(m, bool)  # a sample of S is certified unreachable: every start fails
+    hopeless[todo] = _unreachable(ctx, place.samples).any(axis=1)
     # given starts: the chain's G(f) solution, else its last solved waypoint (NaN = absent)
     last = np.maximum((~np.isnan(q_wp[:, :, 0])).sum(axis=1) - 1, 0)
     seeds = q_wp[np.arange(len(q_wp)), last][todo][:, None, :]
@@ -425,16 +441,20 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
         real = np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[:, None]  # padding leads
         solved = _take_branches(ctx, out, todo, res, 0, real, T_O_G)
         keep = ~solved & out["col_known"][todo]  # unsolved rows whose G(f) is reachable try the next start
+        if start == 0:  # ... unless hopeless: they count every start, tracking none
+            out["starts"][todo[keep & hopeless[todo]]] = lcfg.ik_starts
+            keep &= ~hopeless[todo]
         todo, rev, counts = todo[keep], rev[keep], counts[keep]
         if todo.size == 0:
             break
     # Rows whose G(f) no start solved: one forward start at P(f), tracked to G(f) (near the edge of reach a
-    # fresh solve at G(f) can miss a solution that continuation from P(f) finds).
+    # fresh solve at G(f) can miss a solution that continuation from P(f) finds); hopeless rows count it only.
     lost = np.flatnonzero(~reused & ~out["col_known"])
+    out["starts"][lost] += 1
+    lost = lost[~hopeless[lost]]
     if lost.size:
         fwd = template_path(None, T_W_Of[lost], T_O_G[lost], ctx.template, "place")
         res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(ids[lost], _SALT_PLACE + 1))
-        out["starts"][lost] += 1
         real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
         out["col_known"][lost[_take_branches(ctx, out, lost, res, -1, real, T_O_G)]] = True  # the padding repeats G(f)
     at_G = np.flatnonzero(~reused & out["col_known"])  # G(f) from a fresh search: check it

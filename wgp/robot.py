@@ -16,8 +16,10 @@ import numpy as np
 from warp_kernels import KinematicChain
 
 from .errors import ModelError
+from .transforms import pose_to_matrix, quat_to_matrix
 
-__all__ = ["Joint", "Robot", "load_robot", "panda_description_dir", "PANDA_TCP_OFFSET", "PANDA_MAX_OPENING"]
+__all__ = ["Joint", "Robot", "ReachBound", "load_robot", "reach_bound", "panda_description_dir", "PANDA_TCP_OFFSET",
+           "PANDA_MAX_OPENING"]
 
 PANDA_TCP_OFFSET = (0.0, 0.0, 0.1034)  # m, TCP in the panda_hand frame (+Z is the approach axis)
 PANDA_MAX_OPENING = 0.08  # m, full finger opening (0.04 per finger)
@@ -330,6 +332,116 @@ def load_robot(
         max_opening=float(max_opening),
         allowed_collisions=allowed,
         _collision_elems={k: v for k, v in collisions.items() if v},
+    )
+
+
+_ON_AXIS = 1e-9  # m: a point this close to a joint axis lies on it (the URDF's offsets are exact to far better)
+_NUMERIC_SLACK = 1e-4  # m: float32 FK and residuals in the IK kernels, and float32 target poses, err far less
+
+
+@dataclass(frozen=True)
+class ReachBound:
+    """A provable test that a tool-point pose has no IK solution within the joint limits (a certificate).
+
+    For a 7R arm shaped like the Panda (joint 2's origin S on axes 1, 2 and 3; joint 6's origin W, the
+    wrist, on axes 5 and 6; the tool rigid on link 7), the distance |W − S| depends on joint 4 alone, so
+    it lies in [r_min, r_max] over joint 4's limits. Given the tool pose, W lies on a circle about axis 7
+    (joint 7 turns link 6 about it): `wrist_centre`, `wrist_normal` and `wrist_radius`, in the tool-point
+    frame. A pose is unreachable when that whole circle lies outside the shell r_min ≤ |W − S| ≤ r_max,
+    widened by what an IK success may leave: `pos_tol` + `rot_tol` × (|wrist_centre| + wrist_radius) (the
+    tool-point error moves every circle point by at most that), plus a numerical slack.
+
+    A robot of another shape gets the bound that rejects nothing (r_min = 0, r_max = inf).
+
+    Attributes:
+        shoulder: (3,) S in the base frame, m.
+        r_min, r_max: the range of |W − S| over joint 4's limits, m.
+        wrist_centre: (3,) centre of W's circle in the tool-point frame, m.
+        wrist_normal: (3,) unit normal of that circle (axis 7) in the tool-point frame.
+        wrist_radius: radius of that circle, m.
+    """
+
+    shoulder: np.ndarray
+    r_min: float
+    r_max: float
+    wrist_centre: np.ndarray
+    wrist_normal: np.ndarray
+    wrist_radius: float
+
+    def unreachable(self, targets, *, pos_tol: float, rot_tol: float) -> np.ndarray:
+        """(...) bool: True where no in-limit configuration puts the tool point within `pos_tol` (m) and
+        `rot_tol` (rad) of the target poses `targets` (..., 7) [x, y, z, qx, qy, qz, qw] (base frame)."""
+        T = np.asarray(targets, np.float64)
+        R = quat_to_matrix(T[..., 3:])
+        centre = T[..., :3] + R @ self.wrist_centre
+        normal = R @ self.wrist_normal
+        v = self.shoulder - centre
+        h = (v * normal).sum(axis=-1)
+        rho = np.linalg.norm(v - h[..., None] * normal, axis=-1)
+        near, far = np.hypot(h, rho - self.wrist_radius), np.hypot(h, rho + self.wrist_radius)  # |W − S| on the circle
+        slack = pos_tol + rot_tol * (np.linalg.norm(self.wrist_centre) + self.wrist_radius) + _NUMERIC_SLACK
+        return (near > self.r_max + slack) | (far < self.r_min - slack)
+
+
+def _cos_range(lo: float, hi: float) -> tuple[float, float]:
+    """(min, max) of cos over the interval [lo, hi] (rad)."""
+    def holds(c):  # some c + 2πk in [lo, hi]
+        return math.ceil((lo - c) / (2 * math.pi)) <= math.floor((hi - c) / (2 * math.pi))
+
+    ends = (math.cos(lo), math.cos(hi))
+    return (-1.0 if holds(math.pi) else min(ends)), (1.0 if holds(0.0) else max(ends))
+
+
+def reach_bound(robot: Robot) -> ReachBound:
+    """The `ReachBound` of `robot`, derived from its URDF joint origins, axes and joint 4's limits."""
+    none = ReachBound(shoulder=np.zeros(3), r_min=0.0, r_max=math.inf, wrist_centre=np.zeros(3), wrist_normal=np.array([0.0, 0.0, 1.0]),
+                      wrist_radius=0.0)
+    arm = [robot.joint(n) for n in robot.arm_joints]
+    if len(arm) != 7 or any(j.type not in ("revolute", "continuous") for j in arm) or any(
+            b.parent != a.child for a, b in zip(arm, arm[1:])):
+        return none
+    by_child = {j.child: j for j in robot.joints}
+    F = np.eye(4)  # link 7 -> tool point
+    F[:3, 3] = robot.tcp_offset
+    link = robot.tool_link
+    while link != arm[6].child:
+        j = by_child.get(link)
+        if j is None or j.type != "fixed":
+            return none
+        F = pose_to_matrix(j.origin) @ F
+        link = j.parent
+    t = [j.origin[:3] for j in arm]  # joint k's origin in link k-1's frame
+    Rx = [quat_to_matrix(j.origin[3:]) for j in arm]  # joint k's frame in link k-1's frame
+    a = [j.axis / np.linalg.norm(j.axis) for j in arm]  # in joint k's frame
+
+    def on_axis(p, k):  # the point p of link k's frame lies on axis k (so it is fixed in link k-1 too)
+        return np.linalg.norm(np.cross(p, a[k])) <= _ON_AXIS
+
+    S3 = -Rx[2].T @ t[2]  # S (link 2's origin) in link 3's frame
+    if not (on_axis(t[1], 0) and on_axis(S3, 2) and on_axis(t[5], 4)):
+        return none
+    shoulder = t[0] + Rx[0] @ t[1]
+    W4 = t[4] + Rx[4] @ t[5]  # W in link 4's frame
+    d = Rx[3].T @ (S3 - t[3])  # S in joint 4's frame, about whose axis W4 turns
+    hw, hd = W4 @ a[3], d @ a[3]
+    wp, dp = W4 - hw * a[3], d - hd * a[3]
+    rw, rd = float(np.linalg.norm(wp)), float(np.linalg.norm(dp))
+    base = (hw - hd) ** 2 + rw**2 + rd**2  # |W − S|² = base − 2 rw rd cos(q4 + θ)
+    if rw * rd < 1e-12:
+        cmin = cmax = 0.0
+    else:
+        e1 = dp / rd
+        theta = math.atan2(wp @ np.cross(a[3], e1), wp @ e1)
+        cmin, cmax = _cos_range(arm[3].lower + theta, arm[3].upper + theta)
+    u = -Rx[6].T @ t[6]  # W in link 7's frame at q7 = 0; q7 turns it about a[6]
+    Finv = np.linalg.inv(F)
+    return ReachBound(
+        shoulder=shoulder,
+        r_min=math.sqrt(max(base - 2 * rw * rd * cmax, 0.0)),
+        r_max=math.sqrt(base - 2 * rw * rd * cmin),
+        wrist_centre=Finv[:3, :3] @ (a[6] * (u @ a[6])) + Finv[:3, 3],
+        wrist_normal=Finv[:3, :3] @ a[6],
+        wrist_radius=float(np.linalg.norm(u - a[6] * (u @ a[6]))),
     )
 
 
