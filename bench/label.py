@@ -10,21 +10,31 @@ on the 2-core CPU machine, with full-template diagnostics on.
     python bench/label.py                       # quick preset, 1 and 2 workers
     python bench/label.py --preset paper        # ~10^6 candidates
     python bench/label.py --config my.toml --workers 2 --device cuda:0
+    python bench/label.py --preset paper --sample 6   # 6 shards in-process, reach certificate on vs off
+
+`--sample N` labels N evenly spread shards of the plan in this one process, each twice, alternating: with the
+labeller's reach certificate (`wgp.robot.ReachBound`) and with the bound that rejects nothing (the labeller
+before it). It checks that both give the same labels and prints both time splits, measured side by side.
 """
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine_info  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
-from wgp.pipeline import DEFAULT_LABELLER, plan_run, run_label  # noqa: E402
+from wgp.labels import label_shard, make_label_context  # noqa: E402
+from wgp.pipeline import DEFAULT_LABELLER, plan_run, run_label, shard_inputs  # noqa: E402
+from wgp.robot import ReachBound  # noqa: E402
 
 
 def bench(config, *, workers: int, device: str, labeller: str) -> dict:
@@ -49,6 +59,36 @@ def bench(config, *, workers: int, device: str, labeller: str) -> dict:
     }
 
 
+def bench_certificate(plan, *, shards: int, device: str) -> dict:
+    """Label `shards` evenly spread shards of `plan` in-process with and without the reach certificate.
+
+    Returns {variant: {"candidates", "label_s" (wall, s), "timings_s" (the context's split, s)}}; raises
+    AssertionError where the two variants' labels differ.
+    """
+    config = plan.config
+    ctx = make_label_context(plan.scene, template=config.template, labels=config.labels, device=device)
+    variants = {"certificate": ctx, "no certificate": dataclasses.replace(ctx, reach=ReachBound.trivial(), timings=dict.fromkeys(ctx.timings, 0.0))}
+    picks, pairs, _ = shard_inputs(plan, 0)
+    first = pairs["pick_row"] == 0
+    label_shard(ctx, {k: v[:1] for k, v in picks.items()}, {k: v[first] for k, v in pairs.items()})  # load the kernels
+    for c in variants.values():
+        c.timings.update(dict.fromkeys(c.timings, 0.0))
+    out = {name: {"candidates": 0, "label_s": 0.0} for name in variants}
+    for index in np.linspace(0, len(plan.shard_bounds) - 2, shards).round().astype(int):
+        picks, pairs, _ = shard_inputs(plan, int(index))
+        labels = {}
+        for name, c in variants.items():
+            t0 = time.perf_counter()
+            labels[name] = label_shard(c, picks, pairs)
+            out[name]["label_s"] += time.perf_counter() - t0
+            out[name]["candidates"] += len(pairs["candidate_id"])
+        for k, v in labels["certificate"].items():
+            np.testing.assert_array_equal(v, labels["no certificate"][k], err_msg=f"shard {index}: {k}")
+    for name, c in variants.items():
+        out[name]["timings_s"] = dict(c.timings)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="quick", choices=["quick", "paper"])
@@ -58,6 +98,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--labeller", default=DEFAULT_LABELLER, help="labeller module (default: the real wgp.labels)")
     ap.add_argument("--json", default=None, help="also write the results to this JSON file")
+    ap.add_argument("--sample", type=int, default=0, help="label this many shards in-process, reach certificate on and off")
     args = ap.parse_args(argv)
 
     config = load_run_config(args.config, preset=args.preset, seed=args.seed)
@@ -66,6 +107,16 @@ def main(argv=None) -> int:
     plan = plan_run(config)
     print(f"plan: {plan.candidates:,} candidates, {plan.picks.valid.sum():,} valid picks, {plan.shard_count} shards "
           f"({time.perf_counter() - t0:.2f} s for episodes + pairing)")
+    if args.sample:
+        res = bench_certificate(plan, shards=args.sample, device=args.device)
+        for name, r in res.items():
+            split = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["timings_s"].items()))
+            print(f"{name}: {r['candidates']:,} candidates ({args.sample} shards, 1 process) labelled in {r['label_s']:.1f} s = "
+                  f"{r['candidates'] / r['label_s']:,.0f}/s; time (s): {split}")
+        print("labels identical with and without the certificate")
+        if args.json:
+            Path(args.json).write_text(json.dumps({"preset": args.preset, "device": args.device, "sample": res}, indent=1))
+        return 0
     results = []
     for w in args.workers:
         r = bench(config, workers=w, device=args.device, labeller=args.labeller)

@@ -169,9 +169,7 @@ def test_the_reach_certificate_changes_no_label(ctx, scene, grasps):
     from wgp.template import template_path
 
     args = random_candidates(scene, grasps, 160, np.random.default_rng(11))
-    nothing = ReachBound(shoulder=np.zeros(3), r_min=0.0, r_max=np.inf, wrist_centre=np.zeros(3),
-                         wrist_normal=np.array([0.0, 0.0, 1.0]), wrist_radius=0.0)
-    plain = label(dataclasses.replace(ctx, reach=nothing), *args)
+    plain = label(dataclasses.replace(ctx, reach=ReachBound.trivial()), *args)
     out = label(ctx, *args)
     for k in plain:
         np.testing.assert_array_equal(out[k], plain[k], err_msg=k)

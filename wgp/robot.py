@@ -351,7 +351,7 @@ class ReachBound:
     widened by what an IK success may leave: `pos_tol` + `rot_tol` × (|wrist_centre| + wrist_radius) (the
     tool-point error moves every circle point by at most that), plus a numerical slack.
 
-    A robot of another shape gets the bound that rejects nothing (r_min = 0, r_max = inf).
+    A robot of another shape gets the bound that rejects nothing (`ReachBound.trivial()`).
 
     Attributes:
         shoulder: (3,) S in the base frame, m.
@@ -367,6 +367,12 @@ class ReachBound:
     wrist_centre: np.ndarray
     wrist_normal: np.ndarray
     wrist_radius: float
+
+    @classmethod
+    def trivial(cls) -> "ReachBound":
+        """The bound that rejects nothing: r_min = 0, r_max = inf."""
+        return cls(shoulder=np.zeros(3), r_min=0.0, r_max=math.inf, wrist_centre=np.zeros(3), wrist_normal=np.array([0.0, 0.0, 1.0]),
+                   wrist_radius=0.0)
 
     def unreachable(self, targets, *, pos_tol: float, rot_tol: float) -> np.ndarray:
         """(...) bool: True where no in-limit configuration puts the tool point within `pos_tol` (m) and
@@ -394,8 +400,7 @@ def _cos_range(lo: float, hi: float) -> tuple[float, float]:
 
 def reach_bound(robot: Robot) -> ReachBound:
     """The `ReachBound` of `robot`, derived from its URDF joint origins, axes and joint 4's limits."""
-    none = ReachBound(shoulder=np.zeros(3), r_min=0.0, r_max=math.inf, wrist_centre=np.zeros(3), wrist_normal=np.array([0.0, 0.0, 1.0]),
-                      wrist_radius=0.0)
+    none = ReachBound.trivial()
     arm = [robot.joint(n) for n in robot.arm_joints]
     if len(arm) != 7 or any(j.type not in ("revolute", "continuous") for j in arm) or any(
             b.parent != a.child for a, b in zip(arm, arm[1:])):
