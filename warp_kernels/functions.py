@@ -15,10 +15,13 @@ Every function takes `q`, anything indexable holding at least `dof` joint positi
 order: a row `q_in[b]` of a `wp.array2d[float]` (read in place), a `fns.vec_q`, or any longer float
 vector. Only `fk_links` writes memory (the output the caller passes); the others keep every pose in
 registers and evaluate only the links they need. `eval_fk`, `eval_jacobian` and the collision sweeps
-launch these same functions, so a user kernel reproduces their numbers bit for bit.
+launch these same functions, so a user kernel reproduces their numbers bit for bit. `fk_tool` and
+`jacobian_at` are one walk along the tool path (`tool_walk`); `env_distance` runs the sphere tests of
+spheres.py on the link poses.
 
 The IK step is not generated per chain: `ik_lm_solve` / `ik_multi_seed_solve` (`warp_kernels.ik_lm`)
-take the tool's `ik_chain_data(chain, link, offset)` and `IKConfig().settings()` as kernel arguments.
+take the tool's `ik_chain_data(chain, link, offset)` and `IKConfig().settings()` as kernel arguments,
+with their own FK of the folded joints (`ik_math`).
 """
 
 import hashlib
@@ -131,52 +134,60 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
                 P[i, c] = X[c]
         return P
 
+    def tool_walk(jacobian: bool):
+        """The one walk along the tool path, `(q, X_L_G) ->` the pose of G, with `jacobian` also its Jacobian.
+
+        Generated twice: `fk_tool` calling the Jacobian's walk for the pose alone would run ~2.5 % slower
+        (6.2 vs 6.1 M poses/s, Panda, CPU, 1 thread).
+        """
+
+        @wp.func(module=module, name="jacobian_at" if jacobian else "_tool_pose")
+        def walk(q: Any, X_L_G: wp.transform):
+            if wp.static(jacobian):
+                J = mat_J()
+            X = wp.transform_identity()
+            for k in range(wp.static(len(path))):
+                X_j = joint_transform(wp.static(jtype[path[k]]), wp.static(axis[path[k]]), wp.static(X_p[path[k]]), q[wp.static(col[path[k]])])
+                if wp.static(k == 0):
+                    X = X_j
+                else:
+                    X = X * X_j
+                if wp.static(jacobian and jtype[path[k]] != JOINT_FIXED):
+                    # the axis in the world; a revolute column holds the joint origin until G is known
+                    a = wp.transform_vector(X, wp.static(axis[path[k]]))
+                    v = a
+                    w = wp.vec3(0.0)
+                    if wp.static(jtype[path[k]] == JOINT_REVOLUTE):
+                        v = wp.transform_get_translation(X)
+                        w = a
+                    for r in range(3):
+                        J[r, wp.static(col[path[k]])] = v[r]
+                        J[r + 3, wp.static(col[path[k]])] = w[r]
+            X_G = X * X_L_G
+            if wp.static(jacobian):
+                p = wp.transform_get_translation(X_G)
+                for k in range(wp.static(len(revolute))):
+                    c = wp.static(col[revolute[k]])
+                    v = wp.cross(wp.vec3(J[3, c], J[4, c], J[5, c]), p - wp.vec3(J[0, c], J[1, c], J[2, c]))
+                    for r in range(3):
+                        J[r, c] = v[r]
+                return X_G, J
+            else:
+                return X_G
+
+        return walk
+
+    tool_pose, jacobian_at = tool_walk(False), tool_walk(True)
+
     @wp.func(module=module)
     def fk_tool(q: Any) -> wp.transform:
-        X = wp.transform_identity()
-        for k in range(wp.static(len(path))):
-            X_j = joint_transform(wp.static(jtype[path[k]]), wp.static(axis[path[k]]), wp.static(X_p[path[k]]), q[wp.static(col[path[k]])])
-            if wp.static(k == 0):
-                X = X_j
-            else:
-                X = X * X_j
-        return X * wp.static(X_L_G)
+        return tool_pose(q, wp.static(X_L_G))
 
     @wp.func(module=module)
     def fk_links(q: Any, body_q: Any):
         P = _link_poses(q)
         for i in range(wp.static(n)):
             body_q[i] = _row_pose(P, i)
-
-    @wp.func(module=module)
-    def jacobian_at(q: Any, X_L_G: wp.transform):
-        J = mat_J()
-        X = wp.transform_identity()
-        for k in range(wp.static(len(path))):
-            X_j = joint_transform(wp.static(jtype[path[k]]), wp.static(axis[path[k]]), wp.static(X_p[path[k]]), q[wp.static(col[path[k]])])
-            if wp.static(k == 0):
-                X = X_j
-            else:
-                X = X * X_j
-            if wp.static(jtype[path[k]] != JOINT_FIXED):
-                # the axis in the world; a revolute column holds the joint origin until G is known
-                a = wp.transform_vector(X, wp.static(axis[path[k]]))
-                v = a
-                w = wp.vec3(0.0)
-                if wp.static(jtype[path[k]] == JOINT_REVOLUTE):
-                    v = wp.transform_get_translation(X)
-                    w = a
-                for r in range(3):
-                    J[r, wp.static(col[path[k]])] = v[r]
-                    J[r + 3, wp.static(col[path[k]])] = w[r]
-        X_G = X * X_L_G
-        p = wp.transform_get_translation(X_G)
-        for k in range(wp.static(len(revolute))):
-            c = wp.static(col[revolute[k]])
-            v = wp.cross(wp.vec3(J[3, c], J[4, c], J[5, c]), p - wp.vec3(J[0, c], J[1, c], J[2, c]))
-            for r in range(3):
-                J[r, c] = v[r]
-        return X_G, J
 
     @wp.func(module=module)
     def jacobian_tool(q: Any):

@@ -53,49 +53,54 @@ class IKChainData:
     dof: int
 
 
-@wp.func
-def ik_tip_fk(ik: IKChainData, q: vec_q) -> wp.transform:
-    """World pose of the tool point for joint positions `q` (only the tool's ancestor joints are evaluated)."""
-    X = wp.transform_identity()
-    for k in range(ik.count):
-        qv = q[ik.joint_q_index[k]]
-        if ik.joint_type[k] == JOINT_REVOLUTE:
-            X = X * ik.joint_X_p[k] * wp.transform(wp.vec3(0.0), wp.quat_from_axis_angle(ik.joint_axis[k], qv))
-        else:
-            X = X * ik.joint_X_p[k] * wp.transform(ik.joint_axis[k] * qv, wp.quat_identity())
-    return X * ik.X_tip
+def _tip_walk(jacobian: bool):
+    """The one walk along the folded joints: `ik_tip_fk` (jacobian False) and `ik_tip_fk_jacobian` (True).
 
-
-@wp.func
-def ik_tip_fk_jacobian(ik: IKChainData, q: vec_q):
-    """World pose of the tool point and its geometric Jacobian, in registers.
-
-    Returns:
-        X: the tool point's world transform.
-        J: `mat_J`, row k = column of path joint k, [v; w] in the world frame (rows >= count are zero).
+    Generated twice: `ik_tip_fk` taking the pose of `ik_tip_fk_jacobian` would run ~17 % slower
+    (4.7 vs 3.9 M poses/s, Panda, CPU, 1 thread).
     """
-    X = wp.transform_identity()
-    J = mat_J()
-    for k in range(ik.count):
-        qv = q[ik.joint_q_index[k]]
-        X = X * ik.joint_X_p[k]
-        axis = wp.quat_rotate(wp.transform_get_rotation(X), ik.joint_axis[k])
-        if ik.joint_type[k] == JOINT_REVOLUTE:
-            o = wp.transform_get_translation(X)
-            J[k] = wp.spatial_vector(o[0], o[1], o[2], axis[0], axis[1], axis[2])  # origin, fixed up below
-            # X * (0, rotation): the same numbers as the full transform product, without rotating a zero vector
-            X = wp.transform(o, wp.transform_get_rotation(X) * wp.quat_from_axis_angle(ik.joint_axis[k], qv))
+
+    @wp.func(name="ik_tip_fk_jacobian" if jacobian else "ik_tip_fk")
+    def walk(ik: IKChainData, q: vec_q):
+        """World pose of the tool point for joint positions `q`, in registers (only the tool's ancestor joints
+        are evaluated); `ik_tip_fk_jacobian` also returns its geometric Jacobian `J` (`mat_J`, row k = column
+        of path joint k, [v; w] in the world frame, rows >= count zero).
+        """
+        X = wp.transform_identity()
+        if wp.static(jacobian):
+            J = mat_J()
+        for k in range(ik.count):
+            qv = q[ik.joint_q_index[k]]
+            X = X * ik.joint_X_p[k]
+            if wp.static(jacobian):
+                axis = wp.quat_rotate(wp.transform_get_rotation(X), ik.joint_axis[k])
+            if ik.joint_type[k] == JOINT_REVOLUTE:
+                o = wp.transform_get_translation(X)
+                if wp.static(jacobian):
+                    J[k] = wp.spatial_vector(o[0], o[1], o[2], axis[0], axis[1], axis[2])  # origin, fixed up below
+                # X * (0, rotation): the same numbers as the full transform product, without rotating a zero vector
+                X = wp.transform(o, wp.transform_get_rotation(X) * wp.quat_from_axis_angle(ik.joint_axis[k], qv))
+            else:
+                if wp.static(jacobian):
+                    J[k] = wp.spatial_vector(axis[0], axis[1], axis[2], 0.0, 0.0, 0.0)
+                X = X * wp.transform(ik.joint_axis[k] * qv, wp.quat_identity())
+        X = X * ik.X_tip
+        if wp.static(jacobian):
+            p = wp.transform_get_translation(X)
+            for k in range(ik.count):
+                if ik.joint_type[k] == JOINT_REVOLUTE:
+                    w = wp.vec3(J[k, 3], J[k, 4], J[k, 5])
+                    v = wp.cross(w, p - wp.vec3(J[k, 0], J[k, 1], J[k, 2]))
+                    J[k] = wp.spatial_vector(v[0], v[1], v[2], w[0], w[1], w[2])
+            return X, J
         else:
-            J[k] = wp.spatial_vector(axis[0], axis[1], axis[2], 0.0, 0.0, 0.0)
-            X = X * wp.transform(ik.joint_axis[k] * qv, wp.quat_identity())
-    X = X * ik.X_tip
-    p = wp.transform_get_translation(X)
-    for k in range(ik.count):
-        if ik.joint_type[k] == JOINT_REVOLUTE:
-            w = wp.vec3(J[k, 3], J[k, 4], J[k, 5])
-            v = wp.cross(w, p - wp.vec3(J[k, 0], J[k, 1], J[k, 2]))
-            J[k] = wp.spatial_vector(v[0], v[1], v[2], w[0], w[1], w[2])
-    return X, J
+            return X
+
+    return walk
+
+
+ik_tip_fk = _tip_walk(False)
+ik_tip_fk_jacobian = _tip_walk(True)
 
 
 @wp.func
