@@ -11,13 +11,13 @@ from rich.table import Table
 from rich.text import Text
 
 from cli.progress import LazyProgress
+from wgp.config import PRESETS
 from wgp.dataset import TARGET_COLUMNS
 from wgp.pipeline import DEFAULT_LABELLER
 
 
-class Preset(str, Enum):
-    quick = "quick"
-    paper = "paper"
+Preset = Enum("Preset", {name: name for name in PRESETS}, type=str)
+"""The presets of wgp.config.PRESETS, as a typer choice."""
 
 
 class _RateColumn(ProgressColumn):
@@ -69,7 +69,7 @@ def label(
     out: Path = typer.Option(..., "--out", help="Dataset directory (created; rerun the same command to resume)."),
     device: str = typer.Option("cpu", help="Warp device of the label kernels: cpu or cuda[:N]."),
     config: Path = typer.Option(None, "--config", help="TOML file overriding the preset (see wgp.config)."),
-    preset: Preset = typer.Option(Preset.quick, help="quick (~7k candidates, well under 2 min) or paper (~10^6)."),
+    preset: Preset = typer.Option(Preset.quick, help="tiny (216 candidates, for trying things), quick (~7k, well under 2 min) or paper (~10^6)."),
     seed: int = typer.Option(None, help="Seed of every random choice (overrides the config's)."),
     workers: int = typer.Option(1, min=1, max=256, help="Label processes (or Ray actors with --backend ray)."),
     backend: str = typer.Option("local", help="Where the shards run: local (a process pool) or ray (Ray actors)."),

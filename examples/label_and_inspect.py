@@ -8,9 +8,10 @@ Run it from the repository root::
 
 What it does, in library calls:
 
-1. `wgp.config.load_run_config(toml)` — the `quick` preset, overridden by a small TOML file (`SMALL_TOML`
-   below, written beside the dataset as OUT.toml): three pedestals, one spin, eight grasps per pick, three place
-   poses per pick. Any field of `wgp.config.RunConfig` can be overridden this way (`wgp label --config`).
+1. `wgp.config.load_run_config(preset="tiny", overrides={"episodes": {"max_grasps": 8}})` — the `tiny` preset
+   (three pedestals, one spin, six grasps per pick, four place poses per pick: 216 candidates), with eight
+   grasps per pick instead of six. Any field of `wgp.config.RunConfig` can be overridden this way, or by a
+   TOML file in the same layout (`load_run_config(path)`, `wgp label --config run.toml`).
 2. `wgp.pipeline.run_label(config, out)` — builds the scene, the grasp lattice, the pick and place
    episodes and their pairs, labels every candidate with path-wise IK and collision sweeps, and writes
    `out/shards/shard-*.parquet` plus `out/manifest.json`. Rerunning resumes (finished shards are kept);
@@ -39,24 +40,11 @@ from wgp.pipeline import run_label  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TARGETS = ("y_ik", "y_col", "y_ik_gt", "y_col_gt")
-SMALL_TOML = """\
-shard_candidates = 100
-[episodes]
-pedestals = [9, 11, 16]
-spin_count = 1
-max_grasps = 8
-[pairing]
-pairs_per_pick = 3
-reuse_cap = 6
-"""
 
 
 def label(out: Path):
     """Label the small run into `out` (resuming if it is already there); returns run_label's LabelSummary."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    toml = out.parent / f"{out.name}.toml"  # beside the dataset: run_label wants its folder new, empty or its own
-    toml.write_text(SMALL_TOML)
-    config = load_run_config(toml)  # the quick preset, then these overrides
+    config = load_run_config(preset="tiny", overrides={"episodes": {"max_grasps": 8}})  # the preset, then these
     return run_label(config, out, device="cpu")
 
 

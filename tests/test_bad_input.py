@@ -32,7 +32,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import warp as wp
-from test_pipeline import TINY_TOML
 
 from sims.exec_sim import EXEC_MANIFEST
 from wgp.config import load_run_config
@@ -53,8 +52,7 @@ _PANDA_MESHES = Path("robots/panda_description/meshes/collision")
 def base(tmp_path_factory):
     """A real tiny label dataset, a main-6d model trained on it and an a1-6d one (another feature variant)."""
     root = tmp_path_factory.mktemp("base")
-    (root / "tiny.toml").write_text(TINY_TOML)
-    run_label(load_run_config(root / "tiny.toml"), root / "data")
+    run_label(load_run_config(preset="tiny"), root / "data")
     fast = {"max_epochs": 1, "warmup_epochs": 0, "batch_size": 64}
     train_model(root / "data", root / "main", TrainConfig(**fast))
     train_model(root / "data", root / "a1", TrainConfig(variant="a1", **fast))
@@ -247,7 +245,7 @@ def _toml(root, content) -> Path:
 # ---- the corpus: id -> (args(base, root) -> CLI arguments, phrase the one stderr line must contain) ---
 
 def _label(b, r, *extra):
-    return ["label", "--out", str(r / "out"), "--config", str(b / "tiny.toml"), *extra]
+    return ["label", "--out", str(r / "out"), "--preset", "tiny", *extra]
 
 
 def _label_cfg(content):
@@ -314,12 +312,10 @@ CASES = {
     "label-device-cuda": (lambda b, r: _label(b, r, "--device", NO_CUDA), f"device '{NO_CUDA}' is not available"),
     "label-workers-0": (lambda b, r: _label(b, r, "--workers", "0"), "'--workers': Input should be greater than or equal to 1"),
     "label-workers-negative": (lambda b, r: _label(b, r, "--workers", "-3"), "'--workers': Input should be greater than or equal to 1"),
-    "label-out-is-a-file": (lambda b, r: ["label", "--out", str(_text(r, "out", "mine\n")), "--config", str(b / "tiny.toml")],
+    "label-out-is-a-file": (lambda b, r: ["label", "--out", str(_text(r, "out", "mine\n")), "--preset", "tiny"],
                             "exists and is not a directory"),
-    "label-out-holds-another-run": (lambda b, r: ["label", "--out", str(_copy(b / "data", r / "out")), "--config",
-                                                  str(b / "tiny.toml"), "--seed", "3"], "pass --overwrite to replace it"),
-    "label-out-holds-other-files": (lambda b, r: ["label", "--out", str(_text(r, "notes.txt", "mine\n").parent), "--config",
-                                                  str(b / "tiny.toml")], "is not empty and holds no wgp dataset"),
+    "label-out-holds-another-run": (lambda b, r: ["label", "--out", str(_copy(b / "data", r / "out")), "--preset", "tiny", "--seed", "3"], "pass --overwrite to replace it"),
+    "label-out-holds-other-files": (lambda b, r: ["label", "--out", str(_text(r, "notes.txt", "mine\n").parent), "--preset", "tiny"], "is not empty and holds no wgp dataset"),
     # `wgp train`
     "train-corrupt-shard": (lambda b, r: _train(corrupt_shard(b, r), r), "is corrupt: its sha256 does not match the manifest"),
     "train-hash-mismatch": (lambda b, r: _train(hash_mismatch(b, r), r), "is corrupt: its sha256 does not match the manifest"),
@@ -334,8 +330,7 @@ CASES = {
     "train-no-shards-total": (lambda b, r: _train(edited_manifest(b, r, _field("shards_total", _DROP)), r),
                               "shards_total must be a count"),
     "train-ids-twice": (lambda b, r: _train(same_ids_twice(b, r), r), "holds a candidate_id more than once"),
-    "label-resume-shards-cut": (lambda b, r: ["label", "--out", str(edited_manifest(b, r, _cut_shards)), "--config",
-                                              str(b / "tiny.toml")], "complete is True with 1 of"),
+    "label-resume-shards-cut": (lambda b, r: ["label", "--out", str(edited_manifest(b, r, _cut_shards)), "--preset", "tiny"], "complete is True with 1 of"),
     "train-nonunit-quaternion": (lambda b, r: _train(nonunit_quat(b, r), r), "T_W_Of has a non-unit quaternion"),
     "train-not-a-dataset": (lambda b, r: _train(r, r), "is not a wgp label dataset: no manifest.json"),
     "train-out-is-a-file": (lambda b, r: ["train", "--data", str(b / "data"), "--out", str(_text(r, "out", "mine\n"))],
@@ -375,7 +370,7 @@ CASES = {
                            "must end in .html or .htm"),
     "view-screenshot-not-png": (lambda b, r: _view(b / "data", r, "--screenshot", str(r / "v.txt")), "must end in .png"),
     "train-out-empty": (lambda b, r: ["train", "--data", str(b / "data"), "--out", ""], "--out must not be empty"),
-    "label-out-empty": (lambda b, r: ["label", "--out=", "--config", str(b / "tiny.toml")], "--out must not be empty"),
+    "label-out-empty": (lambda b, r: ["label", "--out=", "--preset", "tiny"], "--out must not be empty"),
     # `wgp evaluate`, `wgp compare`: checkpoints, a crafted pickle among them
     "evaluate-crafted-pickle": (lambda b, r: ["evaluate", "--ckpt", str(crafted_pickle(b, r, zipped=False)), "--data",
                                               str(b / "data")], "model.pt is not a wgp checkpoint"),
@@ -533,6 +528,6 @@ def test_the_scan_finds_what_it_looks_for():
 
 def test_a_run_with_worker_processes_prints_no_cuda_driver_warning(base, tmp_path):
     """Warp's native no-driver line is kept from the CLI process and from each label worker process."""
-    r = _cli(["label", "--out", str(tmp_path / "out"), "--config", str(base / "tiny.toml"), "--workers", "2"])
+    r = _cli(["label", "--out", str(tmp_path / "out"), "--preset", "tiny", "--workers", "2"])
     assert r.returncode == 0, r.stderr
     assert r.stderr == "" and "CUDA" not in r.stdout, r.stderr

@@ -29,17 +29,9 @@ from wgp.template import TemplateConfig
 from wgp.train import TrainConfig, load_model, score_pool, train_model
 
 REPO = Path(__file__).resolve().parent.parent
-TINY_TOML = """
-shard_candidates = 200
-[episodes]
-pedestals = [11, 16, 17]
-support_faces = [0, 1, 2, 3, 4, 5]
-spin_count = 1
-max_grasps = 8
-[pairing]
-pairs_per_pick = 6
-reuse_cap = 12
-"""
+# the tiny preset with all six support faces (only the side ones are executed), 8 grasps and K = 6
+EXEC_DATA = {"shard_candidates": 200, "episodes": {"pedestals": [11, 16, 17], "support_faces": [0, 1, 2, 3, 4, 5], "max_grasps": 8},
+             "pairing": {"pairs_per_pick": 6, "reuse_cap": 12}}
 _TIMING = ("planning_time", "physics_time")  # wall-clock columns: the only ones a rerun may change
 
 
@@ -116,8 +108,7 @@ def test_exec_config_from_toml_layout():
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("exec")
-    (root / "tiny.toml").write_text(TINY_TOML)
-    run_label(load_run_config(root / "tiny.toml"), root / "data")
+    run_label(load_run_config(preset="tiny", overrides=EXEC_DATA), root / "data")
     return root / "data"
 
 

@@ -31,7 +31,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from test_pipeline import TINY_TOML
 from test_ray import ray_env  # noqa: F401 - the fixture
 from wgp.config import load_run_config
 from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
@@ -41,7 +40,7 @@ from wgp.shards import RAY_TEMP_PREFIX, _processes_under
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
-FAULT_TOML = TINY_TOML.replace("shard_candidates = 60", "shard_candidates = 30")  # 216 candidates in 7 shards
+FAULT_TOML = "shard_candidates = 30\n"  # over the tiny preset: 216 candidates in 7 shards
 _TIMING = ("planning_time", "physics_time")  # exec-sim columns that hold wall-clock times
 
 
@@ -72,7 +71,7 @@ def toml(tmp_path_factory) -> Path:
 def reference(toml, tmp_path_factory) -> Path:
     """The uninterrupted real-labeller dataset (one process: the same shards as any worker count)."""
     out = tmp_path_factory.mktemp("ref") / "data"
-    s = run_label(load_run_config(toml), out)
+    s = run_label(load_run_config(toml, preset="tiny"), out)
     assert s.shards >= 6, "the fault tests need several shards"
     return out
 
@@ -83,7 +82,7 @@ def partial(toml, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("partial") / "data"
 
     with pytest.raises(_Stop):
-        run_label(load_run_config(toml), out, progress=_stop_after(3), preset="quick")  # as `wgp label` records it
+        run_label(load_run_config(toml, preset="tiny"), out, progress=_stop_after(3), preset="tiny")  # as `wgp label` records it
     assert len(json.loads((out / MANIFEST_NAME).read_text())["shards"]) == 3
     return out
 
@@ -152,7 +151,7 @@ def _assert_one_line_error(r: subprocess.CompletedProcess, *phrases: str) -> Non
 
 def test_a_killed_pool_worker_is_replaced_and_its_shards_rerun(toml, reference, tmp_path):
     out = tmp_path / "o"
-    p = _wgp("label", "--config", str(toml), "--out", str(out), "--workers", "2")
+    p = _wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), "--workers", "2")
     try:
         _wait_for_shards(p, out, 1)
         workers = _pool_workers(p.pid)
@@ -177,7 +176,7 @@ def test_a_killed_pool_worker_is_replaced_and_its_shards_rerun(toml, reference, 
 
 def test_a_killed_label_run_resumes_to_the_uninterrupted_shards(toml, reference, tmp_path):
     out = tmp_path / "o"
-    args = ("label", "--config", str(toml), "--out", str(out), "--workers", "2")
+    args = ("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), "--workers", "2")
     p = _wgp(*args)
     try:
         _wait_for_shards(p, out, 1)
@@ -210,7 +209,7 @@ def test_workers_end_with_a_killed_driver_and_write_nothing_after(toml, tmp_path
     """SIGKILL of the driver alone (not its process group): its pool workers end within 2 s, and the output
     folder does not change afterwards."""
     out = tmp_path / "o"
-    p = _wgp("label", "--config", str(toml), "--out", str(out), "--workers", "2")
+    p = _wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), "--workers", "2")
     try:
         _wait_for_shards(p, out, 1)
         workers = _pool_workers(p.pid)
@@ -245,7 +244,7 @@ def test_one_writer_per_folder_and_a_killed_holders_lock_is_taken_over(toml, ref
     try:
         assert holder.stdout.readline().strip() == "held"
         commands = {
-            "label": ["label", "--config", str(toml), "--out", str(out)],
+            "label": ["label", "--preset", "tiny", "--config", str(toml), "--out", str(out)],
             "train": ["train", "--data", str(reference), "--out", str(out), "--epochs", "1"],
             "ablate": ["ablate", "--data", str(reference), "--out", str(out), "--epochs", "1"],
             "exec-sim": ["exec-sim", "--data", str(reference), "--n", "2", "--out", str(out)],
@@ -272,7 +271,7 @@ def test_a_shard_changed_after_writing_is_found_and_labelled_again(toml, referen
     shard.write_bytes(bytes(data))
     with pytest.raises(DatasetError, match="corrupt"):
         open_dataset(out)
-    s = run_label(load_run_config(toml), out)
+    s = run_label(load_run_config(toml, preset="tiny"), out)
     assert s.shards_skipped == s.shards - 1
     assert _digests(out) == _digests(reference)
     assert shard.read_bytes() == (reference / "shards" / shard.name).read_bytes()
@@ -289,14 +288,14 @@ def test_manifest_checkpoints_are_throttled_and_a_failed_run_still_records_its_s
     real = wgp.pipeline._write_manifest
     monkeypatch.setattr(wgp.shards, "CHECKPOINT_SECONDS", 3600.0)
     monkeypatch.setattr(wgp.pipeline, "_write_manifest", lambda *a, **k: (writes.append(len(a[3])), real(*a, **k)))
-    run_label(load_run_config(toml), tmp_path / "all")
+    run_label(load_run_config(toml, preset="tiny"), tmp_path / "all")
     n = len(_digests(reference))
     assert writes == [0, 1, n]
     assert _digests(tmp_path / "all") == _digests(reference)
 
     writes.clear()
     with pytest.raises(_Stop):
-        run_label(load_run_config(toml), tmp_path / "stopped", progress=_stop_after(4))
+        run_label(load_run_config(toml, preset="tiny"), tmp_path / "stopped", progress=_stop_after(4))
     assert writes == [0, 1, 4]
     recorded = _digests(tmp_path / "stopped")
     assert len(recorded) == 4 and all(_digests(reference)[f] == h for f, h in recorded.items())
@@ -332,7 +331,7 @@ def test_a_full_disk_is_one_line_and_leaves_the_files_untouched(toml, partial, t
     def small_files():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), preexec_fn=small_files))
+    r = _finish(_wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), preexec_fn=small_files))
     _assert_one_line_error(r, "cannot write", "shard-00003.parquet", "File too large", "free disk space")
     assert _tree(out) == before
 
@@ -347,7 +346,7 @@ def test_a_full_tmpfs_is_one_line_and_leaves_the_files_untouched(toml, partial, 
     script = (f'mount -t tmpfs -o size={4 * pages}k tmpfs "{mnt}" && cp -r "{partial}" "{mnt}/o" && "$@"; rc=$?; '
               f'cd "{mnt}/o" && find . -type f -exec sha256sum {{}} + > "{report}"; exit $rc')
     prefix = ["unshare", "--map-root-user", "--mount", "sh", "-c", script, "sh"]
-    r = _finish(_wgp("label", "--config", str(toml), "--out", str(mnt / "o"), prefix=prefix))
+    r = _finish(_wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(mnt / "o"), prefix=prefix))
     _assert_one_line_error(r, "cannot write", "No space left on device", "free disk space")
     after = dict(line.split()[::-1] for line in report.read_text().splitlines())
     assert {k.removeprefix("./"): v for k, v in after.items()} == _sha256_tree(partial)
@@ -365,7 +364,7 @@ def test_a_read_only_output_dir_is_one_line_and_leaves_the_files_untouched(toml,
     out = tmp_path / "o"
     shutil.copytree(partial, out)
     before = _tree(out)
-    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=_read_only_mount(out)))
+    r = _finish(_wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), prefix=_read_only_mount(out)))
     _assert_one_line_error(r, "cannot write", str(out / MANIFEST_NAME), "Read-only file system")
     assert _tree(out) == before
 
@@ -376,7 +375,7 @@ def test_a_complete_dataset_on_a_read_only_mount_is_summarised_not_rewritten(tom
     out = tmp_path / "o"
     shutil.copytree(reference, out)
     before = _tree(out)
-    r = _finish(_wgp("label", "--config", str(toml), "--out", str(out), prefix=_read_only_mount(out)))
+    r = _finish(_wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), prefix=_read_only_mount(out)))
     assert r.returncode == 0, r.stderr
     text = " ".join(r.stdout.split())
     assert f"{len(open_dataset(reference)):,} candidates in 7 shards" in text and "(7 already done)" in text, text
@@ -403,7 +402,7 @@ def test_ray_auto_with_a_dead_cluster_recorded_starts_a_local_one(toml, referenc
         return real_init(*args, **kw)
 
     monkeypatch.setattr(ray, "init", init)
-    run_label(load_run_config(toml), tmp_path / "ray", workers=2, backend="ray")
+    run_label(load_run_config(toml, preset="tiny"), tmp_path / "ray", workers=2, backend="ray")
     assert addresses == ["local"]  # never the dead address, on which Ray would retry for minutes
     assert _digests(tmp_path / "ray") == _digests(reference)
 
@@ -417,7 +416,7 @@ def test_a_killed_ray_driver_leaves_nothing_once_the_next_command_starts(toml, r
     temp = Path(tempfile.gettempdir())
     before = set(temp.glob(RAY_TEMP_PREFIX + "*"))
     out = tmp_path / "o"
-    args = ("label", "--config", str(toml), "--out", str(out), "--workers", "2", "--backend", "ray")
+    args = ("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), "--workers", "2", "--backend", "ray")
     p = _wgp(*args)
     try:
         _wait_for_shards(p, out, 1, timeout=300)

@@ -26,16 +26,6 @@ from wgp.scene import build_scene
 
 STUB = "test_pipeline"
 
-TINY_TOML = """
-shard_candidates = 60
-[episodes]
-pedestals = [9, 11, 16]
-spin_count = 1
-max_grasps = 6
-[pairing]
-pairs_per_pick = 4
-reuse_cap = 6
-"""
 
 
 # ---- the stand-in labeller ---------------------------------------------------------------------
@@ -84,13 +74,6 @@ def label_shard(ctx, picks, pairs):
 
 # ---- helpers -------------------------------------------------------------------------------------
 
-@pytest.fixture
-def tiny_toml(tmp_path) -> Path:
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY_TOML)
-    return path
-
-
 def _shard_digests(out: Path) -> dict:
     return {s["index"]: (s["rows"], s["sha256"]) for s in json.loads((out / MANIFEST_NAME).read_text())["shards"]}
 
@@ -101,15 +84,18 @@ def _tree(out: Path) -> dict:
 
 # ---- config ---------------------------------------------------------------------------------------
 
-def test_config_layers_and_hash(tiny_toml):
-    cfg = load_run_config(tiny_toml, preset="quick", seed=5)
-    assert cfg.seed == 5 and cfg.shard_candidates == 60
-    assert cfg.episodes.pedestals == (9, 11, 16) and cfg.episodes.spin_count == 1
-    assert cfg.pairing.pairs_per_pick == 4
+def test_config_layers_and_hash(tmp_path):
+    toml = tmp_path / "run.toml"
+    toml.write_text("shard_candidates = 60\n[episodes]\nmax_grasps = 6\nspin_count = 2\n")
+    cfg = load_run_config(toml, preset="quick", seed=5, overrides={"episodes": {"spin_count": 1}})
+    assert cfg.seed == 5 and cfg.shard_candidates == 60  # the seed argument over the preset's 0, the file over 2000
+    assert cfg.episodes.pedestals == (9, 11, 12, 16) and cfg.pairing.pairs_per_pick == 16  # the preset's
     assert cfg.episodes.max_grasps == 6  # from the file, over the preset's 12
+    assert cfg.episodes.spin_count == 1  # the overrides over the file's 2
     again = run_config_from_dict(json.loads(json.dumps(config_to_dict(cfg))))
     assert config_hash(again) == config_hash(cfg)
-    assert config_hash(load_run_config(tiny_toml, seed=6)) != config_hash(cfg)
+    assert config_hash(load_run_config(toml, seed=6, overrides={"episodes": {"spin_count": 1}})) != config_hash(cfg)
+    assert config_hash(load_run_config(preset="tiny")) != config_hash(load_run_config(preset="quick"))
 
 
 @pytest.mark.parametrize(
@@ -173,8 +159,8 @@ def test_paper_preset_spins_are_seeded():
 
 # ---- plan and shards -----------------------------------------------------------------------------
 
-def test_shards_hold_whole_picks(tiny_toml):
-    plan = plan_run(load_run_config(tiny_toml))
+def test_shards_hold_whole_picks():
+    plan = plan_run(load_run_config(preset="tiny"))
     bounds = plan.shard_bounds
     assert bounds[0] == 0 and bounds[-1] == plan.candidates and np.all(np.diff(bounds) > 0)
     cut = bounds[1:-1]
@@ -192,8 +178,8 @@ def test_shards_hold_whole_picks(tiny_toml):
 
 # ---- run_label ------------------------------------------------------------------------------------
 
-def test_workers_1_and_2_give_identical_shards(tiny_toml, tmp_path):
-    cfg = load_run_config(tiny_toml)
+def test_workers_1_and_2_give_identical_shards(tmp_path):
+    cfg = load_run_config(preset="tiny")
     s1 = run_label(cfg, tmp_path / "w1", workers=1, labeller=STUB)
     s2 = run_label(cfg, tmp_path / "w2", workers=2, labeller=STUB)
     assert s1.candidates == s2.candidates == plan_run(cfg).candidates
@@ -205,8 +191,8 @@ def test_workers_1_and_2_give_identical_shards(tiny_toml, tmp_path):
     assert set(s1.timings) >= {"plan", "label", "io", "ik", "collision"}
 
 
-def test_progress_and_rerun_skips_finished(tiny_toml, tmp_path):
-    cfg = load_run_config(tiny_toml)
+def test_progress_and_rerun_skips_finished(tmp_path):
+    cfg = load_run_config(preset="tiny")
     calls = []
     s = run_label(cfg, tmp_path / "o", labeller=STUB, progress=lambda d, t: calls.append((d, t)))
     assert calls[0] == (0, s.candidates) and calls[-1] == (s.candidates, s.candidates)
@@ -220,11 +206,11 @@ def test_progress_and_rerun_skips_finished(tiny_toml, tmp_path):
     assert _tree(tmp_path / "o") == before
 
 
-def test_different_run_is_refused_unless_overwrite(tiny_toml, tmp_path):
+def test_different_run_is_refused_unless_overwrite(tmp_path):
     out = tmp_path / "o"
-    run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    run_label(load_run_config(preset="tiny"), out, labeller=STUB)
     before = _tree(out)
-    other = load_run_config(tiny_toml, seed=1)
+    other = load_run_config(preset="tiny", seed=1)
     with pytest.raises(DatasetError, match="different run.*--overwrite"):
         run_label(other, out, labeller=STUB)
     assert _tree(out) == before
@@ -233,38 +219,38 @@ def test_different_run_is_refused_unless_overwrite(tiny_toml, tmp_path):
     assert s.shards_skipped == 0 and len(open_dataset(out)) == s.candidates
 
 
-def test_changed_label_definition_is_refused_on_resume(tiny_toml, tmp_path, monkeypatch):
+def test_changed_label_definition_is_refused_on_resume(tmp_path, monkeypatch):
     """A library default the labels depend on changes (same config, same hash): resuming is refused."""
     out = tmp_path / "o"
-    run_label(load_run_config(tiny_toml), out, labeller=STUB)
+    run_label(load_run_config(preset="tiny"), out, labeller=STUB)
     before = _tree(out)
     monkeypatch.setenv("WGP_STUB_DEFINITION", "b")
     with pytest.raises(DatasetError, match=r"label_definition differ.*--overwrite"):
-        run_label(load_run_config(tiny_toml), out, labeller=STUB)
+        run_label(load_run_config(preset="tiny"), out, labeller=STUB)
     assert _tree(out) == before
     assert json.loads((out / MANIFEST_NAME).read_text())["label_definition"] == {"default": "a", "margin": 0.025}
 
 
-def test_foreign_directory_is_never_touched(tiny_toml, tmp_path):
+def test_foreign_directory_is_never_touched(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     (out / "notes.txt").write_text("mine")
     for overwrite in (False, True):
         with pytest.raises(DatasetError, match="not empty"):
-            run_label(load_run_config(tiny_toml), out, labeller=STUB, overwrite=overwrite)
+            run_label(load_run_config(preset="tiny"), out, labeller=STUB, overwrite=overwrite)
     assert _tree(out) == {"notes.txt": b"mine"}
 
 
-def test_failure_before_the_first_shard_leaves_nothing(tiny_toml, tmp_path):
+def test_failure_before_the_first_shard_leaves_nothing(tmp_path):
     with pytest.raises(InputError, match="no device"):
-        run_label(load_run_config(tiny_toml), tmp_path / "o", labeller=STUB, device="cuda:9")
+        run_label(load_run_config(preset="tiny"), tmp_path / "o", labeller=STUB, device="cuda:9")
     assert not (tmp_path / "o").exists()
     with pytest.raises(ConfigError, match="workers"):
-        run_label(load_run_config(tiny_toml), tmp_path / "o", labeller=STUB, workers=0)
+        run_label(load_run_config(preset="tiny"), tmp_path / "o", labeller=STUB, workers=0)
     assert not (tmp_path / "o").exists()
 
 
-REAL_TOML = TINY_TOML.replace("spin_count = 1", "spin_count = 2").replace("max_grasps = 6", "max_grasps = 12")  # 864 candidates
+REAL = {"episodes": {"spin_count": 2, "max_grasps": 12}}  # over the tiny preset: 864 candidates
 
 
 def _rows(path) -> dict:
@@ -275,9 +261,8 @@ def _rows(path) -> dict:
 
 def test_real_labeller_smoke(tmp_path):
     """One small run through the real wgp.labels (Warp kernels on the CPU): it fills every schema column."""
-    toml = tmp_path / "t.toml"
-    toml.write_text(TINY_TOML.replace("max_grasps = 6", "max_grasps = 2").replace("shard_candidates = 60", "shard_candidates = 1000"))
-    s = run_label(load_run_config(toml), tmp_path / "o")
+    cfg = load_run_config(preset="tiny", overrides={"shard_candidates": 1000, "episodes": {"max_grasps": 2}})
+    s = run_label(cfg, tmp_path / "o")
     ds = open_dataset(tmp_path / "o")
     cols = ds.to_numpy(["y_ik", "y_col", "ik", "pt_collision", "col_collision"])
     assert len(cols["y_ik"]) == s.candidates > 0
@@ -297,11 +282,9 @@ def test_real_labeller_smoke(tmp_path):
 
 def test_real_labeller_rows_do_not_depend_on_shard_size_or_workers(tmp_path):
     """The real labeller: shard_candidates 500 vs 2000 and --workers 1 vs 2 give identical rows."""
-    small, big = (tmp_path / f"{k}.toml" for k in ("small", "big"))
-    small.write_text(REAL_TOML.replace("shard_candidates = 60", "shard_candidates = 500"))
-    big.write_text(REAL_TOML.replace("shard_candidates = 60", "shard_candidates = 2000"))
-    a = run_label(load_run_config(small), tmp_path / "a", workers=1)
-    b = run_label(load_run_config(big), tmp_path / "b", workers=2)
+    small, big = (load_run_config(preset="tiny", overrides={**REAL, "shard_candidates": n}) for n in (500, 2000))
+    a = run_label(small, tmp_path / "a", workers=1)
+    b = run_label(big, tmp_path / "b", workers=2)
     assert a.shards > 1 and b.shards == 1 and a.candidates == b.candidates >= 600
     ra, rb = _rows(tmp_path / "a"), _rows(tmp_path / "b")
     for name in ra:
@@ -313,9 +296,9 @@ def test_real_labeller_rows_do_not_depend_on_shard_size_or_workers(tmp_path):
 def test_real_labeller_labels_depend_only_on_the_candidate(tmp_path):
     """Two runs of the real labeller under seeds 0 and 7 pair other places with the same picks; every candidate
     both hold (same ᵂT_Oi, ᴼT_G, ᵂT_Of) gets the same label columns, although its candidate_id differs."""
-    toml = tmp_path / "t.toml"
-    toml.write_text(REAL_TOML.replace("max_grasps = 12", "max_grasps = 6").replace("shard_candidates = 60", "shard_candidates = 1000"))
-    tables = {seed: open_dataset(run_label(load_run_config(toml, seed=seed), tmp_path / f"s{seed}").path).read()
+    overrides = {"shard_candidates": 1000, "episodes": {"spin_count": 2}}
+    tables = {seed: open_dataset(run_label(load_run_config(preset="tiny", seed=seed, overrides=overrides),
+                                           tmp_path / f"s{seed}").path).read()
               for seed in (0, 7)}
 
     def by_candidate(table):

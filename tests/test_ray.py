@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from test_pipeline import STUB, TINY_TOML
+from test_pipeline import STUB
 from wgp.config import load_run_config
 from wgp.dataset import MANIFEST_NAME
 from wgp.errors import ConfigError
@@ -90,8 +90,7 @@ def probe_task(state: dict, index: int) -> dict:
 @needs_ray
 def test_ray_backend_gives_the_local_shards(tmp_path, ray_env):
     started = time.time() - 1
-    (tmp_path / "tiny.toml").write_text(TINY_TOML)
-    cfg = load_run_config(tmp_path / "tiny.toml")
+    cfg = load_run_config(preset="tiny")
     local = run_label(cfg, tmp_path / "local", workers=1, labeller=STUB)
     remote = run_label(cfg, tmp_path / "ray", workers=2, labeller=STUB, backend="ray")
     assert local.shards >= 3 and remote.candidates == local.candidates
@@ -118,8 +117,7 @@ def test_ray_binds_loopback_pins_threads_and_retries_a_killed_worker(tmp_path, r
 
 
 def test_bad_backend_and_missing_ray_are_config_errors(tmp_path, monkeypatch):
-    (tmp_path / "tiny.toml").write_text(TINY_TOML)
-    cfg = load_run_config(tmp_path / "tiny.toml")
+    cfg = load_run_config(preset="tiny")
     with pytest.raises(ConfigError, match="backend must be one of local, ray"):
         run_label(cfg, tmp_path / "o", labeller=STUB, backend="spark")
     assert not (tmp_path / "o").exists()

@@ -3,8 +3,8 @@
 A run config is the scene, grasp, template, episode, pairing and label configs plus the seed and
 the shard size. It is resolved in three layers, later ones winning field by field:
 
-1. the preset ("quick": a small run for the README, under 2 minutes on 2 CPU cores; "paper":
-   about 10^6 candidates), see `PRESETS`;
+1. the preset ("tiny": 216 candidates for tests and examples; "quick": a small run for the README,
+   under 2 minutes on 2 CPU cores; "paper": about 10^6 candidates), see `PRESETS`;
 2. a TOML file: top-level ``seed`` and ``shard_candidates``, and one table per section, e.g.::
 
        seed = 7
@@ -78,6 +78,13 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict] = {
+    # 216 candidates in 4 shards, labelled in seconds once the kernels are compiled: the tests' and the
+    # examples' run (3 pedestals, ±X/±Y supports, 1 spin, 6 of the 72 grasps, K = 4).
+    "tiny": {
+        "shard_candidates": 60,
+        "episodes": {"pedestals": [9, 11, 16], "spin_count": 1, "max_grasps": 6},
+        "pairing": {"pairs_per_pick": 4, "reuse_cap": 6},
+    },
     # 6,912 candidates: the library's default layout, 4 pedestals 0.2-0.6 m apart
     # (every distance bin), ±X/±Y supports × 3 grid spins, 12 of the 72 grasps (3 per grasp face, so
     # 9 clear the support face): 4 × 12 orientations × 9 = 432 valid picks × K = 16 (K >= the 15
@@ -168,13 +175,17 @@ def run_config_from_dict(values: dict) -> RunConfig:
     return RunConfig(**top, **sections)
 
 
-def load_run_config(path: str | Path | None = None, *, preset: str = "quick", seed: int | None = None) -> RunConfig:
-    """Resolve preset, then the TOML file at `path` (if any), then `seed` (if given) into a RunConfig."""
+def load_run_config(path: str | Path | None = None, *, preset: str = "quick", seed: int | None = None,
+                    overrides: dict | None = None) -> RunConfig:
+    """Resolve preset, then the TOML file at `path` (if any), then `overrides` (a dict in the TOML layout,
+    e.g. ``{"episodes": {"max_grasps": 2}}``), then `seed` (if given) into a RunConfig."""
     if preset not in PRESETS:
         raise ConfigError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     values = PRESETS[preset]
     if path is not None:
         values = _merge(values, read_toml(path))
+    if overrides is not None:
+        values = _merge(values, overrides)
     if seed is not None:
         values = _merge(values, {"seed": seed})
     return run_config_from_dict(values)
