@@ -4,7 +4,9 @@ For one candidate (ᵂT_Oi, ᴼT_G, ᵂT_Of), after the batched IK gate (`sims.g
 
 1. the gate fails → `ik_gate`, no planning;
 2. the transit L(i) → L(f) between the gate's two branches is planned with RRT-Connect (`sims.planner`)
-   with the held cuboid; no path → `plan_timeout`;
+   with the held cuboid; its start or goal in collision or outside the joint limits → `plan_invalid` (at
+   once, no solve); no path → `plan_timeout` (`plan_status` says why: "timeout", "tight_start",
+   "tight_goal", "invalid_path");
 3. in physics (`sims.world`), the object a free body held by friction only, from P(i) with open fingers:
    P(i)→G(i) on the gate's branch (a straight Cartesian line), close the gripper, G(i)→L(i), the planned
    transit, L(f)→P(f)→G(f), open the gripper, retreat G(f)→P(f), settle;
@@ -43,7 +45,7 @@ __all__ = ["PHASES", "FAILURES", "RECORD_TYPES", "ExecConfig", "Executor", "exec
 
 PHASES = ("approach_i", "grip", "lift_i", "transit", "descend_f", "release", "retreat", "settle")
 """Phase of each control step of an executed trajectory (its index is stored)."""
-FAILURES = ("none", "ik_gate", "plan_timeout", "collision", "drop", "pose_error", "physics_error")
+FAILURES = ("none", "ik_gate", "plan_invalid", "plan_timeout", "collision", "drop", "pose_error", "physics_error")
 """Values of `failure`: why a candidate did not succeed ("none" = success)."""
 _HELD = (PHASES.index("lift_i"), PHASES.index("transit"), PHASES.index("descend_f"))
 _APPROACH_F = 4  # segment id of P(f) -> G(f) (`wgp.template.SEGMENTS`)
@@ -195,7 +197,7 @@ class Executor:
         rec.update(plan=bool(plan.success), plan_status=plan.status, planner_calls=plan.calls, planning_time=plan.planning_time,
                    plan_states=plan.states_checked)
         if not plan.success:
-            rec["failure"] = "plan_timeout"
+            rec["failure"] = "plan_invalid" if plan.status in ("invalid_start", "invalid_goal") else "plan_timeout"
             return rec, None
         rec["plan_waypoints"] = len(plan.path)
         _, transit = self.planner.trajectory(plan.path, rate=self.rate)

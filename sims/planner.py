@@ -20,7 +20,15 @@ robot and held cuboid against the scene and itself (the `wgp.collision.Collision
   clearance >= L·resolution/2 (0.014 m at 0.02 rad) therefore keeps each checked edge free all
   along, except the steps next to a start or goal that is itself closer than that to an obstacle.
   The start and goal are checked without clearance (`invalid_start` / `invalid_goal` mean a real
-  collision).
+  collision; such a query fails at once, with no solve).
+- Tight endpoints: a start or goal that is collision-free but within `clearance` (of the scene, the held
+  cuboid or another link) is valid, yet the checked states next to it must keep a clearance it lacks,
+  so the trees can leave (or reach) it only by a step that gains the margin at once. A query that times
+  out is checked for that afterwards (one launch of its two endpoints) and reports `tight_start` /
+  `tight_goal` instead of `timeout`. On the paper preset's 10,000 executed candidates every one of the 54
+  timeouts was one (44 within 15 mm of another link, 9 of the scene, 1 of the held cuboid), as were 24 of
+  the 5,488 solved transits (one of them on its second solve): tight endpoints make a narrow passage,
+  not a hopeless one, so their solves are not cut short.
 - Determinism: OMPL seeds each RNG it creates (state sampler, nearest-neighbour structure, path
   simplifier) from one global seed generator, which `ompl.util.RNG.setSeed` reseeds; `plan` reseeds
   it with the query's seed and then builds every OMPL object, so the same seed gives the same path
@@ -63,7 +71,7 @@ from wgp.transforms import check_poses
 __all__ = ["PANDA_ACCELERATION_LIMIT", "PLAN_STATUSES", "PlannerConfig", "PlanResult", "Planner", "time_parameterize", "path_is_valid"]
 
 PANDA_ACCELERATION_LIMIT = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)  # rad/s², joints 1..7, Franka datasheet
-PLAN_STATUSES = ("exact", "timeout", "invalid_start", "invalid_goal", "invalid_path")
+PLAN_STATUSES = ("exact", "timeout", "tight_start", "tight_goal", "invalid_start", "invalid_goal", "invalid_path")
 _BOUNDS_TOL = 1e-6  # rad: a joint this far outside its limit (float32 rounding of a limit) is clipped onto it
 
 
@@ -118,9 +126,10 @@ class PlanResult:
         planning_time: wall time of the whole query (s): checks, solves, simplification, re-check.
         calls: OMPL `solve()` calls made (0 where the start or goal is invalid).
         states_checked: configurations sent to the collision checker.
-        status: one of PLAN_STATUSES: "exact" (solved), "timeout" (`attempts` solves found none),
-            "invalid_start" / "invalid_goal" (in collision or outside the joint limits; no solve),
-            "invalid_path" (the final path failed its re-check).
+        status: one of PLAN_STATUSES: "exact" (solved), "timeout" (`attempts` solves found none, both
+            endpoints clear), "tight_start" / "tight_goal" (the same, with the start / else the goal
+            collision-free but within `clearance`), "invalid_start" / "invalid_goal" (in collision or outside
+            the joint limits; no solve), "invalid_path" (the final path failed its re-check).
     """
 
     success: bool
@@ -173,6 +182,10 @@ class _Checks:
     def exact(self, q: np.ndarray) -> np.ndarray:
         """(n,) bool: which configurations q (n, dof) collide."""
         return self._collides(q, 0.0)
+
+    def tight(self) -> np.ndarray:
+        """(2,) bool: whether the query's start and goal come within the clearance."""
+        return self._collides(self.endpoints, self.clearance)
 
     def clear(self, q: np.ndarray) -> bool:
         """Whether all configurations q (n, dof) other than the query's start and goal keep the clearance."""
@@ -266,8 +279,12 @@ class Planner:
             status = "invalid_goal"
         else:
             path, calls = self._solve(q_start, q_goal, checks, int(seed))
-            status = "timeout" if path is None else "exact"
-            if path is not None and not checks.clear(_interpolate(path, self.config.resolution)):
+            if path is None:
+                tight = checks.tight()
+                status = "tight_start" if tight[0] else "tight_goal" if tight[1] else "timeout"
+            elif checks.clear(_interpolate(path, self.config.resolution)):
+                status = "exact"
+            else:
                 path, status = None, "invalid_path"
         return PlanResult(success=path is not None, path=path, planning_time=time.perf_counter() - t0, calls=calls,
                           states_checked=checks.states, status=status)

@@ -112,6 +112,21 @@ def test_invalid_start_goal_and_timeout_statuses(checker, robot):
     assert (res.success, res.path, res.status, res.calls) == (False, None, "timeout", 2), res
 
 
+def test_a_timeout_at_an_endpoint_within_the_clearance_says_so(checker, exact):
+    """The hand 5.5 mm above the pillar top (a quarter of the way from OVER_PILLAR to IN_PILLAR): collision-free, but
+    within the 15 mm every other checked state keeps. Solves cut short by a 1 ms timeout fail from or to there: all
+    of them are spent and the status names the tight endpoint (both ends clear, it stays "timeout": the test above)."""
+    tight = OVER_PILLAR + 0.175 * (IN_PILLAR - OVER_PILLAR)
+    ref = exact.query(tight[None], cap=0.05)
+    assert not ref["collides"][0] and 0.0 < ref["clearance"][0] < 0.015, ref
+    planner = Planner(checker, PlannerConfig(timeout=1e-3, attempts=2))
+    for q_start, q_goal, status in ((tight, LOW_LEFT, "tight_start"), (LOW_LEFT, tight, "tight_goal")):
+        res = planner.plan(q_start, q_goal)
+        assert (res.success, res.path, res.status, res.calls) == (False, None, status, 2), res
+    res = Planner(checker, PlannerConfig(timeout=1e-3, attempts=2, clearance=0.0)).plan(tight, LOW_LEFT)
+    assert res.status == "timeout", res  # without a clearance the same start is not tight
+
+
 def test_bad_input_and_config_raise_one_line_errors(checker):
     planner = Planner(checker)
     for kwargs in ({"q_start": LOW_RIGHT[:6]}, {"q_goal": np.full(7, np.nan)}, {"T_O_G": np.zeros(7)}, {"seed": -1}):
