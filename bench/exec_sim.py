@@ -4,9 +4,9 @@
 
 - Runs n candidates of a label dataset (the exec-sim sample: stratified over the bins) through the
   real protocol in this process, one worker: the batched IK gate, RRT-Connect, Newton physics.
-  Prints executed candidates per minute per worker, the time split (gate, planning, physics, other)
-  and the physics real-time factor. Goal: 10,000 candidates in <= 2 h on 2 cores, i.e. <= 1.4 s of CPU
-  per candidate.
+  Prints executed candidates per minute per worker, the time split (gate, planning, physics, other),
+  the planning time by `plan_status` (exact, timeout, tight_start, ...) and the physics real-time
+  factor. Goal: 10,000 candidates in <= 2 h on 2 cores, i.e. <= 1.4 s of CPU per candidate.
 - Planner reference: every transit those candidates planned is planned again with OMPL's default
   motion validator (one Python validity call per state, `Planner(batched_edges=False)`), same
   seeds and resolution; prints the median planning time of both and the ratio.
@@ -82,6 +82,12 @@ def main():
           f"executed {sum(r['plan'] for r in recs)}")
     print(f"time split: gate {t_gate:.1f} s ({t_gate / wall:.0%}), planning {plan_s:.1f} s ({plan_s / wall:.0%}), "
           f"physics {phys_s:.1f} s ({phys_s / wall:.0%}), other {wall - t_gate - plan_s - phys_s:.1f} s")
+    by_status = {}  # plan_status -> (transits, planning s)
+    for r in recs:
+        if r["gate"]:
+            count, secs = by_status.get(r["plan_status"], (0, 0.0))
+            by_status[r["plan_status"]] = (count + 1, secs + r["planning_time"])
+    print("planning by plan_status: " + ", ".join(f"{s} {c} ({t:.1f} s)" for s, (c, t) in sorted(by_status.items())))
     if phys_s:
         print(f"physics: {sim_s:.1f} s simulated in {phys_s:.1f} s ({sim_s / phys_s:.2f}x real time, "
               f"{sim_s / ex.world.config.dt / phys_s:,.0f} steps/s)")
