@@ -191,6 +191,7 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
 
     @wp.func(module=module)
     def env_distance(model: SphereModelData, env: Any, q: Any, cutoff: float, stop_below: float):
+        # the sweeps' link loop, not a copy unrolled here: ~9 % slower than that copy was (CPU, Panda, pedestals)
         return links_env_distance(model, env, _link_poses(q), cutoff, stop_below)
 
     return ChainFunctions(
