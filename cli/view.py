@@ -14,6 +14,7 @@ def view(
     ckpt: Path = typer.Option(None, "--ckpt", help="`wgp train` run: colour the grasp pool by model score (default: by label)."),
     html: Path = typer.Option(None, "--html", help="Write one self-contained HTML file (animation included) and exit; no browser needed."),
     screenshot: Path = typer.Option(None, "--screenshot", help="Also render the view in headless Chromium to this PNG and exit."),
+    wide: bool = typer.Option(False, "--wide", metavar="", help="Frame the whole workspace (default: the candidate: object, grasps, path)."),
     no_open: bool = typer.Option(False, "--no-open", metavar="", help="Do not open a browser; just print the URL."),
 ):
     """Show the scene, the Panda, a candidate's grasp pool and template path, and its executed trajectory (meshcat on 127.0.0.1)."""
@@ -27,10 +28,11 @@ def view(
     if screenshot is not None:
         check_html_path(screenshot, option="--screenshot", suffixes=(".png",))
     with LocalMeshcat() as server:
-        s = draw_view(server.vis, inputs)
+        s = draw_view(server.vis, inputs, wide=wide)
         parts = [f"candidate {s['candidate_id']}" if s["candidate_id"] is not None else "scene only"]
         if s["grasps"]:
-            parts.append(f"{s['grasps']} grasps coloured by {s['colored_by']}"
+            scored = f" {s['score_range'][0]:.2f}-{s['score_range'][1]:.2f}" if s["score_range"] else ""
+            parts.append(f"{s['grasps']} grasps coloured by {s['colored_by']}{scored}"
                          + (f", top 3: {', '.join(map(str, s['top']))}" if s["top"] else ""))
         if s["fail_sample"] is not None:
             parts.append(f"first failing template sample {s['fail_sample']}")

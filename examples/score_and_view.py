@@ -20,7 +20,8 @@ good model; `wgp train` trains a real one). Then, in library calls:
    (not the face the object stands on, not ±Z); `wgp.ranking.rank_pool(scores, pool, 3)` — the top 3 of it.
 5. `present.viewer.LocalMeshcat()` + `build_view(vis, data=..., candidate_id=..., ckpt=...)` — the scene, the
    Panda, the object and its green target ghost, every pooled grasp as a gripper marker coloured by score
-   (red 0 → green 1), the top 3 drawn larger; `server.publish(html)` writes it as one HTML file (or serves it without one).
+   (red 0 → green 1), the top 3 drawn larger, framed on the candidate with a legend of the colours and the
+   pool's score range; `server.publish(html)` writes it as one HTML file (or serves it without one).
    Without `--html` the viewer is served on 127.0.0.1 until Ctrl-C.
 
 `--test` asserts that the top 3 are in the surviving pool, sorted by score, that the viewer highlighted

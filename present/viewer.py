@@ -27,6 +27,15 @@ whose parent dies without closing it (SIGKILL) exits by itself within a second.
   the first failing segment (`fail_segment`) in red and a red sphere at its first sample;
 - an `Animation` of an exec-sim trajectory (`OUT/trajectories/shard-*.parquet`): every link (fingers at
   their recorded openings) and the object, at the recorded rate.
+
+**Camera and legend.** `draw_view` frames the candidate (the object at pick and place, its grasp markers,
+the template path, the executed object poses) from the front-right above; ``wide=True`` (`wgp view --wide`)
+frames the pedestals, the table and the robot instead. meshcat 0.3.2 always orbits about its scene's origin,
+so `frame_camera` moves the drawing ``/meshcat`` to put the framed centre there (and hides the axes, which
+would mark that centre, not the world's). `draw_legend` keys the colours (the score scale with the pool's
+range boxed, or the label counts; object, target, path, failing segment) on a card that is a child of the
+camera, ``/Cameras/default/rotated/<object>/legend``: it stays at the frame's top left as the view moves,
+in the live viewer, the HTML export and the screenshot alike.
 """
 
 import atexit
@@ -47,7 +56,7 @@ from sims.runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
 from wgp.dataset import POSE_COLUMNS, atomic_file
 from wgp.errors import DatasetError, InputError, WgpError
 
-__all__ = ["BROWSERS", "headless_chromium_command", "screenshot_html", "frame_camera", "LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
+__all__ = ["BROWSERS", "headless_chromium_command", "screenshot_html", "frame_camera", "draw_legend", "LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
            "read_trajectory", "link_poses", "draw_scene", "draw_robot", "draw_object", "draw_grasps",
            "draw_template_path", "animate_trajectory", "ViewInputs", "load_view", "draw_view", "build_view"]
 
@@ -56,12 +65,25 @@ READY_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 """(7,) rad: the arm pose drawn when nothing else gives one (the Franka 'ready' pose)."""
 
 _SERVER_FLAG = "--meshcat-server"
+_LEGEND_PATH = "/Cameras/default/rotated/<object>/legend"  # a child of the camera: it moves with the view
 _REPO = Path(__file__).resolve().parent.parent
 _MAX_FRAMES = 2000  # animation keyframes at most; longer trajectories are strided
 
 _ROBOT_COLOR, _OBJECT_COLOR, _TARGET_COLOR = 0xD8D8D8, 0xE08A2E, 0x22CC44
 _PEDESTAL_COLOR, _TABLE_COLOR, _PATH_COLOR, _FAIL_COLOR = 0xA89F8C, 0x6E6E6E, 0x2F6FE0, 0xE02020
 _LABEL_COLORS = {"feasible": 0x2CA02C, "no_ik": 0xD62728, "collision": 0xFF8C1A, "unknown": 0x9A9A9A}
+_LABEL_NAMES = {"feasible": "feasible (IK and collision-free)", "no_ik": "no IK", "collision": "collision",
+                "unknown": "not labelled"}
+_MARKER_DEPTH, _MARKER_STEM = 0.05, 0.04  # m: a full-size gripper marker's fingers and stem (TCP to stem end: 9 cm)
+
+_VIEW_FROM = np.array([1.1, -0.9, 0.8])  # the camera's direction from what it frames (front-right, above), world frame
+_FOV_Y = 75.0  # deg: the vertical field of view of meshcat's default camera
+_FILL = 0.9  # share of the frame that the framed box may fill
+_MIN_ASPECT = 4 / 3  # frame width / height that framing and the legend allow for (the screenshot's 1200 x 800 is 1.5)
+
+_LEGEND_PX = 1600  # legend image pixels per frame height (2 per screen pixel of an 800 px high view)
+_LEGEND_ROW, _LEGEND_PAD, _LEGEND_BAR = 52, 14, 420  # px of that image: one row, the padding, the score bar's length
+_LEGEND_DEPTH = 0.1  # m in front of the camera (its near plane is at 0.01 m)
 
 
 class ViewerError(WgpError):
@@ -421,18 +443,44 @@ def draw_scene(vis, scene) -> None:
         node.set_transform(T)
 
 
-def frame_camera(vis, scene) -> None:
-    """Point meshcat's camera at the workspace from the front-right, above the pedestals, and hide its grid."""
-    x0, x1, y0, y1 = (float(v) for v in scene.workspace)
-    target = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.1])
-    vis["/Cameras/default"].set_transform(_matrix([*target, 0.0, 0.0, 0.0, 1.0]))
-    eye = np.array([1.1, -0.9, 0.8])  # from the target, m, world frame; meshcat's camera frame is Y-up
+def frame_camera(vis, points, *, margin: float = 0.0) -> dict:
+    """Aim meshcat's camera at the centre of the box around `points` (N, 3) m, world frame, from the front-right above,
+    as close as keeps every point, grown to a ball of radius `margin` m, within `_FILL` of a window at least
+    `_MIN_ASPECT` wide; hide the grid and the axes.
+
+    meshcat 0.3.2's viewer orbits about, and looks at, the origin of its scene: its orbit controls' target stays at
+    (0, 0, 0) and it has no ``set_target`` command (later meshcat versions do), so a transform on
+    ``/Cameras/default`` moves the camera but not where it looks. Instead the drawing (`vis`, ``/meshcat``) is
+    translated by -centre, which puts the box's centre at that origin, and the camera (``/Cameras/default/rotated``:
+    a Y-up frame) sits on the view direction from it. A mouse orbits about the box's centre, live and in the export.
+
+    Returns:
+        {"target": (3,) the box's centre, "eye": (3,) the camera}, m, world frame.
+    """
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    target = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    q = pts - target
+    back = _VIEW_FROM / np.linalg.norm(_VIEW_FROM)  # target -> camera
+    right = np.cross(-back, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -back)
+    tan = math.tan(math.radians(_FOV_Y) / 2) * _FILL
+    # each point, grown to a ball of radius `margin`, inside the frame: its offset across the view <= depth * tan
+    dist = float(np.max(q @ back + np.maximum((np.abs(q @ up) + margin) / tan,
+                                              (np.abs(q @ right) + margin) / (tan * _MIN_ASPECT))))
+    eye = dist * back
+    T = np.eye(4)
+    T[:3, 3] = -target
+    vis.set_transform(T)
     vis["/Cameras/default/rotated/<object>"].set_property("position", [eye[0], eye[2], -eye[1]])
     vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)  # they stand at the scene's origin: the framed centre, not the world's
+    return {"target": target, "eye": target + eye}
 
 
-def draw_robot(vis, robot, q) -> None:
-    """The robot's collision meshes under ``robot/<link>``, posed at `q` (7,) arm rad or (9,) with finger openings m."""
+def draw_robot(vis, robot, q) -> np.ndarray:
+    """The robot's collision meshes under ``robot/<link>``, posed at `q` (7,) arm rad or (9,) with finger openings m.
+    Returns the links' world transforms (L, 4, 4), in `robot.link_names` order."""
     import meshcat.geometry as g
 
     names, M = link_poses(robot, np.asarray(q, np.float64)[None])
@@ -441,6 +489,7 @@ def draw_robot(vis, robot, q) -> None:
         stl = g.StlMeshGeometry.from_stream(io.BytesIO(mesh.export(file_type="stl")))  # STL: the viewer gets face normals
         node.set_object(stl, _material(_ROBOT_COLOR))
         node.set_transform(M[0, names.index(link)])
+    return M[0]
 
 
 def draw_object(vis, path: str, size, T_W_O, *, color: int = _OBJECT_COLOR, opacity: float = 1.0) -> None:
@@ -453,6 +502,7 @@ def draw_object(vis, path: str, size, T_W_O, *, color: int = _OBJECT_COLOR, opac
 
 
 def _score_color(s: float) -> int:
+    """The grasp colour of score `s` in [0, 1]: red 0 -> green 1 (0xRRGGBB)."""
     s = float(np.clip(s, 0.0, 1.0))
     lo, hi = np.array([0xD6, 0x27, 0x28]), np.array([0x2C, 0xA0, 0x2C])
     r, gr, b = np.rint((1 - s) * lo + s * hi).astype(int)
@@ -464,7 +514,7 @@ def _gripper_marker(node, color: int, scale: float, opacity: float, thickness: f
     `scale` 1 is the Panda's open jaw (8 cm), `thickness` m the bar width."""
     import meshcat.geometry as g
 
-    w, half, depth, stem, t = 0.08 * scale, 0.04 * scale, 0.05 * scale, 0.04 * scale, thickness
+    w, half, depth, stem, t = 0.08 * scale, 0.04 * scale, _MARKER_DEPTH * scale, _MARKER_STEM * scale, thickness
     mat = _material(color, opacity)
     parts = {"palm": ((t, w + t, t), (0, 0, -depth)), "left": ((t, t, depth), (0, half, -depth / 2)),
              "right": ((t, t, depth), (0, -half, -depth / 2)), "stem": ((t, t, stem), (0, 0, -depth - stem / 2))}
@@ -504,6 +554,76 @@ def draw_grasps(vis, T_W_Oi, grasps, *, scores=None, labels=None, top: int = 3) 
     return best
 
 
+def _rgb(color: int) -> tuple[float, float, float]:
+    """0xRRGGBB as (r, g, b) in [0, 1]."""
+    return ((color >> 16) & 255) / 255, ((color >> 8) & 255) / 255, (color & 255) / 255
+
+
+def _legend_png(rows) -> tuple[bytes, tuple[int, int]]:
+    """The legend as PNG bytes and its (width, height) px: one line per row (kind, value, text), top to bottom; kind
+    "box" (a swatch of colour `value`), "ghost" (a translucent swatch), "line" (a line of colour `value`), "bar" (the
+    score colours 0 -> 1, the range `value` (lo, hi) boxed) or "note" (text only). Its texts are also the PNG's
+    Description."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import FancyBboxPatch, Rectangle
+
+    R, P = _LEGEND_ROW, _LEGEND_PAD
+    H = 2 * P + R * len(rows)
+    fig = Figure(figsize=(20, H / 100), dpi=100)  # 1 data unit = 1 px; the width is cut to the text below
+    canvas = FigureCanvasAgg(fig)  # no pyplot: the backend of other figures stays as it is
+    fig.patch.set_alpha(0.0)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set(xlim=(0, 2000), ylim=(H, 0))
+    ax.axis("off")
+    x0, x1 = P + 6, P + 6 + 0.6 * R  # the key's left and right edges
+    texts = []
+    for i, (kind, value, text) in enumerate(rows):
+        y = P + (i + 0.5) * R  # the row's centre line
+        if kind == "bar":
+            b0, b1 = x1 + 40, x1 + 40 + _LEGEND_BAR
+            ramp = np.array([[_rgb(_score_color(v)) for v in np.linspace(0, 1, 256)]])  # (1, 256, 3)
+            ax.imshow(ramp, extent=(b0, b1, y + 0.25 * R, y - 0.25 * R), aspect="auto",
+                      interpolation="bilinear")
+            lo, hi = (b0 + v * (b1 - b0) for v in value)
+            ax.add_patch(Rectangle((lo, y - 0.38 * R), max(hi - lo, 2.0), 0.76 * R, fill=False, ec="black", lw=2.5))
+            texts += [ax.text(b0 - 10, y, "0", ha="right", va="center", fontsize=17),
+                      ax.text(b1 + 10, y, "1", ha="left", va="center", fontsize=17)]
+            continue
+        if kind in ("box", "ghost"):
+            ax.add_patch(Rectangle((x0, y - 0.3 * R), x1 - x0, 0.6 * R, fc=_rgb(value), ec="#333333", lw=1,
+                                   alpha=0.4 if kind == "ghost" else 1.0))
+        elif kind == "line":
+            ax.plot([x0, x1], [y, y], color=_rgb(value), lw=5, solid_capstyle="butt")
+        texts.append(ax.text(x1 + 16, y, text, va="center", fontsize=17, color="#111111"))
+    renderer = canvas.get_renderer()
+    right = max(ax.transData.inverted().transform(t.get_window_extent(renderer))[1, 0] for t in texts)
+    W = int(math.ceil(right)) + P + 6
+    fig.set_size_inches(W / 100, H / 100)
+    ax.set_xlim(0, W)
+    ax.add_patch(FancyBboxPatch((3, 3), W - 6, H - 6, boxstyle="round,pad=0,rounding_size=14", fc=(1, 1, 1, 0.88),
+                                ec="#777777", lw=1.5, zorder=-1))  # under the keys
+    out = io.BytesIO()
+    fig.savefig(out, format="png", metadata={"Description": "\n".join(t for _, _, t in rows if t)})
+    return out.getvalue(), (W, H)
+
+
+def draw_legend(vis, rows) -> None:
+    """A key to the colours (`rows`: see `_legend_png`) fixed to the top-left corner of the camera's frame, live and in
+    the export, under ``/Cameras/default/rotated/<object>/legend``: an unlit textured card drawn over the scene."""
+    import meshcat.geometry as g
+
+    png, (W, H) = _legend_png(rows)
+    frame = 2 * _LEGEND_DEPTH * math.tan(math.radians(_FOV_Y) / 2)  # the frame's height at the card, m
+    w, h, gap = W / _LEGEND_PX * frame, H / _LEGEND_PX * frame, 0.015 * frame
+    node = vis[_LEGEND_PATH]
+    node.set_object(g.Box([w, h, 1e-3 * w]), g.MeshBasicMaterial(map=g.ImageTexture(g.PngImage(png)), transparent=True,
+                                                                 side=0, depthTest=False))  # front side only
+    T = np.eye(4)
+    T[:3, 3] = [-_MIN_ASPECT * frame / 2 + gap + w / 2, frame / 2 - gap - h / 2, -_LEGEND_DEPTH]  # camera frame: -Z ahead
+    node.set_transform(T)
+
+
 def draw_template_path(vis, samples, segment, fail_segment: int | None = None) -> int | None:
     """The TCP path `samples` (S, 7) as a line under ``template/``; from the first sample of `fail_segment`
     (`segment` (S,) gives each sample's segment) on it is red, with a red sphere there. Returns that sample's index."""
@@ -516,7 +636,9 @@ def draw_template_path(vis, samples, segment, fail_segment: int | None = None) -
         fail_at = int(np.flatnonzero(segment == fail_segment)[0])
     ok = pts if fail_at is None else pts[: fail_at + 1]
     vis["template/path"].set_object(g.Line(g.PointsGeometry(ok.T), g.LineBasicMaterial(color=_PATH_COLOR, linewidth=3)))
-    vis["template/samples"].set_object(g.Points(g.PointsGeometry(pts.T), g.PointsMaterial(size=0.006, color=_PATH_COLOR)))
+    failing = np.arange(len(pts)) >= (len(pts) if fail_at is None else fail_at)  # (S,)
+    color = np.where(failing[:, None], _rgb(_FAIL_COLOR), _rgb(_PATH_COLOR))  # (S, 3): meshcat's points need their own
+    vis["template/samples"].set_object(g.Points(g.PointsGeometry(pts.T, color=color.T), g.PointsMaterial(size=0.006)))
     if fail_at is not None:
         vis["template/failing"].set_object(g.Line(g.PointsGeometry(pts[fail_at:].T),
                                                   g.LineBasicMaterial(color=_FAIL_COLOR, linewidth=3)))
@@ -607,36 +729,39 @@ def load_view(*, data=None, candidate_id: int | None = None, exec_dir=None, ckpt
                       model=model)
 
 
-def draw_view(vis, inputs: ViewInputs) -> dict:
-    """Draw the scene, the robot, the candidate's object, target, grasp pool and template path, and its trajectory.
+def draw_view(vis, inputs: ViewInputs, *, wide: bool = False) -> dict:
+    """Draw the scene, the robot, the candidate's object, target, grasp pool and template path, and its trajectory;
+    frame the candidate (object at pick and place, grasp markers, path; `wide`: the whole workspace) and key its
+    colours in a legend at the top left.
 
     Returns:
         {"candidate_id", "grasps" (markers drawn), "top" (grasp ids highlighted, best first), "colored_by"
-         ("score", "label" or None), "fail_sample" (index of the marked template sample or None),
-         "frames" (trajectory samples, 0 if none)}.
+         ("score", "label" or None), "score_range" ((lo, hi) of the pool's scores or None), "fail_sample" (index of
+         the marked template sample or None), "frames" (trajectory samples, 0 if none), "camera" (`frame_camera`'s
+         target and eye), "legend" (the legend's lines, empty without a candidate)}.
     """
     from wgp.grasps import generate_grasps
     from wgp.ranking import surviving_pool
     from wgp.scene import build_scene
-    from wgp.template import template_path
+    from wgp.template import SEGMENTS, template_path
 
     robot, config, cand, traj = inputs.robot, inputs.run_config, inputs.candidate, inputs.trajectory
     scene = build_scene(config.scene)
     cid = cand.candidate_id if cand is not None else traj.candidate_id if traj is not None else None
-    summary = {"candidate_id": cid, "grasps": 0, "top": [], "colored_by": None, "fail_sample": None, "frames": 0}
+    summary = {"candidate_id": cid, "grasps": 0, "top": [], "colored_by": None, "score_range": None, "fail_sample": None,
+               "frames": 0, "legend": []}
 
     vis.delete()
+    vis[_LEGEND_PATH].delete()
     draw_scene(vis, scene)
-    frame_camera(vis, scene)
     if traj is not None:
         q0 = traj.q[0]
     elif cand is not None and np.all(np.isfinite(cand.q_waypoints[1])):
         q0 = cand.q_waypoints[1]  # the labels' branch at G(i)
     else:
         q0 = READY_Q
-    draw_robot(vis, robot, q0)
-    if cand is not None or traj is not None:
-        draw_object(vis, "object", scene.cuboid_size, cand.T_W_Oi if cand is not None else traj.object_pose[0])
+    links = draw_robot(vis, robot, q0)
+    framed, rows = [], []  # (n, 3) world points the camera frames; the legend's rows
     if cand is not None:
         draw_object(vis, "target", scene.cuboid_size, cand.T_W_Of, color=_TARGET_COLOR, opacity=0.35)
         grasps = generate_grasps(config.grasps, scene.cuboid_size)
@@ -657,15 +782,40 @@ def draw_view(vis, inputs: ViewInputs) -> dict:
         path = template_path(cand.T_W_Oi, cand.T_W_Of, cand.T_Oi_G, config.template, "full")
         n = int(path.counts)
         summary["fail_sample"] = draw_template_path(vis, path.samples[:n], path.segment[:n], cand.fail_segment)
+        framed += [scene.corners(cand.T_W_Oi), scene.corners(cand.T_W_Of), path.samples[:n, :3]]
+        if scores is not None and len(grasps):
+            lo, hi = float(np.min(scores)), float(np.max(scores))
+            summary["score_range"] = (lo, hi)
+            rows += [("note", None, "grasp colour: model score, red 0 → green 1"), ("bar", (lo, hi), ""),
+                     ("note", None, f"this pool (boxed): {lo:.2f} – {hi:.2f}, {len(grasps)} grasps; large: top {len(best)}")]
+        elif labels is not None:
+            rows += [("box", _LABEL_COLORS[k], f"grasp: {_LABEL_NAMES[k]} ({labels.count(k)})")
+                     for k in _LABEL_COLORS if k in labels]
+        rows += [("box", _OBJECT_COLOR, "object at pick"), ("ghost", _TARGET_COLOR, "its target at place"),
+                 ("line", _PATH_COLOR, "template path P(i) → G(i) → L(i) → L(f) → P(f) → G(f)")]
+        if summary["fail_sample"] is not None:
+            rows.append(("line", _FAIL_COLOR, f"from the first failing segment ({SEGMENTS[cand.fail_segment].name}) on"))
+    if cand is not None or traj is not None:
+        draw_object(vis, "object", scene.cuboid_size, cand.T_W_Oi if cand is not None else traj.object_pose[0])
     if traj is not None:
         animate_trajectory(vis, robot, traj.q, traj.object_pose, traj.rate)
         summary["frames"] = len(traj.q)
+        framed.append(scene.corners(traj.object_pose).reshape(-1, 3))
+        rows.append(("note", None, f"executed trajectory: {len(traj.q)} samples at {traj.rate:g} Hz (Animations: play)"))
+    if wide or not framed:
+        centers, half = scene.environment_boxes(include_table=True)
+        summary["camera"] = frame_camera(vis, np.vstack([centers - half, centers + half, links[:, :3, 3]]))
+    else:
+        summary["camera"] = frame_camera(vis, np.vstack(framed), margin=_MARKER_DEPTH + _MARKER_STEM)
+    if rows:
+        draw_legend(vis, rows)
+        summary["legend"] = [text for _, _, text in rows if text]
     return summary
 
 
-def build_view(vis, **kwargs) -> dict:
-    """`draw_view(vis, load_view(**kwargs))`: read the inputs (see `load_view`), draw them, return the summary."""
-    return draw_view(vis, load_view(**kwargs))
+def build_view(vis, *, wide: bool = False, **kwargs) -> dict:
+    """`draw_view(vis, load_view(**kwargs), wide=wide)`: read the inputs (see `load_view`), draw them, return the summary."""
+    return draw_view(vis, load_view(**kwargs), wide=wide)
 
 
 def _label_key(y_ik: int, y_col: int) -> str:

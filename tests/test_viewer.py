@@ -18,7 +18,7 @@ import pyarrow as pa
 import pytest
 import umsgpack
 
-from present.viewer import LOCALHOST, READY_Q, LocalMeshcat, build_view, link_poses, read_trajectory
+from present.viewer import LOCALHOST, READY_Q, LocalMeshcat, build_view, link_poses, load_candidate, read_trajectory
 from sims.exec_sim import EXEC_MANIFEST, trajectory_table
 from sims.runs import RunDir
 from wgp.config import load_run_config
@@ -45,6 +45,46 @@ _BLOB = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=
 def _commands(html: str) -> list[dict]:
     """The meshcat commands embedded in a static HTML export."""
     return [umsgpack.unpackb(base64.b64decode(b)) for b in _BLOB.findall(html)]
+
+
+def _camera(cmds: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """(orbit target, eye) (3,) m, world frame, of an export: meshcat 0.3.2 orbits about the scene's origin, so the
+    target is minus the translation of the drawing ``/meshcat``; the eye is the Y-up camera position from there."""
+    shift = [c for c in cmds if c["type"] == "set_transform" and c["path"] == "/meshcat"]
+    pos = [c for c in cmds if c["type"] == "set_property" and c["path"] == "/Cameras/default/rotated/<object>"
+           and c["property"] == "position"]
+    assert len(shift) == 1 and len(pos) == 1, (shift, pos)
+    target = -np.asarray(shift[0]["matrix"], np.float64).reshape(4, 4)[3, :3]  # column-major: translation last
+    x, y, z = pos[0]["value"]
+    return target, target + np.array([x, -z, y])
+
+
+def _legend(cmds: list[dict]) -> tuple[str, tuple[int, int]]:
+    """(the text, the (width, height) px) of the legend card that an export fixes to its camera."""
+    import io
+
+    from PIL import Image
+
+    card = [c for c in cmds if c["type"] == "set_object" and c["path"] == "/Cameras/default/rotated/<object>/legend"]
+    assert len(card) == 1, "no legend on the camera"
+    url = card[0]["object"]["images"][0]["url"]
+    assert url.startswith("data:image/png;base64,")
+    png = Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1])))
+    return png.info["Description"], png.size
+
+
+def _pixels(points, target, eye, window=(1200, 800), fov_y=75.0) -> np.ndarray:
+    """(N, 2) pixel positions of world `points` (N, 3) seen by meshcat's default camera (vertical field of view
+    `fov_y` deg, up = world +Z) at `eye` looking at `target`, in a `window` (width, height) px."""
+    f = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(f, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, f)
+    d = np.asarray(points, np.float64) - eye
+    depth, t = d @ f, np.tan(np.radians(fov_y) / 2)
+    assert np.all(depth > 0), "a point behind the camera"
+    w, h = window
+    return np.stack([w / 2 * (1 + (d @ right) / (depth * t * w / h)), h / 2 * (1 - (d @ up) / (depth * t))], axis=1)
 
 
 def _server_pids() -> set[int]:
@@ -171,6 +211,9 @@ def test_html_export_of_candidate_grasps_path_and_trajectory(tiny, tmp_path):
     grasp_markers = {p.split("/")[3] for p in paths if p.startswith("/meshcat/grasps/")}
     assert s["colored_by"] == "label" and len(grasp_markers) == s["grasps"] > 0 and s["top"] == []
     assert s["fail_sample"] is not None and s["frames"] == T_STEPS and s["candidate_id"] == cid
+    text, _ = _legend(cmds)  # the label colours, with how many grasps have each
+    counts = [int(m) for m in re.findall(r"^grasp: .*\((\d+)\)$", text, re.M)]
+    assert sum(counts) == s["grasps"] and "object at pick" in text and "first failing segment" in text, text
     target = next(c for c in cmds if c["type"] == "set_object" and c["path"] == "/meshcat/target")
     assert target["object"]["materials"][0]["transparent"] and target["object"]["materials"][0]["color"] == 0x22CC44
     anims = [c for c in cmds if c["type"] == "set_animation"]
@@ -199,6 +242,48 @@ def test_html_export_scored_by_a_model(tiny, tmp_path):
     assert not any(c["type"] == "set_animation" for c in cmds)
     top = next(c for c in cmds if c["type"] == "set_object" and c["path"] == f"/meshcat/grasps/{s['top'][0]}/palm")
     assert top["object"]["materials"][0]["opacity"] == 1.0
+    from wgp.grasps import generate_grasps  # the legend: the score colours and this pool's range, scored here again
+    from wgp.ranking import surviving_pool
+    from wgp.scene import build_scene
+    from wgp.train import load_model, score_pool
+
+    cand = load_candidate(data, cid)
+    grasps = generate_grasps(cand.run_config.grasps, build_scene(cand.run_config.scene).cuboid_size)
+    scores = score_pool(*load_model(run), cand.T_W_Oi, cand.T_W_Of, grasps.take(surviving_pool(grasps.face, cand.support_face_i)))
+    assert len(scores) == s["grasps"]
+    np.testing.assert_allclose(s["score_range"], (scores.min(), scores.max()), atol=1e-6)
+    text, (w, h) = _legend(cmds)
+    assert "model score, red 0 → green 1" in text and f"{scores.min():.2f} – {scores.max():.2f}, {len(scores)} grasps" in text, text
+    assert text.splitlines() == s["legend"] and w > 300 and h > 100
+
+
+def test_the_view_frames_the_candidate_and_wide_frames_the_workspace(tiny, tmp_path):
+    """The orbit target is inside the candidate's box (object at pick and place, template path); in a 1200 x 800
+    frame the object at pick and every path sample are in view and the object spans a good part of it; `wide`
+    backs off to the workspace (as the old view did: the object some 50 x 70 px)."""
+    from wgp.scene import build_scene
+    from wgp.template import template_path
+
+    data, cid, _, _ = tiny
+    cand = load_candidate(data, cid)
+    scene = build_scene(cand.run_config.scene)
+    obj = scene.corners(cand.T_W_Oi)
+    path = template_path(cand.T_W_Oi, cand.T_W_Of, cand.T_Oi_G, cand.run_config.template, "full")
+    box = np.vstack([obj, scene.corners(cand.T_W_Of), path.samples[: int(path.counts), :3]])
+    spans = {}
+    for wide in (False, True):
+        with LocalMeshcat() as server:
+            s = build_view(server.vis, data=data, candidate_id=cid, wide=wide)
+            cmds = _commands(server.write_html(tmp_path / f"wide{wide}.html").read_text())
+        target, eye = _camera(cmds)
+        np.testing.assert_allclose([target, eye], [s["camera"]["target"], s["camera"]["eye"]], atol=1e-9)
+        seen = _pixels(np.vstack([obj, box]), target, eye)
+        assert np.all((seen >= 0) & (seen <= [1200, 800])), (wide, seen.min(0), seen.max(0))
+        spans[wide] = np.ptp(_pixels(obj, target, eye), axis=0)
+        if not wide:
+            assert np.all((target >= box.min(0)) & (target <= box.max(0))), (target, box.min(0), box.max(0))
+    assert spans[False][0] >= 0.1 * 1200 and spans[False][1] >= 0.18 * 800, spans  # tiny's candidate: ~136 x 174 px
+    assert np.all(spans[True] < 0.6 * spans[False]), spans
 
 
 def test_cli_html_export_headless(tiny, tmp_path):
