@@ -25,10 +25,10 @@ def cpu_thread_count() -> int:
 def chain_kernels(kind: str, chain, build, *key):
     """What `build(module)` returns for this chain structure and `key`, built once and cached.
 
-    The one per-chain kernel cache of FK, IK and the sweeps. `build` defines its `@wp.func`s and
-    `@wp.kernel`s with the chain compiled in (`wp.static`) in `module`. Warp does not hash
-    `wp.static` closure values, so each (kind, chain digest, key) gets its own module name; device
-    copies of a chain share the digest and so the kernels.
+    The one per-chain kernel cache of FK, the Jacobian, `chain_functions` and the sweeps. `build`
+    defines its `@wp.func`s and `@wp.kernel`s with the chain compiled in (`wp.static`) in `module`.
+    Warp does not hash `wp.static` closure values, so each (kind, chain digest, key) gets its own
+    module name; device copies of a chain share the digest and so the kernels.
     """
     module = "_".join([f"warp_kernels.{kind}", chain.digest, *(str(k) for k in key)])
     if module not in _chain_kernels:

@@ -6,20 +6,22 @@ frame. A revolute joint rotates about `axis[i]` by q, a prismatic one slides alo
 has no coordinate. The joint's child frame is `X_p[i] * motion(q)`, so its axis passes through the
 child frame origin and has the same coordinates in parent-origin and child frames.
 
-Building block (`@wp.func`): `joint_transform`, that motion. `chain_functions` (functions.py) compiles
-it into per-chain forward kinematics.
+Building blocks (`@wp.func`): `joint_transform`, that motion; `link_pose`, link l's world pose from the
+link poses, held in a `wp.array[wp.transform]` or in registers. `chain_functions` (functions.py)
+compiles them into per-chain forward kinematics.
 """
 
 import hashlib
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import warp as wp
 
 from ._validate import UNIT_QUAT_TOL, InputError, cached_copy, check_batch, resolve_device
 
-__all__ = ["JOINT_FIXED", "JOINT_REVOLUTE", "JOINT_PRISMATIC", "ChainData", "KinematicChain", "joint_transform"]
+__all__ = ["JOINT_FIXED", "JOINT_REVOLUTE", "JOINT_PRISMATIC", "ChainData", "KinematicChain", "joint_transform", "link_pose"]
 
 JOINT_FIXED = wp.constant(0)
 JOINT_REVOLUTE = wp.constant(1)
@@ -41,6 +43,18 @@ def joint_transform(joint_type: int, axis: wp.vec3, X_p: wp.transform, q: float)
     if joint_type == JOINT_PRISMATIC:
         return wp.transform(wp.transform_point(X_p, axis * q), wp.transform_get_rotation(X_p))
     return X_p
+
+
+@wp.func
+def link_pose(body_q: wp.array[wp.transform], l: int) -> wp.transform:
+    """World pose of link l from `body_q`, (link_count,) world link poses in memory."""
+    return body_q[l]
+
+
+@wp.func
+def link_pose(P: Any, l: int) -> wp.transform:
+    """World pose of link l from `P`, a (link_count, 7) float matrix in registers, row l = [x, y, z, qx, qy, qz, qw]."""
+    return wp.transform(wp.vec3(P[l, 0], P[l, 1], P[l, 2]), wp.quat(P[l, 3], P[l, 4], P[l, 5], P[l, 6]))
 
 
 @wp.struct

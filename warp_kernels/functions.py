@@ -16,8 +16,8 @@ order: a row `q_in[b]` of a `wp.array2d[float]` (read in place), a `fns.vec_q`, 
 vector. Only `fk_links` writes memory (the output the caller passes); the others keep every pose in
 registers and evaluate only the links they need. `eval_fk`, `eval_jacobian` and the collision sweeps
 launch these same functions, so a user kernel reproduces their numbers bit for bit. `fk_tool` and
-`jacobian_at` are one walk along the tool path (`tool_walk`); `env_distance` runs the sphere tests of
-spheres.py on the link poses.
+`jacobian_at` are one walk along the tool path (`tool_walk`); `env_distance` is the sweeps'
+`spheres.links_env_distance` on the link poses in registers.
 
 The IK step is not generated per chain: `ik_lm_solve` / `ik_multi_seed_solve` (`warp_kernels.ik_lm`)
 take the tool's `ik_chain_data(chain, link, offset)` and `IKConfig().settings()` as kernel arguments,
@@ -33,8 +33,8 @@ import warp as wp
 
 from ._launch import chain_kernels
 from ._validate import check_poses, check_vec3
-from .chain import JOINT_FIXED, JOINT_REVOLUTE, KinematicChain, _link_arg, joint_transform
-from .spheres import SphereModelData, _link_spheres_distance
+from .chain import JOINT_FIXED, JOINT_REVOLUTE, KinematicChain, _link_arg, joint_transform, link_pose
+from .spheres import SphereModelData, links_env_distance
 
 __all__ = ["ChainFunctions", "chain_functions"]
 
@@ -114,10 +114,6 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
     mat_links = wp.types.matrix(shape=(n, 7), dtype=wp.float32)  # row i: link i's world pose [p, quat]
 
     @wp.func(module=module)
-    def _row_pose(P: mat_links, i: int) -> wp.transform:
-        return wp.transform(wp.vec3(P[i, 0], P[i, 1], P[i, 2]), wp.quat(P[i, 3], P[i, 4], P[i, 5], P[i, 6]))
-
-    @wp.func(module=module)
     def _link_poses(q: Any) -> mat_links:
         """World poses of all links, in registers (the running pose carries a serial chain)."""
         P = mat_links()
@@ -129,7 +125,7 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
             elif wp.static(parent[i] == i - 1):
                 X = X * X_j
             else:
-                X = _row_pose(P, wp.static(parent[i])) * X_j
+                X = link_pose(P, wp.static(parent[i])) * X_j
             for c in range(7):
                 P[i, c] = X[c]
         return P
@@ -187,7 +183,7 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
     def fk_links(q: Any, body_q: Any):
         P = _link_poses(q)
         for i in range(wp.static(n)):
-            body_q[i] = _row_pose(P, i)
+            body_q[i] = link_pose(P, i)
 
     @wp.func(module=module)
     def jacobian_tool(q: Any):
@@ -195,18 +191,8 @@ def _build(chain: KinematicChain, tool: int, offset: np.ndarray, module: str) ->
 
     @wp.func(module=module)
     def env_distance(model: SphereModelData, env: Any, q: Any, cutoff: float, stop_below: float):
-        P = _link_poses(q)
-        best = cutoff
-        link = int(-1)
-        for i in range(wp.static(n)):
-            if model.link_env[i] != 0:
-                X = _row_pose(P, i)
-                best, hit = _link_spheres_distance(model, env, i, X, wp.transform_point(X, model.link_bound_center[i]), best, stop_below)
-                if hit != 0:
-                    link = i
-                    if best < stop_below:
-                        return best, link
-        return best, link
+        # the sweeps' link loop, not a copy unrolled here: ~9 % slower than that copy was (CPU, Panda, pedestals)
+        return links_env_distance(model, env, _link_poses(q), cutoff, stop_below)
 
     return ChainFunctions(
         dof=dof, link_count=n, tool_link=tool, tool_offset=tuple(offset.tolist()), vec_q=vec_q, mat_J=mat_J,

@@ -11,10 +11,10 @@ and a dense sample of its surface, so each reads at least the true distance minu
 most the true distance (up to the gaps between surface samples: never seen against python-fcl).
 
 Building blocks (`@wp.func`): `link_bound_centers` (world bounding-sphere centres, computed once per
-configuration and passed to the others), `self_distance`, `robot_object_distance` (sphere
-distances), `links_env_hit`, `self_hit`, `robot_object_hit` (sphere hits confirmed by the narrow
-phase). The robot ↔ environment distance of a configuration is `ChainFunctions.env_distance`
-(functions.py), on `_link_spheres_distance`, with the link poses in registers.
+configuration and passed to the tests that take them), `links_env_distance` (the link poses in memory
+or in registers: what the sweeps and `ChainFunctions.env_distance` run), `self_distance`,
+`robot_object_distance` (sphere distances), `links_env_hit`, `self_hit`, `robot_object_hit` (sphere
+hits confirmed by the narrow phase).
 
 Culling: a link's spheres are visited only when its bounding sphere can beat the current best
 (environment and object), a self pair only when the two bounding spheres can, and a sphere of the
@@ -28,7 +28,7 @@ import numpy as np
 import warp as wp
 
 from ._validate import UNIT_QUAT_TOL, InputError, cached_copy
-from .chain import KinematicChain
+from .chain import KinematicChain, link_pose
 from .narrow import HullData, hull_box_within, hull_env_within, hulls_within, link_has_hulls
 from .sdf import ObjectData, env_distance
 
@@ -36,6 +36,7 @@ __all__ = [
     "SphereModelData",
     "SphereModel",
     "link_bound_centers",
+    "links_env_distance",
     "self_distance",
     "robot_object_distance",
     "links_env_hit",
@@ -112,6 +113,33 @@ def link_bound_centers(
     """World centre of every link's bounding sphere, once per configuration, for the culling of the tests below."""
     for l in range(model.link_count):
         bound_c[l] = wp.transform_point(body_q[l], model.link_bound_center[l])
+
+
+@wp.func
+def links_env_distance(
+    model: SphereModelData,
+    env: Any,
+    body_q: Any,  # (link_count,) world link poses: a wp.array[wp.transform] or registers (`chain.link_pose`)
+    best: float,
+    stop_below: float,
+):
+    """Smallest signed distance (m) of the environment-flagged spheres, started at `best`, and its link.
+
+    Returns (distance, link), link -1 if nothing came below `best`. Stops as soon as the distance
+    is below `stop_below` (pass -inf for exact minima). Links whose bounding sphere cannot beat
+    `best` are skipped.
+    """
+    link = int(-1)
+    for l in range(model.link_count):
+        if model.link_env[l] == 0:
+            continue
+        X = link_pose(body_q, l)
+        best, hit = _link_spheres_distance(model, env, l, X, wp.transform_point(X, model.link_bound_center[l]), best, stop_below)
+        if hit != 0:
+            link = l
+            if best < stop_below:
+                return best, link
+    return best, link
 
 
 @wp.func

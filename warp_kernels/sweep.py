@@ -40,9 +40,8 @@ Building block (`@wp.func`): `sample_collision`. Launchers: `sweep_collisions` (
 (one collision kind per configuration, early exit). They take `wp.array` (or numpy) inputs and
 optional caller-owned outputs and never copy device arrays to the host, so they can be captured in a
 CUDA graph; the values of device inputs are checked only under `_validate.value_checks()`. The
-launch kernels are built per chain with its register-level functions (`chain_functions`: FK and the
-robot ↔ environment distance) unrolled in (`_kernels`, cached by `_launch.chain_kernels`); the sphere
-tests (spheres.py) stay data-driven.
+launch kernels are built per chain with its FK unrolled in (`chain_functions(chain).fk_links`;
+`_kernels`, cached by `_launch.chain_kernels`); the sphere tests (spheres.py) stay data-driven.
 """
 
 from dataclasses import dataclass, fields
@@ -56,7 +55,10 @@ from .chain import KinematicChain
 from .functions import chain_functions
 from .narrow import DEFAULT_NARROW_TOL, HullData, LinkHulls
 from .sdf import ObjectData, ObjectGeometry, check_env, env_object_distance
-from .spheres import SphereModel, SphereModelData, link_bound_centers, links_env_hit, robot_object_distance, robot_object_hit, self_distance, self_hit
+from .spheres import (
+    SphereModel, SphereModelData, link_bound_centers, links_env_distance, links_env_hit, robot_object_distance, robot_object_hit,
+    self_distance, self_hit,
+)
 
 __all__ = [
     "OBJECT_NONE",
@@ -132,7 +134,7 @@ def sample_collision(
 
 
 def _kernels(chain: KinematicChain):
-    """(check kernel, sweep kernel) with the chain's register-level functions unrolled in (`chain_functions(chain)`).
+    """(check kernel, sweep kernel) with the chain's FK unrolled in (`chain_functions(chain).fk_links`).
 
     Built once per chain structure (`_launch.chain_kernels`), so device copies share them.
     """
@@ -140,7 +142,7 @@ def _kernels(chain: KinematicChain):
 
 
 def _build_kernels(chain: KinematicChain, module: str):
-    fns = chain_functions(chain)
+    fk_links = chain_functions(chain).fk_links
 
     @wp.kernel(module=module)
     def check_kernel(
@@ -164,7 +166,7 @@ def _build_kernels(chain: KinematicChain, module: str):
     ):
         b = wp.tid()
         body_q = body_q_out[b]
-        fns.fk_links(q_in[b], body_q)
+        fk_links(q_in[b], body_q)
         bound_c = bound_c_out[b]
         link_bound_centers(model, body_q, bound_c)
         hit_out[b] = sample_collision(
@@ -211,7 +213,7 @@ def _build_kernels(chain: KinematicChain, module: str):
             hit_other_out[b, s] = -1
             return
         body_q = body_q_out[b, s]
-        fns.fk_links(q_in[b, s], body_q)
+        fk_links(q_in[b, s], body_q)
         bound_c = bound_c_out[b, s]
         link_bound_centers(model, body_q, bound_c)
         mode = object_mode_in[b, s]
@@ -219,7 +221,7 @@ def _build_kernels(chain: KinematicChain, module: str):
         kind = int(HIT_NONE)
         link = int(-1)
         other = int(-1)
-        d_env, _env_link = fns.env_distance(model, env, q_in[b, s], cutoff, stop)
+        d_env, _env_link = links_env_distance(model, env, body_q, cutoff, stop)
         d_env_out[b, s] = d_env
         if d_env < clearance:
             link = links_env_hit(model, hulls, env, body_q, bound_c, clearance, narrow_tol)
