@@ -154,7 +154,8 @@ def cholesky6_solve(A: wp.spatial_matrix, b: wp.spatial_vector) -> wp.spatial_ve
 def _jacobi_eigvals6(A: wp.spatial_matrix) -> wp.spatial_vector:
     """Eigenvalues of a symmetric 6x6 matrix by cyclic Jacobi rotations (8 sweeps)."""
     M = A
-    for sweep in range(8):
+    sweeps = int(8)  # a run-time bound: Warp unrolls range(8), and the IK module compiled ~30 % slower
+    for _sweep in range(sweeps):
         for p in range(5):
             for r in range(p + 1, 6):
                 apr = M[p, r]

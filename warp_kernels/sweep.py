@@ -41,7 +41,8 @@ Building block (`@wp.func`): `sample_collision`. Launchers: `sweep_collisions` (
 optional caller-owned outputs and never copy device arrays to the host, so they can be captured in a
 CUDA graph; the values of device inputs are checked only under `_validate.value_checks()`. The
 launch kernels are built per chain with its FK unrolled in (`chain_functions(chain).fk_links`;
-`_kernels`, cached by `_launch.chain_kernels`); the sphere tests (spheres.py) stay data-driven.
+`_kernels`, cached by `_launch.chain_kernels`), one module per environment type; the sphere tests
+(spheres.py) stay data-driven. No sweep kernel has a backward pass.
 """
 
 from dataclasses import dataclass, fields
@@ -54,7 +55,7 @@ from ._validate import InputError, check_array, check_int_array, check_output, c
 from .chain import KinematicChain
 from .functions import chain_functions
 from .narrow import DEFAULT_NARROW_TOL, HullData, LinkHulls
-from .sdf import ObjectData, ObjectGeometry, check_env, env_object_distance
+from .sdf import BoxEnvData, BoxEnvironment, MeshEnvData, MeshEnvironment, ObjectData, ObjectGeometry, check_env, env_object_distance
 from .spheres import (
     SphereModel, SphereModelData, link_bound_centers, links_env_distance, links_env_hit, robot_object_distance, robot_object_hit,
     self_distance, self_hit,
@@ -83,6 +84,8 @@ HIT_ROBOT_ENV = wp.constant(1)
 HIT_OBJECT_ENV = wp.constant(2)
 HIT_SELF = wp.constant(3)
 HIT_ROBOT_OBJECT = wp.constant(4)
+
+wp.set_module_options({"enable_backward": False})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -133,22 +136,26 @@ def sample_collision(
 # kernels
 
 
-def _kernels(chain: KinematicChain):
-    """(check kernel, sweep kernel) with the chain's FK unrolled in (`chain_functions(chain).fk_links`).
+def _kernels(chain: KinematicChain, env):
+    """(check kernel, sweep kernel) with the chain's FK unrolled in (`chain_functions(chain).fk_links`), for `env`'s type.
 
-    Built once per chain structure (`_launch.chain_kernels`), so device copies share them.
+    Built once per chain structure and environment type (`_launch.chain_kernels`), so device copies share
+    them. Both kernels live in one module, typed for the environment and defined before its first launch,
+    so it compiles once: a generic kernel's new overload (or a kernel added later) would change the module
+    and compile all of it again. Two modules of one kernel each took ~2x as long to compile.
     """
-    return chain_kernels("sweep", chain, lambda module: _build_kernels(chain, module))
+    env_data = _ENV_DATA[type(env)]
+    return chain_kernels("sweep", chain, lambda module: _build_kernels(chain, env_data, module), env_data.key)
 
 
-def _build_kernels(chain: KinematicChain, module: str):
+def _build_kernels(chain: KinematicChain, env_data, module: str):
     fk_links = chain_functions(chain).fk_links
 
-    @wp.kernel(module=module)
+    @wp.kernel(module=module, enable_backward=False)
     def check_kernel(
         model: SphereModelData,
         hulls: HullData,
-        env: Any,
+        env: env_data,
         obj: ObjectData,
         cutoff: float,
         clearance: float,
@@ -174,11 +181,11 @@ def _build_kernels(chain: KinematicChain, module: str):
             cutoff, clearance, self_clearance, narrow_tol,
         )
 
-    @wp.kernel(module=module)
+    @wp.kernel(module=module, enable_backward=False)
     def sweep_kernel(
         model: SphereModelData,
         hulls: HullData,
-        env: Any,
+        env: env_data,
         obj: ObjectData,
         cutoff: float,
         contact_cutoff: float,
@@ -255,6 +262,9 @@ def _build_kernels(chain: KinematicChain, module: str):
         hit_other_out[b, s] = other
 
     return check_kernel, sweep_kernel
+
+
+_ENV_DATA = {BoxEnvironment: BoxEnvData, MeshEnvironment: MeshEnvData}  # environment -> the struct its kernels take
 
 
 @wp.kernel
@@ -428,7 +438,7 @@ def check_collisions(
     body_q = check_output(body_q, "body_q", (n, chain.link_count), wp.transform, device)
     bound_c = wp.empty((n, chain.link_count), dtype=wp.vec3, device=device)
     launch_batched(
-        _kernels(chain)[0],
+        _kernels(chain, env)[0],
         n,
         params=[model.data, _hulls(hulls, model), env.data, obj, env.max_cutoff, clearance, self_clearance, narrow_tol],
         batched=[qa, mode, tgo, two, tol, body_q, bound_c, hit],
@@ -514,7 +524,7 @@ def sweep_collisions(
     body_q = wp.empty((B, S, chain.link_count), dtype=wp.transform, device=device)
     bound_c = wp.empty((B, S, chain.link_count), dtype=wp.vec3, device=device)
     launch_batched(
-        _kernels(chain)[1],
+        _kernels(chain, env)[1],
         B,
         params=[model.data, _hulls(hulls, model), env.data, obj, cutoff, contact_cutoff, clearance, self_clearance, narrow_tol],
         batched=[qa, mode, tgo, two, tol, count, body_q, bound_c, out.d_env, out.d_object_env, out.d_self, out.d_robot_object,

@@ -41,7 +41,7 @@ def init_warp() -> None:
 
 def kernel_cache_is_cold() -> bool:
     """True where Warp's kernel cache holds none of `warp_kernels`' sweep kernels: the next labelling run compiles
-    them (about a minute on 2 cores) before its first shard."""
+    them and the IK kernels (about 15 s on 2 cores) before its first shard."""
     import warp as wp
 
     init_warp()
