@@ -76,5 +76,5 @@ def test_bad_inputs():
     pose = np.array([[0.3, 0, 0.1, 0, 0, 0, 1.0]])
     with pytest.raises(InputError, match="needs the grasp meta"):
         encode(feature_spec(), NORM, pose, pose, pose)
-    with pytest.raises(InputError, match="non-unit quaternion"):
+    with pytest.raises(InputError, match=r"^T_W_Oi must have unit quaternions .*, got norm 2\.0"):
         encode(feature_spec("a3"), NORM, pose * 2, pose, pose)

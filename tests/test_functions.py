@@ -185,16 +185,16 @@ def test_caller_owned_outputs_are_filled_and_returned(device, robot, chain):
 @pytest.mark.parametrize(
     "launcher, name, bad, problem",
     [
-        ("fk", "body_q", lambda L, d: wp.empty((3, L), dtype=wp.transform), r"transformf \(3, 13\) on cpu"),
-        ("fk", "body_q", lambda L, d: wp.empty((2, L), dtype=wp.vec3), r"vec3f \(2, 13\) on cpu"),
+        ("fk", "body_q", lambda L, d: wp.empty((3, L), dtype=wp.transform), r"a transformf wp.array of shape \(3, 13\) on cpu"),
+        ("fk", "body_q", lambda L, d: wp.empty((2, L), dtype=wp.vec3), r"a vec3f wp.array of shape \(2, 13\) on cpu"),
         ("fk", "body_q", lambda L, d: np.zeros((2, L, 7), np.float32), "ndarray"),
-        ("jacobian", "J", lambda L, d: wp.empty((2, 6, d), dtype=wp.float64), r"float64 \(2, 6, 7\) on cpu"),
-        ("jacobian", "X", lambda L, d: wp.empty((2, 1), dtype=wp.transform), r"transformf \(2, 1\) on cpu"),
+        ("jacobian", "J", lambda L, d: wp.empty((2, 6, d), dtype=wp.float64), r"a float64 wp.array of shape \(2, 6, 7\) on cpu"),
+        ("jacobian", "X", lambda L, d: wp.empty((2, 1), dtype=wp.transform), r"a transformf wp.array of shape \(2, 1\) on cpu"),
     ],
 )
 def test_wrong_outputs_are_rejected_in_the_validation_format(robot, chain, launcher, name, bad, problem):
     dtype, shape = {"J": ("float32", r"\(2, 6, 7\)"), "X": ("transformf", r"\(2,\)"), "body_q": ("transformf", r"\(2, 13\)")}[name]
-    message = rf"^{name} is {problem}; expected a {dtype} wp.array of shape {shape} on cpu$"
+    message = rf"^{name} must be a {dtype} wp.array of shape {shape} on cpu, got {problem}$"
     q = np.zeros((2, chain.dof), np.float32)
     with pytest.raises(InputError, match=message):
         if launcher == "fk":
@@ -204,15 +204,15 @@ def test_wrong_outputs_are_rejected_in_the_validation_format(robot, chain, launc
 
 
 def test_bad_tools_are_clear_errors(chain):
-    with pytest.raises(InputError, match=r"^unknown link 'tcp'; the chain has: panda_link0, "):
+    with pytest.raises(InputError, match=r"^link must be one of panda_link0, .*, got 'tcp' \(unknown link\)$"):
         chain_functions(chain, "tcp")
     with pytest.raises(InputError, match=r"^link must be a link name or an index in \[0, 13\), got 13$"):
         chain_functions(chain, 13)
-    with pytest.raises(InputError, match=r"^tool_offset\[0\] has a quaternion of norm 2.000000; quaternions"):
+    with pytest.raises(InputError, match=r"^tool_offset must have unit quaternions .*, got norm 2.000000 at \[0\]$"):
         chain_functions(chain, 9, (0, 0, 0.1, 0, 0, 0, 2))
-    with pytest.raises(InputError, match=r"^tool_offset is \[0.0, nan, 0.0\]; expected 3 finite numbers \(m\)$"):
+    with pytest.raises(InputError, match=r"^tool_offset must be 3 finite numbers \(m\), got \[0.0, nan, 0.0\]$"):
         chain_functions(chain, 9, (0, np.nan, 0))
-    with pytest.raises(InputError, match=r"^offset is \[1.0, 2.0\]; expected 3 finite numbers \(m\)$"):
+    with pytest.raises(InputError, match=r"^offset must be 3 finite numbers \(m\), got \[1.0, 2.0\]$"):
         eval_jacobian(chain, np.zeros(7), 9, (1.0, 2.0))
 
 

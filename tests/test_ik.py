@@ -234,41 +234,41 @@ def test_bad_input_errors(robot, chain):
     kw = dict(link=robot.tool_link, offset=robot.tcp_offset)
     bad_quat = good.copy()
     bad_quat[1, 3:] *= 1.5
-    with pytest.raises(InputError, match=r"targets\[1\].*unit"):
+    with pytest.raises(InputError, match=r"^targets must have unit quaternions \[qx, qy, qz, qw\] \(norm within ±0\.001\), got norm 1\.500000 at \[1\]$"):
         solve_ik(chain, bad_quat, **kw)
     nan = good.copy()
     nan[0, 0] = np.nan
-    with pytest.raises(InputError, match="NaN"):
+    with pytest.raises(InputError, match=r"^targets must hold finite values, got nan at \[0, 0\]$"):
         solve_ik(chain, nan, **kw)
-    with pytest.raises(InputError, match=r"^targets has shape \(2, 6\); expected \(batch, 7\)$"):
+    with pytest.raises(InputError, match=r"^targets must have shape \(batch, 7\), got \(2, 6\)$"):
         solve_ik(chain, good[:, :6], **kw)
-    with pytest.raises(InputError, match=r"^paths has shape \(2, 7\); expected \(batch, samples, 7\)$"):
+    with pytest.raises(InputError, match=r"^paths must have shape \(batch, samples, 7\), got \(2, 7\)$"):
         solve_ik_path(chain, good, **kw)
     paths = np.repeat(good[:, None], 3, axis=1)
     paths[1, 2, 3:] *= 0.5
-    with pytest.raises(InputError, match=r"^paths\[1, 2\] has a quaternion of norm 0\.500000; .*unit"):
+    with pytest.raises(InputError, match=r"^paths must have unit quaternions .*, got norm 0\.500000 at \[1, 2\]$"):
         solve_ik_path(chain, paths, **kw)
-    with pytest.raises(InputError, match=r"^targets is a float32 wp.array of shape \(2, 7\); expected transformf"):
+    with pytest.raises(InputError, match=r"^targets must be a transformf wp.array of shape \(batch,\), got a float32 wp.array of shape \(2, 7\)$"):
         solve_ik(chain, wp.array(good, dtype=wp.float32), **kw)
-    with pytest.raises(InputError, match="unknown link"):
+    with pytest.raises(InputError, match=r"^link must be one of panda_link0, .*, got 'panda_nose' \(unknown link\)$"):
         solve_ik(chain, good, link="panda_nose", offset=robot.tcp_offset)
-    with pytest.raises(InputError, match=r"^seeds has shape \(3, 1, 7\); expected \(2, seeds, 7\) or \(2, 7\)$"):
+    with pytest.raises(InputError, match=r"^seeds must have shape \(2, seeds, 7\) or \(2, 7\), got \(3, 1, 7\)$"):
         solve_ik(chain, good, seeds=np.zeros((3, 1, chain.dof)), **kw)
-    with pytest.raises(InputError, match=r"^seeds is a float32 wp.array of shape \(2, 1, 6\); expected float32 with shape \(2, seeds, 7\)$"):
+    with pytest.raises(InputError, match=r"^seeds must be a float32 wp.array of shape \(2, seeds, 7\), got a float32 wp.array of shape \(2, 1, 6\)$"):
         solve_ik(chain, good, seeds=wp.zeros((2, 1, 6), dtype=float), **kw)
-    with pytest.raises(InputError, match=r"^problem has values in \[-1, 0\]; keys must be in \[0, 2\*\*31\)$"):
+    with pytest.raises(InputError, match=r"^problem must hold keys in \[0, 2\*\*31\), got values in \[-1, 0\]$"):
         solve_ik(chain, good, problem=np.array([0, -1]), **kw)
-    with pytest.raises(InputError, match=r"^problem has shape \(3,\); expected \(2,\)$"):
+    with pytest.raises(InputError, match=r"^problem must have shape \(2,\), got \(3,\)$"):
         solve_ik(chain, good, problem=np.arange(3), **kw)
-    with pytest.raises(InputError, match=r"^config is a dict; expected an IKConfig or None$"):
+    with pytest.raises(InputError, match=r"^config must be an IKConfig or None, got dict$"):
         solve_ik(chain, good, config={"seed_count": 4}, **kw)
-    with pytest.raises(InputError, match="offset"):
+    with pytest.raises(InputError, match=r"^offset must be 3 finite numbers \(m\), got \[0\.0, 0\.1\]$"):
         solve_ik(chain, good, link=robot.tool_link, offset=(0.0, 0.1))
-    with pytest.raises(InputError, match="IKConfig.pos_tol"):
+    with pytest.raises(InputError, match=r"^IKConfig.pos_tol must be a finite number in \(0, inf\] m, got -1\.0$"):
         IKConfig(pos_tol=-1.0)
     with pytest.raises(InputError, match="seed_mode"):
         IKConfig(seed_mode="sobol")
-    with pytest.raises(InputError, match="no seeds"):
+    with pytest.raises(InputError, match=r"^config.seed_count must be >= 1 when no seeds are given, got 0$"):
         solve_ik(chain, good, config=IKConfig(seed_count=0), **kw)
     with pytest.raises(TypeError):
         solve_ik(chain, good, robot.tool_link)  # options are keyword-only
@@ -309,7 +309,7 @@ def test_path_results_identical_across_thread_counts(device, robot, chain):
 
 
 def test_track_damping_is_validated():
-    with pytest.raises(InputError, match="IKConfig.track_damping"):
+    with pytest.raises(InputError, match=r"^IKConfig.track_damping must be in \[damping_min, damping\] = \[1e-07, 0\.1\], got 1\.0$"):
         IKConfig(track_damping=1.0)  # above damping
     with pytest.raises(InputError, match="IKConfig.track_damping"):
         IKConfig(track_damping=0.0)
@@ -373,7 +373,7 @@ def test_nan_seed_is_absent(device, robot, chain):
     seeds = np.stack([np.full_like(q, np.nan), q], axis=1)  # seed 0 absent, seed 1 at the solution
     r = solve(robot, chain, targets, device, seeds=seeds, config=IKConfig(seed_count=0))
     assert r["success"].all() and np.all(r["seeds_tried"] == 1) and np.all(r["iters"] == 0)
-    with pytest.raises(InputError, match="all NaN"):
+    with pytest.raises(InputError, match=r"^seeds must be finite, or all NaN for an absent seed, got an inf or a partly NaN seed$"):
         solve(robot, chain, targets, device, seeds=np.where(np.arange(7) == 2, np.nan, q))
 
 
@@ -411,15 +411,15 @@ def test_config_is_frozen_and_replace_revalidates():
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.seed_count = 8
     assert dataclasses.replace(cfg, seed_offset=8).seed_offset == 8 and cfg.seed_offset == 0
-    with pytest.raises(InputError, match=r"^IKConfig.max_iters is 0; expected an integer >= 1$"):
+    with pytest.raises(InputError, match=r"^IKConfig.max_iters must be an integer >= 1, got 0$"):
         dataclasses.replace(cfg, max_iters=0)
-    with pytest.raises(InputError, match=r"^IKConfig.seed_mode is 'sobol'; allowed: random, deterministic$"):
+    with pytest.raises(InputError, match=r"^IKConfig.seed_mode must be one of random, deterministic, got 'sobol'$"):
         IKConfig(seed_mode="sobol")
-    with pytest.raises(InputError, match=r"^IKConfig.damping_down is 1.0; expected a number in \(0, 1\)$"):
+    with pytest.raises(InputError, match=r"^IKConfig.damping_down must be a number in \(0, 1\), got 1.0$"):
         IKConfig(damping_down=1.0)
-    with pytest.raises(InputError, match=r"^IKConfig.rng_seed is 2147483648; expected an integer in \[0, 2147483647\]$"):
+    with pytest.raises(InputError, match=r"^IKConfig.rng_seed must be an integer in \[0, 2147483647\], got 2147483648$"):
         IKConfig(rng_seed=2**31)
-    with pytest.raises(InputError, match=r"^IKConfig.active_set is 1; expected True or False$"):
+    with pytest.raises(InputError, match=r"^IKConfig.active_set must be True or False, got 1$"):
         IKConfig(active_set=1)
     assert IKConfig(select="nearest").select.value == "nearest"
 
@@ -594,16 +594,16 @@ def test_caller_owned_outputs_are_filled_and_checked(device, robot, chain):
 
     res = solve_ik(chain, dev["targets"], **kw)
     bad = dataclasses.replace(res, q=wp.empty((16, 6), dtype=float, device=device))
-    with pytest.raises(InputError, match=rf"^out.q is float32 \(16, 6\) on {device}; expected a float32 wp.array of shape \(16, 7\) on {device}$"):
+    with pytest.raises(InputError, match=rf"^out.q must be a float32 wp.array of shape \(16, 7\) on {device}, got a float32 wp.array of shape \(16, 6\) on {device}$"):
         solve_ik(chain, dev["targets"], out=bad, **kw)
     bad = dataclasses.replace(res, success=wp.empty(16, dtype=wp.int32, device=device))
-    with pytest.raises(InputError, match=r"^out.success is int32 \(16,\) on .*; expected a bool wp.array of shape \(16,\)"):
+    with pytest.raises(InputError, match=r"^out.success must be a bool wp.array of shape \(16,\) on .*, got an int32 wp.array of shape \(16,\) on "):
         solve_ik(chain, dev["targets"], out=bad, **kw)
-    with pytest.raises(InputError, match=r"^out.pos_err is ndarray; expected a float32 wp.array"):
+    with pytest.raises(InputError, match=r"^out.pos_err must be a float32 wp.array of shape \(16,\) on .*, got ndarray$"):
         solve_ik(chain, dev["targets"], out=dataclasses.replace(res, pos_err=np.zeros(16, np.float32)), **kw)
-    with pytest.raises(InputError, match=r"^out has type IKPathResult; expected IKResult or None$"):
+    with pytest.raises(InputError, match=r"^out must be an IKResult or None, got IKPathResult$"):
         solve_ik(chain, dev["targets"], out=fresh, **kw)
-    with pytest.raises(InputError, match=r"^out.cond is float32 \(8,\)"):
+    with pytest.raises(InputError, match=r"^out.cond must be a float32 wp.array of shape \(16,\) on .*, got a float32 wp.array of shape \(8,\)"):
         eval_conditioning(chain, dev["q"], out=IKConditioning(cond=wp.empty(8, dtype=float, device=device),
                                                               manipulability=wp.empty(16, dtype=float, device=device)), **kw)
 

@@ -195,11 +195,11 @@ def test_branching_tree_from_plain_arrays(device):
 @pytest.mark.parametrize(
     "q, match",
     [
-        (np.zeros((4, 6), np.float32), r"expected \(batch, 7\)"),
-        (np.zeros((2, 3, 7), np.float32), r"expected \(batch, 7\)"),
-        (np.full((2, 7), "a"), "real numbers"),
-        (np.array([[0, 0, np.nan, 0, 0, 0, 0]], np.float32), "NaN"),
-        (np.zeros((0, 7), np.float32), "empty"),
+        (np.zeros((4, 6), np.float32), r"^q must have shape \(batch, 7\), got \(4, 6\)$"),
+        (np.zeros((2, 3, 7), np.float32), r"^q must have shape \(batch, 7\), got \(2, 3, 7\)$"),
+        (np.full((2, 7), "a"), r"^q must hold real numbers, got dtype <U1$"),
+        (np.array([[0, 0, np.nan, 0, 0, 0, 0]], np.float32), r"^q must hold finite values, got nan at \[0, 2\]$"),
+        (np.zeros((0, 7), np.float32), r"^q must have at least one row, got shape \(0, 7\)$"),
     ],
 )
 def test_bad_joint_input_is_a_clear_error(chain, q, match):
@@ -210,17 +210,17 @@ def test_bad_joint_input_is_a_clear_error(chain, q, match):
 
 
 def test_bad_arrays_links_and_devices_are_clear_errors(chain):
-    with pytest.raises(InputError, match=r"q is a float64 wp.array of shape \(3, 7\); expected float32 with shape \(batch, 7\)"):
+    with pytest.raises(InputError, match=r"^q must be a float32 wp.array of shape \(batch, 7\), got a float64 wp.array of shape \(3, 7\)$"):
         eval_fk(chain, wp.zeros((3, 7), dtype=wp.float64))
-    with pytest.raises(InputError, match="unknown link 'panda_link9'.*panda_hand"):
+    with pytest.raises(InputError, match=r"^link must be one of panda_link0, .*panda_hand.*, got 'panda_link9' \(unknown link\)$"):
         eval_jacobian(chain, np.zeros(7), "panda_link9")
     with pytest.raises(InputError, match="link must be"):
         eval_jacobian(chain, np.zeros(7), 99)
-    with pytest.raises(InputError, match="device 'cuda:7' is not available"):
+    with pytest.raises(InputError, match=r"^device must be one of cpu.*, got 'cuda:7' \((not available|no CUDA driver)\)$"):
         eval_fk(chain, np.zeros(7), device="cuda:7")
-    with pytest.raises(InputError, match="body_q is transformf"):
+    with pytest.raises(InputError, match="body_q must be a transformf wp.array of shape .*, got a transformf"):
         eval_fk(chain, np.zeros((2, 7)), body_q=wp.empty((3, chain.link_count), dtype=wp.transform))
-    with pytest.raises(InputError, match="parent"):
+    with pytest.raises(InputError, match=r"^parent\[0\] must be -1 or an index < 0 \(links in topological order\), got 0$"):
         KinematicChain.from_arrays(parent=[0], joint_type=[0], joint_axis=[[0, 0, 1]], joint_X_p=[[0] * 6 + [1]], q_lower=[], q_upper=[])
-    with pytest.raises(InputError, match="unit length"):
+    with pytest.raises(InputError, match=r"^joint_X_p must have unit quaternions .*, got norm 0\.000000 at \[0\]$"):
         KinematicChain.from_arrays(parent=[-1], joint_type=[0], joint_axis=[[0, 0, 1]], joint_X_p=[[0] * 7], q_lower=[], q_upper=[])

@@ -239,7 +239,7 @@ def test_bad_inputs_and_config_are_clear_errors(ctx):
     pose = np.array([[0.3, 0, 0.2, 0, 0, 0, 1.0]])
     with pytest.raises(InputError, match="pick_row must index the 1 picks"):
         label_shard(ctx, {"pick_id": [0], "T_W_Oi": pose, "T_O_G": pose}, {"candidate_id": [0], "pick_row": np.array([3]), "T_W_Of": pose})
-    with pytest.raises(InputError, match="non-unit quaternion"):
+    with pytest.raises(InputError, match="must have unit quaternions"):
         label(ctx, pose, pose * 2, pose)
     with pytest.raises(ConfigError, match=r"labels.support_tol must be in \[0, 0.01\] m"):
         LabelConfig(support_tol=0.5)

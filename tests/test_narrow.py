@@ -86,18 +86,19 @@ def test_device_inputs_and_caller_outputs_never_copy_to_the_host(device, no_host
 
 _HULLS = LinkHulls.from_parts(2, [0, 1], [_CUBE, _CUBE])
 _X = np.array([[0.3, 0, 0, 0, 0, 0, 1.0]] * 2)
-_BAD = [  # (launcher, keywords, message pattern: "<name> <what is wrong>; <what is allowed>")
-    ("box", dict(X=[[0, 0, 0, 0, 0, 0, 2.0]]), r"^X\[0\] has a quaternion of norm 2\.000000; quaternions \[qx, qy, qz, qw\] must be unit \(±0\.001\)$"),
-    ("box", dict(X=np.zeros((2, 6))), r"^X has shape \(2, 6\); expected \(batch, 7\)$"),
-    ("box", dict(center=np.zeros((3, 3))), r"^center has shape \(3, 3\); expected \(2, 3\)$"),
-    ("box", dict(half=[0.1, -0.1, 0.1]), r"^half has value -0\.1; expected values >= 0$"),
-    ("box", dict(link=2), r"^link is 2; expected a link index in \[0, 2\)$"),
-    ("box", dict(clearance=-0.001), r"^clearance is -0\.001; expected a finite number in \[0, inf\] m$"),
-    ("box", dict(hit=wp.zeros(2, dtype=float)), r"^hit is float32 \(2,\) on cpu; expected a int32 wp\.array of shape \(2,\) on cpu$"),
-    ("pair", dict(X_b_a=[[0, 0, np.nan, 0, 0, 0, 1.0]]), r"^X_b_a contains NaN or inf; all values must be finite$"),
-    ("pair", dict(link_b="panda_hand"), r"^link_b is 'panda_hand'; expected a link index in \[0, 2\)$"),
-    ("pair", dict(tol=np.inf), r"^tol is inf; expected a finite number in \[0, inf\] m$"),
-    ("pair", dict(hulls=None), r"^hulls is a NoneType; expected LinkHulls$"),
+_BAD = [  # (launcher, keywords, message pattern: "<name> must <what is allowed>, got <what it was>")
+    ("box", dict(X=[[0, 0, 0, 0, 0, 0, 2.0]]),
+     r"^X must have unit quaternions \[qx, qy, qz, qw\] \(norm within ±0\.001\), got norm 2\.000000 at \[0\]$"),
+    ("box", dict(X=np.zeros((2, 6))), r"^X must have shape \(batch, 7\), got \(2, 6\)$"),
+    ("box", dict(center=np.zeros((3, 3))), r"^center must have shape \(2, 3\), got \(3, 3\)$"),
+    ("box", dict(half=[0.1, -0.1, 0.1]), r"^half must hold values >= 0, got -0\.1 at \[0, 1\]$"),
+    ("box", dict(link=2), r"^link must be a link index in \[0, 2\), got 2$"),
+    ("box", dict(clearance=-0.001), r"^clearance must be a finite number in \[0, inf\] m, got -0\.001$"),
+    ("box", dict(hit=wp.zeros(2, dtype=float)), r"^hit must be an int32 wp\.array of shape \(2,\) on cpu, got a float32 wp\.array of shape \(2,\) on cpu$"),
+    ("pair", dict(X_b_a=[[0, 0, np.nan, 0, 0, 0, 1.0]]), r"^X_b_a must hold finite values, got nan at \[0, 2\]$"),
+    ("pair", dict(link_b="panda_hand"), r"^link_b must be a link index in \[0, 2\), got 'panda_hand'$"),
+    ("pair", dict(tol=np.inf), r"^tol must be a finite number in \[0, inf\] m, got inf$"),
+    ("pair", dict(hulls=None), r"^hulls must be a LinkHulls, got NoneType$"),
 ]
 
 
@@ -190,5 +191,5 @@ def test_checker_matches_fcl_reference(robot, device, fcl_sets, name):
 def test_narrow_tol_is_validated(robot):
     with pytest.raises(ConfigError, match="narrow_tol"):
         CollisionChecker(robot, build_scene(), narrow_tol=-1e-3)
-    with pytest.raises(InputError, match=r"^part_link has a value outside \[0, 2\); expected link indices$"):
+    with pytest.raises(InputError, match=r"^part_link must hold link indices in \[0, 2\), got 5$"):
         LinkHulls.from_parts(2, [0, 5], [_CUBE, _CUBE])

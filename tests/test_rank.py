@@ -93,8 +93,8 @@ def _tilted(pose, degrees):
 
 
 @pytest.mark.parametrize("make, message", [
-    (lambda r, p: np.r_[p[:3], p[3:] * 1.1], "non-unit quaternion"),
-    (lambda r, p: np.r_[p[:6], np.nan], "NaN"),
+    (lambda r, p: np.r_[p[:3], p[3:] * 1.1], r"must have unit quaternions \[qx, qy, qz, qw\] \(norm within ±0\.001\), got norm 1\.1"),
+    (lambda r, p: np.r_[p[:6], np.nan], r"^T_W_Oi must hold finite poses, got nan at \[6\]$"),
     (lambda r, p: np.r_[2.0, p[1:]], "outside the workspace"),
     (lambda r, p: np.r_[p[:2], p[2] + 0.05, p[3:]], "does not rest on pedestal"),
     (lambda r, p: _tilted(p, 10.0), "does not rest on a face"),

@@ -104,13 +104,14 @@ def test_device_points_and_caller_output_never_copy_to_the_host(device, no_host_
 
 
 _ENV = BoxEnvironment.from_boxes([[0, 0, 0]], [[1, 1, 1]])
-_BAD = [  # (env, points, keywords, message pattern: "<name> <what is wrong>; <what is allowed>")
-    (_ENV, [[np.nan, 0, 0]], {}, r"^points contains NaN or inf; all values must be finite$"),
-    (_ENV, np.zeros((4, 2)), {}, r"^points has shape \(4, 2\); expected \(batch, 3\)$"),
-    (_ENV, wp.zeros(4, dtype=float), {}, r"^points is a float32 wp\.array of shape \(4,\); expected vec3f with shape \(batch,\)$"),
-    (_ENV, np.zeros((4, 3)), dict(cutoff=0.0), r"^cutoff is 0\.0; expected a finite number in \(0, inf\] m$"),
-    (_ENV, np.zeros((4, 3)), dict(d=wp.zeros(3, dtype=float)), r"^d is float32 \(3,\) on cpu; expected a float32 wp\.array of shape \(4,\) on cpu$"),
-    ("boxes", np.zeros((4, 3)), {}, r"^env is a str; expected a BoxEnvironment or MeshEnvironment$"),
+_BAD = [  # (env, points, keywords, message pattern: "<name> must <what is allowed>, got <what it was>")
+    (_ENV, [[np.nan, 0, 0]], {}, r"^points must hold finite values, got nan at \[0, 0\]$"),
+    (_ENV, np.zeros((4, 2)), {}, r"^points must have shape \(batch, 3\), got \(4, 2\)$"),
+    (_ENV, wp.zeros(4, dtype=float), {}, r"^points must be a vec3f wp\.array of shape \(batch,\), got a float32 wp\.array of shape \(4,\)$"),
+    (_ENV, np.zeros((4, 3)), dict(cutoff=0.0), r"^cutoff must be a finite number in \(0, inf\] m, got 0\.0$"),
+    (_ENV, np.zeros((4, 3)), dict(d=wp.zeros(3, dtype=float)),
+     r"^d must be a float32 wp\.array of shape \(4,\) on cpu, got a float32 wp\.array of shape \(3,\) on cpu$"),
+    ("boxes", np.zeros((4, 3)), {}, r"^env must be a BoxEnvironment or MeshEnvironment, got str$"),
 ]
 
 
@@ -123,14 +124,14 @@ def test_bad_inputs_raise_one_line_errors(env, points, kw, pattern):
 def test_device_nan_points_are_checked_only_when_asked():
     p = wp.array(np.array([[0.0, 0.0, 2.0], [np.nan, 0.0, 0.0]], np.float32), dtype=wp.vec3)
     assert eval_sdf(_ENV, p).numpy()[0] == pytest.approx(0.2), "unchecked: runs (the first point saturates)"
-    with value_checks(), pytest.raises(InputError, match=r"^points contains NaN or inf; all values must be finite$"):
+    with value_checks(), pytest.raises(InputError, match=r"^points must hold finite values, got NaN or inf$"):
         eval_sdf(_ENV, p)
 
 
 def test_bad_environments_raise_one_line_errors():
-    with pytest.raises(InputError, match=r"^half_extents has value -1; expected values > 0 \(m\)$"):
+    with pytest.raises(InputError, match=r"^half_extents must hold values > 0 \(m\), got -1$"):
         BoxEnvironment.from_boxes([[0, 0, 0]], [[1, -1, 1]])
-    with pytest.raises(InputError, match=r"^max_cutoff is 0; expected a finite number in \(0, inf\] m$"):
+    with pytest.raises(InputError, match=r"^max_cutoff must be a finite number in \(0, inf\] m, got 0$"):
         BoxEnvironment.from_boxes([[0, 0, 0]], [[1, 1, 1]], max_cutoff=0)
-    with pytest.raises(InputError, match=r"^size is \[0.1, 0.0, 0.1\]; expected 3 finite edge lengths > 0 \(m\)$"):
+    with pytest.raises(InputError, match=r"^size must be 3 finite edge lengths > 0 \(m\), got \[0.1, 0.0, 0.1\]$"):
         ObjectGeometry.cuboid([0.1, 0.0, 0.1])

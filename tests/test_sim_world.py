@@ -226,7 +226,7 @@ def test_bad_inputs_raise(world, scene):
         world.reset(_HOME, T_W_O)
     with pytest.raises(InputError, match="limits"):
         world.reset(_fingers(_HOME, 0.05), T_W_O)
-    with pytest.raises(InputError, match="NaN"):
+    with pytest.raises(InputError, match=r"^T_W_O must hold finite poses, got nan at \[0\]$"):
         world.reset(_fingers(_HOME, _OPEN), np.full(7, np.nan))
     world.reset(_fingers(_HOME, _OPEN), T_W_O)
     with pytest.raises(InputError, match="shape"):

@@ -196,52 +196,54 @@ def test_device_inputs_and_caller_outputs_never_copy_to_the_host(device, no_host
     np.testing.assert_array_equal(defaults[1].numpy(), check_collisions(model, env, q_check).numpy())
 
 
-_OUT_FORMAT = r"^{name} is {got}; expected a {dtype} wp\.array of shape \({shape}\) on cpu$"
+_OUT_FORMAT = r"^{name} must be an? {dtype} wp\.array of shape \({shape}\) on cpu, got {got}$"
 
 
 def test_wrong_caller_outputs_are_rejected():
     model, env, obj, q, inputs = _scene("cpu")
     good = sweep_collisions(model, env, q)
     cases = [
-        (dataclasses.replace(good, d_self=wp.zeros((2, 3), dtype=float)), "out.d_self", r"float32 \(2, 3\) on cpu", "float32", "2, 4"),
-        (dataclasses.replace(good, first_kind=wp.zeros(2, dtype=float)), "out.first_kind", r"float32 \(2,\) on cpu", "int32", "2,"),
+        (dataclasses.replace(good, d_self=wp.zeros((2, 3), dtype=float)), "out.d_self", r"a float32 wp\.array of shape \(2, 3\) on cpu", "float32", "2, 4"),
+        (dataclasses.replace(good, first_kind=wp.zeros(2, dtype=float)), "out.first_kind", r"a float32 wp\.array of shape \(2,\) on cpu", "int32", "2,"),
         (dataclasses.replace(good, hit_link=np.zeros((2, 4), np.int32)), "out.hit_link", "ndarray", "int32", "2, 4"),
     ]
     for out, name, got, dtype, shape in cases:
         with pytest.raises(InputError, match=_OUT_FORMAT.format(name=name, got=got, dtype=dtype, shape=shape)):
             sweep_collisions(model, env, q, out=out)
-    with pytest.raises(InputError, match=r"^out is a dict; expected a SweepResult of wp\.arrays$"):
+    with pytest.raises(InputError, match=r"^out must be a SweepResult of wp\.arrays or None, got dict$"):
         sweep_collisions(model, env, q, out={})
-    with pytest.raises(InputError, match=_OUT_FORMAT.format(name="hit", got=r"int32 \(3,\) on cpu", dtype="int32", shape="8,")):
+    with pytest.raises(InputError, match=_OUT_FORMAT.format(name="hit", got=r"an int32 wp\.array of shape \(3,\) on cpu", dtype="int32", shape="8,")):
         check_collisions(model, env, q.reshape(8, 2), hit=wp.zeros(3, dtype=wp.int32))
-    with pytest.raises(InputError, match=_OUT_FORMAT.format(name="body_q", got=r"transformf \(8, 3\) on cpu", dtype="transformf",
+    with pytest.raises(InputError, match=_OUT_FORMAT.format(name="body_q", got=r"a transformf wp\.array of shape \(8, 3\) on cpu", dtype="transformf",
                                                             shape="8, 4")):
         check_collisions(model, env, q.reshape(8, 2), body_q=wp.zeros((8, 3), dtype=wp.transform))
 
 
-_BAD_INPUTS = [  # (launcher, keyword changes, message pattern: "<name> <what is wrong>; <what is allowed>")
-    ("sweep", dict(q=np.zeros((3, 2))), r"^q has shape \(3, 2\); expected \(batch, samples, 2\)$"),
-    ("sweep", dict(q=np.full((1, 1, 2), np.nan)), r"^q contains NaN or inf; all values must be finite$"),
-    ("sweep", dict(q=wp.zeros((2, 4), dtype=float)), r"^q is a float32 wp\.array of shape \(2, 4\); expected float32 with shape \(batch, samples, 2\)$"),
-    ("check", dict(q=np.zeros((2, 3))), r"^q has shape \(2, 3\); expected \(batch, 2\)$"),
-    ("check", dict(object_mode=[0, 5]), r"^object_mode has value 5; allowed: 0 \(none\), 1 \(held\), 2 \(fixed\)$"),
-    ("sweep", dict(object_mode=0.5), r"^object_mode has dtype float64; expected 0 \(none\), 1 \(held\), 2 \(fixed\)$"),
-    ("check", dict(object_mode=1, T_G_O=[0, 0, 0, 0, 0, 0, 2.0]), r"^T_G_O\[0\] has a quaternion of norm 2\.000000; quaternions \[qx, qy, qz, qw\] must be unit \(±0\.001\)$"),
-    ("sweep", dict(T_W_O=np.zeros((2, 6))), r"^T_W_O has shape \(2, 6\); expected \(2, 7\)$"),
-    ("sweep", dict(T_G_O=[0, np.nan, 0, 0, 0, 0, 1.0]), r"^T_G_O contains NaN or inf; all values must be finite$"),
-    ("sweep", dict(object_tol=-0.001), r"^object_tol has value -0\.001; expected values >= 0$"),
-    ("check", dict(object_tol=[0.0, np.inf]), r"^object_tol contains NaN or inf; all values must be finite$"),
-    ("sweep", dict(segment=[[0.5, 0, 0, 0]] * 2), r"^segment has dtype float64; expected integers$"),
-    ("sweep", dict(sample_count=[1, 2, 3]), r"^sample_count has shape \(3,\); expected \(2,\)$"),
-    ("sweep", dict(cutoff=0.5), r"^cutoff is 0\.5; expected a finite number in \(0, 0\.2\] m$"),
-    ("sweep", dict(cutoff=0.01, clearance=0.02), r"^cutoff is 0\.01; expected a finite number in \(0\.02, 0\.2\] m$"),
-    ("sweep", dict(cutoff=0.1, contact_cutoff=0.15), r"^contact_cutoff is 0\.15; expected a finite number in \(0, 0\.1\] m$"),
-    ("sweep", dict(cutoff=np.nan), r"^cutoff is nan; expected a finite number in \(0, 0\.2\] m$"),
-    ("check", dict(clearance=np.nan), r"^clearance is nan; expected a finite number in \[-inf, inf\] m$"),
-    ("check", dict(narrow_tol=-1e-3), r"^narrow_tol is -0\.001; expected a finite number in \[0, inf\] m$"),
-    ("check", dict(env="boxes"), r"^env is a str; expected a BoxEnvironment or MeshEnvironment$"),
-    ("sweep", dict(object="cuboid"), r"^object is a str; expected an ObjectGeometry or None$"),
-    ("check", dict(hulls=LinkHulls.empty(2)), r"^hulls is LinkHulls of 2 links; expected LinkHulls for the chain's 4 links or None$"),
+_BAD_INPUTS = [  # (launcher, keyword changes, message pattern: "<name> must <what is allowed>, got <what it was>")
+    ("sweep", dict(q=np.zeros((3, 2))), r"^q must have shape \(batch, samples, 2\), got \(3, 2\)$"),
+    ("sweep", dict(q=np.full((1, 1, 2), np.nan)), r"^q must hold finite values, got nan at \[0, 0, 0\]$"),
+    ("sweep", dict(q=wp.zeros((2, 4), dtype=float)),
+     r"^q must be a float32 wp\.array of shape \(batch, samples, 2\), got a float32 wp\.array of shape \(2, 4\)$"),
+    ("check", dict(q=np.zeros((2, 3))), r"^q must have shape \(batch, 2\), got \(2, 3\)$"),
+    ("check", dict(object_mode=[0, 5]), r"^object_mode must hold only 0 \(none\), 1 \(held\), 2 \(fixed\), got 5 at \[1\]$"),
+    ("sweep", dict(object_mode=0.5), r"^object_mode must hold only 0 \(none\), 1 \(held\), 2 \(fixed\), got dtype float64$"),
+    ("check", dict(object_mode=1, T_G_O=[0, 0, 0, 0, 0, 0, 2.0]),
+     r"^T_G_O must have unit quaternions \[qx, qy, qz, qw\] \(norm within ±0\.001\), got norm 2\.000000 at \[0\]$"),
+    ("sweep", dict(T_W_O=np.zeros((2, 6))), r"^T_W_O must have shape \(2, 7\), got \(2, 6\)$"),
+    ("sweep", dict(T_G_O=[0, np.nan, 0, 0, 0, 0, 1.0]), r"^T_G_O must hold finite values, got nan at \[0, 1\]$"),
+    ("sweep", dict(object_tol=-0.001), r"^object_tol must hold values >= 0, got -0\.001 at \[0, 0\]$"),
+    ("check", dict(object_tol=[0.0, np.inf]), r"^object_tol must hold finite values, got inf at \[1\]$"),
+    ("sweep", dict(segment=[[0.5, 0, 0, 0]] * 2), r"^segment must hold integers, got dtype float64$"),
+    ("sweep", dict(sample_count=[1, 2, 3]), r"^sample_count must have shape \(2,\), got \(3,\)$"),
+    ("sweep", dict(cutoff=0.5), r"^cutoff must be a finite number in \(0, 0\.2\] m, got 0\.5$"),
+    ("sweep", dict(cutoff=0.01, clearance=0.02), r"^cutoff must be a finite number in \(0\.02, 0\.2\] m, got 0\.01$"),
+    ("sweep", dict(cutoff=0.1, contact_cutoff=0.15), r"^contact_cutoff must be a finite number in \(0, 0\.1\] m, got 0\.15$"),
+    ("sweep", dict(cutoff=np.nan), r"^cutoff must be a finite number in \(0, 0\.2\] m, got nan$"),
+    ("check", dict(clearance=np.nan), r"^clearance must be a finite number in \[-inf, inf\] m, got nan$"),
+    ("check", dict(narrow_tol=-1e-3), r"^narrow_tol must be a finite number in \[0, inf\] m, got -0\.001$"),
+    ("check", dict(env="boxes"), r"^env must be a BoxEnvironment or MeshEnvironment, got str$"),
+    ("sweep", dict(object="cuboid"), r"^object must be an ObjectGeometry or None, got str$"),
+    ("check", dict(hulls=LinkHulls.empty(2)), r"^hulls must be LinkHulls for the chain's 4 links or None, got LinkHulls of 2 links$"),
 ]
 
 
@@ -261,10 +263,10 @@ def test_device_input_values_are_checked_only_when_asked():
     bad_q = q.copy()
     bad_q[1, 2, 0] = np.nan
     cases = [
-        (dict(q=wp.array(bad_q, dtype=float)), r"^q contains NaN or inf; all values must be finite$"),
+        (dict(q=wp.array(bad_q, dtype=float)), r"^q must hold finite values, got NaN or inf$"),
         (dict(T_G_O=wp.array(np.array([[0, 0, 0, 0, 0, 0, 1.0], [0, 0, 0, 0, 0, 0.5, 1.0]], np.float32), dtype=wp.transform)),
-         r"^T_G_O contains NaN, inf or a non-unit quaternion; poses must be finite with unit quaternions \(±0\.001\)$"),
-        (dict(object_tol=wp.array(np.full((2, 4), -1.0, np.float32), dtype=float)), r"^object_tol has a value below 0; expected values >= 0$"),
+         r"^T_G_O must hold finite poses with unit quaternions \(norm within ±0\.001\), got NaN, inf or a non-unit quaternion$"),
+        (dict(object_tol=wp.array(np.full((2, 4), -1.0, np.float32), dtype=float)), r"^object_tol must hold values >= 0, got a value below 0$"),
     ]
     for change, pattern in cases:
         kw = dict(q=q, object=obj, object_mode=1) | change

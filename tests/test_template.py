@@ -193,7 +193,7 @@ def test_template_path_full():
 def test_interpolate_waypoints_needs_two():
     with pytest.raises(InputError, match="K >= 2"):
         interpolate_waypoints(np.tile(IDENT, (3, 1, 1)), CFG)
-    with pytest.raises(InputError, match="non-unit"):
+    with pytest.raises(InputError, match=r"must have unit quaternions .*, got norm 2\.000000"):
         interpolate(IDENT, pose([0, 0, 0], [0, 0, 0, 2.0]), CFG)
 
 

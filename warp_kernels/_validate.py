@@ -1,7 +1,15 @@
 """The one validation layer of the launchers: named tolerances and checks that raise one-line `InputError`s.
 
-Every message has the form ``"<name> <what is wrong>; <what is allowed>"``, for example
-``"q has shape (3, 2); expected (batch, 7)"``.
+Every message has the form ``"NAME must ALLOWED, got VALUE"`` (`_fail`), for example
+``"q must have shape (batch, 7), got (3, 2)"``,
+``"T_W_O must have unit quaternions [qx, qy, qz, qw] (norm within ±0.001), got norm 1.021000 at [4]"`` or
+``"device must be one of cpu, cuda:0, got 'cuda:9' (not available)"``: one line that names the input,
+what it may be and what it was (a bad entry's index follows its value: ``"got nan at [1, 3]"``). `wgp.fields` (wgp's config fields) writes its `ConfigError`s in the
+same grammar; every other message of `warp_kernels` follows it too.
+
+Error types: `warp_kernels` raises only its own `InputError`, for data and arguments given to a
+function (arrays, poses, devices, links, `IKConfig` options: it cannot import wgp, and so never
+raises wgp's `ConfigError`); `wgp.errors.InputError` subclasses it.
 
 Host inputs (numpy arrays, sequences) are checked fully here. `wp.array` inputs are checked for
 dtype, shape and device only, from their metadata, so a launcher never copies them to the host or
@@ -36,8 +44,9 @@ class InputError(ValueError):
     """A kernel input has the wrong shape, dtype, device or value (NaN, non-unit quaternion, ...)."""
 
 
-def _fail(name: str, problem: str, allowed: str) -> InputError:
-    return InputError(f"{name} {problem}; {allowed}")
+def _fail(name: str, allowed: str, got: str) -> InputError:
+    """The one message grammar: ``"{name} must {allowed}, got {got}"``, e.g. ``_fail("q", "have shape (batch, 7)", "(3, 2)")``."""
+    return InputError(f"{name} must {allowed}, got {got}")
 
 
 _value_checks = False
@@ -62,11 +71,11 @@ def resolve_device(device) -> wp.Device:
     known = ", ".join(str(d) for d in wp.get_devices())
     if isinstance(device, str) and device.startswith("cuda") and not wp.is_cuda_available():
         # asking Warp for a CUDA device without a driver prints driver errors before it fails
-        raise _fail("device", f"{device!r} is not available (no CUDA driver)", f"available: {known}")
+        raise _fail("device", f"be one of {known}", f"{device!r} (no CUDA driver)")
     try:
         return wp.get_device(device)
     except (RuntimeError, ValueError, KeyError):
-        raise _fail("device", f"{device!r} is not available", f"available: {known}") from None
+        raise _fail("device", f"be one of {known}", f"{device!r} (not available)") from None
 
 
 def cached_copy(obj, device, build):
@@ -125,6 +134,13 @@ def _flat(a: wp.array) -> wp.array:
 # ------------------------------------------------------------------------------------------------ checks
 
 
+def _first(arr: np.ndarray, bad: np.ndarray) -> str:
+    """The first flagged entry of `arr`, e.g. ``"nan at [1, 3]"``."""
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    v = arr[idx]
+    return f"{v:g} at [{', '.join(map(str, idx))}]" if arr.dtype.kind == "f" else f"{v} at [{', '.join(map(str, idx))}]"
+
+
 def _shape_text(shape) -> str:
     return "(" + ", ".join("batch" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
 
@@ -137,11 +153,17 @@ def _type_text(t) -> str:
     return "bool" if t is wp.bool else wp.types.type_repr(t)  # type_repr spells wp.bool as its module path
 
 
+def _a(t) -> str:
+    """``"a float32"`` / ``"an int32"``: the dtype `t`'s name with its article."""
+    text = _type_text(t)
+    return f"{'an' if text[0] in 'aeiou' else 'a'} {text}"
+
+
 def _device_array(name: str, value: wp.array, shape: tuple, dtype, device) -> wp.array:
     """`value` on `device` after checking its dtype and shape from its metadata (no host copy)."""
     if value.dtype != dtype or not _shape_ok(value.shape, shape):
-        raise _fail(name, f"is a {_type_text(value.dtype)} wp.array of shape {tuple(value.shape)}",
-                    f"expected {_type_text(dtype)} with shape {_shape_text(shape)}")
+        raise _fail(name, f"be {_a(dtype)} wp.array of shape {_shape_text(shape)}",
+                    f"{_a(value.dtype)} wp.array of shape {tuple(value.shape)}")
     return value if value.device == device else value.to(device)
 
 
@@ -170,24 +192,24 @@ def check_array(name: str, value, shape: tuple, device, *, dtype=wp.float32, fin
     if isinstance(value, wp.array):
         value = _device_array(name, value, shape, dtype, device)
         if finite and _value_checks and not _device_values_ok(_count_nonfinite, _flat(value)):
-            raise _fail(name, "contains NaN or inf", "all values must be finite")
+            raise _fail(name, "hold finite values", "NaN or inf")
         if lo is not None and _value_checks and not _device_values_ok(_count_below, _flat(value), float(lo)):
-            raise _fail(name, f"has a value below {lo:g}", f"expected values >= {lo:g}")
+            raise _fail(name, f"hold values >= {lo:g}", f"a value below {lo:g}")
         return value
     arr = np.asarray(value)
     if arr.dtype.kind not in "fiub":
-        raise _fail(name, f"has dtype {arr.dtype}", "expected real numbers")
+        raise _fail(name, "hold real numbers", f"dtype {arr.dtype}")
     host_shape = tuple(shape) + ((width,) if width else ())
     if broadcast:
         arr = _broadcast(arr, host_shape)
     if not _shape_ok(arr.shape, host_shape):
-        raise _fail(name, f"has shape {arr.shape}", f"expected {_shape_text(host_shape)}")
+        raise _fail(name, f"have shape {_shape_text(host_shape)}", str(arr.shape))
     if arr.size == 0:
-        raise _fail(name, "is empty", "the batch needs at least one row")
+        raise _fail(name, "have at least one row", f"shape {arr.shape}")
     if finite and not np.isfinite(arr).all():
-        raise _fail(name, "contains NaN or inf", "all values must be finite")
+        raise _fail(name, "hold finite values", _first(arr, ~np.isfinite(arr)))
     if lo is not None and np.any(arr < lo):
-        raise _fail(name, f"has value {arr[arr < lo].flat[0]:g}", f"expected values >= {lo:g}")
+        raise _fail(name, f"hold values >= {lo:g}", _first(arr, arr < lo))
     return wp.array(np.ascontiguousarray(arr, dtype=np.float32), dtype=dtype, device=device)
 
 
@@ -211,7 +233,8 @@ def check_poses(name: str, value, n: int | None | tuple, device) -> wp.array:
         poses = check_array(name, value, shape, device, dtype=wp.transform, finite=False)
         flat = (poses if poses.is_contiguous else wp.clone(poses)).flatten() if _value_checks else None
         if flat is not None and not _device_values_ok(_count_bad_poses, flat, UNIT_QUAT_TOL):
-            raise _fail(name, "contains NaN, inf or a non-unit quaternion", f"poses must be finite with unit quaternions (±{UNIT_QUAT_TOL})")
+            raise _fail(name, f"hold finite poses with unit quaternions (norm within ±{UNIT_QUAT_TOL:g})",
+                        "NaN, inf or a non-unit quaternion")
         return poses
     arr = np.asarray(value, dtype=np.float64) if np.asarray(value).dtype.kind in "fiu" else np.asarray(value)
     if len(shape) == 1 and arr.shape == (7,):
@@ -221,28 +244,28 @@ def check_poses(name: str, value, n: int | None | tuple, device) -> wp.array:
     bad = np.argwhere(np.abs(norms - 1.0) > UNIT_QUAT_TOL)
     if bad.size:
         idx = tuple(int(i) for i in bad[0])
-        raise _fail(f"{name}[{', '.join(map(str, idx))}]", f"has a quaternion of norm {norms[idx]:.6f}",
-                    f"quaternions [qx, qy, qz, qw] must be unit (±{UNIT_QUAT_TOL})")
+        raise _fail(name, f"have unit quaternions [qx, qy, qz, qw] (norm within ±{UNIT_QUAT_TOL:g})",
+                    f"norm {norms[idx]:.6f} at [{', '.join(map(str, idx))}]")
     return poses
 
 
 def check_int_array(name: str, value, shape: tuple, device, *, allowed: dict | None = None, broadcast: bool = True) -> wp.array:
     """Check an int32 array of `shape` (host inputs may broadcast) whose values are keys of `allowed` ({value: meaning})."""
     device = resolve_device(device)
-    text = ", ".join(f"{k} ({v})" for k, v in allowed.items()) if allowed else "integers"
+    text = ", ".join(f"{k} ({v})" for k, v in allowed.items()) if allowed else ""
     if isinstance(value, wp.array):
         return _device_array(name, value, shape, wp.int32, device)
     arr = np.asarray(value)
     if arr.dtype.kind == "b":
         arr = arr.astype(np.int32)
     if arr.dtype.kind not in "iu":
-        raise _fail(name, f"has dtype {arr.dtype}", f"expected {text}")
+        raise _fail(name, f"hold only {text}" if text else "hold integers", f"dtype {arr.dtype}")
     if broadcast:
         arr = _broadcast(arr, shape)
     if not _shape_ok(arr.shape, shape):
-        raise _fail(name, f"has shape {arr.shape}", f"expected {_shape_text(shape)}")
+        raise _fail(name, f"have shape {_shape_text(shape)}", str(arr.shape))
     if allowed is not None and arr.size and not np.isin(arr, list(allowed)).all():
-        raise _fail(name, f"has value {arr[~np.isin(arr, list(allowed))].flat[0]}", f"allowed: {text}")
+        raise _fail(name, f"hold only {text}", _first(arr, ~np.isin(arr, list(allowed))))
     return wp.array(np.ascontiguousarray(arr, dtype=np.int32), dtype=wp.int32, device=device)
 
 
@@ -251,21 +274,22 @@ def check_output(arr, name: str, shape: tuple, dtype, device, *, requires_grad: 
     if arr is None:
         return wp.empty(shape, dtype=dtype, device=device, requires_grad=requires_grad)
     if not isinstance(arr, wp.array) or tuple(arr.shape) != tuple(shape) or arr.dtype != dtype or arr.device != device:
-        got = f"{_type_text(arr.dtype)} {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array) else type(arr).__name__
-        raise _fail(name, f"is {got}", f"expected a {_type_text(dtype)} wp.array of shape {tuple(shape)} on {device}")
+        got = (f"{_a(arr.dtype)} wp.array of shape {tuple(arr.shape)} on {arr.device}" if isinstance(arr, wp.array)
+               else type(arr).__name__)
+        raise _fail(name, f"be {_a(dtype)} wp.array of shape {tuple(shape)} on {device}", got)
     return arr
 
 
 def check_scalar(name: str, value, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False, unit: str = "") -> float:
     """A finite float within [lo, hi] ((lo, hi] with `lo_open`)."""
     unit = f" {unit}" if unit else ""
+    bounds = f"{'(' if lo_open else '['}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise _fail(name, f"is {value!r}", f"expected a number{unit}") from None
-    bounds = f"{'(' if lo_open else '['}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+        raise _fail(name, f"be a finite number in {bounds}{unit}", repr(value)) from None
     if not np.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
-        raise _fail(name, f"is {value!r}", f"expected a finite number in {bounds}{unit}")
+        raise _fail(name, f"be a finite number in {bounds}{unit}", repr(value))
     return v
 
 
@@ -273,5 +297,5 @@ def check_vec3(name: str, value, *, unit: str = "m") -> np.ndarray:
     """Three finite numbers, as a float32 (3,) array."""
     arr = np.asarray(value, dtype=np.float64).reshape(-1) if np.asarray(value).dtype.kind in "fiu" else None
     if arr is None or arr.shape != (3,) or not np.isfinite(arr).all():
-        raise _fail(name, f"is {np.asarray(value).tolist()}", f"expected 3 finite numbers ({unit})")
+        raise _fail(name, f"be 3 finite numbers ({unit})", str(np.asarray(value).tolist()))
     return arr.astype(np.float32)

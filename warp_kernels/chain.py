@@ -114,7 +114,7 @@ class KinematicChain:
         try:
             return self.link_names.index(name)
         except ValueError:
-            raise InputError(f"unknown link {name!r}; the chain has: {', '.join(self.link_names)}") from None
+            raise InputError(f"link must be one of {', '.join(self.link_names)}, got {name!r} (unknown link)") from None
 
     def on(self, device) -> "KinematicChain":
         """This chain on `device` (None = its own); copies are made once and cached."""
@@ -167,40 +167,49 @@ class KinematicChain:
         joint_axis = np.asarray(joint_axis, dtype=np.float64).reshape(-1, 3) if n else np.zeros((0, 3))
         joint_X_p = np.asarray(joint_X_p, dtype=np.float64).reshape(-1, 7) if n else np.zeros((0, 7))
         if n == 0:
-            raise InputError("a chain needs at least one link")
+            raise InputError("parent must have at least one link, got 0 links")
         for name, arr in (("joint_type", joint_type), ("joint_axis", joint_axis), ("joint_X_p", joint_X_p)):
             if arr.shape[0] != n:
-                raise InputError(f"{name} has {arr.shape[0]} rows but parent has {n}; one row per link is required")
-        if not set(np.unique(joint_type)) <= {0, 1, 2}:
-            raise InputError("joint_type values must be 0 (fixed), 1 (revolute) or 2 (prismatic)")
-        if np.any(parent >= np.arange(n)) or np.any(parent < -1):
-            raise InputError("parent[i] must be -1 or an index < i (links in topological order)")
+                raise InputError(f"{name} must have one row per link ({n}, as parent), got {arr.shape[0]} rows")
+        bad = np.flatnonzero(~np.isin(joint_type, (0, 1, 2)))
+        if bad.size:
+            raise InputError(f"joint_type must hold only 0 (fixed), 1 (revolute), 2 (prismatic), got {joint_type[bad[0]]} at [{bad[0]}]")
+        bad = np.flatnonzero((parent >= np.arange(n)) | (parent < -1))
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(f"parent[{i}] must be -1 or an index < {i} (links in topological order), got {parent[i]}")
         movable = joint_type != 0
         axis_norm = np.linalg.norm(joint_axis, axis=1)
-        if np.any(movable & (axis_norm < 1e-9)):
-            raise InputError("a revolute or prismatic joint has a zero axis")
+        bad = np.flatnonzero(movable & (axis_norm < 1e-9))
+        if bad.size:
+            raise InputError(f"joint_axis must be non-zero for every movable joint, got {joint_axis[bad[0]].tolist()} at [{bad[0]}]")
         joint_axis = np.where(movable[:, None], joint_axis / np.maximum(axis_norm, 1e-12)[:, None], joint_axis)
         quat_norm = np.linalg.norm(joint_X_p[:, 3:], axis=1)
-        if np.any(np.abs(quat_norm - 1.0) > UNIT_QUAT_TOL):
-            raise InputError("joint_X_p quaternions must be unit length (order x, y, z, w)")
+        bad = np.flatnonzero(np.abs(quat_norm - 1.0) > UNIT_QUAT_TOL)
+        if bad.size:
+            raise InputError(f"joint_X_p must have unit quaternions [qx, qy, qz, qw] (norm within ±{UNIT_QUAT_TOL:g}), "
+                             f"got norm {quat_norm[bad[0]]:.6f} at [{bad[0]}]")
         if joint_q_index is None:
             joint_q_index = np.where(movable, np.cumsum(movable) - 1, -1)
         joint_q_index = np.asarray(joint_q_index, dtype=np.int32).reshape(-1)
         dof = int(movable.sum())
         if sorted(joint_q_index[movable].tolist()) != list(range(dof)) or np.any(joint_q_index[~movable] != -1):
-            raise InputError("joint_q_index must map the movable joints one-to-one onto 0..dof-1 and be -1 for fixed joints")
+            raise InputError(f"joint_q_index must map the movable joints one-to-one onto 0..{dof - 1} and be -1 for fixed joints, "
+                             f"got {joint_q_index.tolist()}")
         q_lower = np.asarray(q_lower, dtype=np.float32).reshape(-1)
         q_upper = np.asarray(q_upper, dtype=np.float32).reshape(-1)
         if q_lower.shape != (dof,) or q_upper.shape != (dof,):
-            raise InputError(f"q_lower and q_upper must have shape ({dof},), one entry per movable joint")
-        if np.any(q_lower > q_upper):
-            raise InputError("q_lower must be <= q_upper for every joint")
+            raise InputError(f"q_lower and q_upper must have shape ({dof},) (one entry per movable joint), "
+                             f"got {q_lower.shape} and {q_upper.shape}")
+        bad = np.flatnonzero(q_lower > q_upper)
+        if bad.size:
+            raise InputError(f"q_lower[{bad[0]}] must be <= q_upper[{bad[0]}] = {q_upper[bad[0]]:g}, got {q_lower[bad[0]]:g}")
         link_names = tuple(link_names) if link_names is not None else tuple(f"link_{i}" for i in range(n))
         if joint_names is None:
             joint_names = tuple(f"joint_{i}" for i in range(dof))
         joint_names = tuple(joint_names)
         if len(link_names) != n or len(joint_names) != dof:
-            raise InputError(f"need {n} link names and {dof} joint names")
+            raise InputError(f"link_names and joint_names must have {n} and {dof} names, got {len(link_names)} and {len(joint_names)}")
 
         data = ChainData()
         data.parent = wp.array(parent, dtype=wp.int32, device=device)

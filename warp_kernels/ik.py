@@ -194,7 +194,7 @@ class _Result:
     def _outputs(cls, out, specs: dict, device):
         """A result of the caller's arrays in `out` (each checked) or new ones; `specs`: field -> (shape, dtype), others None."""
         if out is not None and not isinstance(out, cls):
-            raise InputError(f"out has type {type(out).__name__}; expected {cls.__name__} or None")
+            raise InputError(f"out must be an {cls.__name__} or None, got {type(out).__name__}")
         return cls(**{name: check_output(None if out is None else getattr(out, name), f"out.{name}", shape, dtype, device)
                       for name, (shape, dtype) in specs.items()})
 
@@ -299,11 +299,11 @@ def _check_seeds(seeds, batch: int, dof: int, device) -> tuple[wp.array, int]:
     if arr.ndim == 2:
         arr = arr[:, None, :]
     if arr.ndim != 3 or arr.shape[0] != batch or arr.shape[2] != dof:
-        raise InputError(f"seeds has shape {np.shape(seeds)}; expected ({batch}, seeds, {dof}) or ({batch}, {dof})")
+        raise InputError(f"seeds must have shape ({batch}, seeds, {dof}) or ({batch}, {dof}), got {np.shape(seeds)}")
     if arr.dtype.kind in "fiu":
         nan = np.isnan(arr)
         if np.isinf(arr).any() or (nan.any(axis=2) & ~nan.all(axis=2)).any():
-            raise InputError("seeds contains inf or a partly NaN seed; each seed must be finite, or all NaN for an absent one")
+            raise InputError("seeds must be finite, or all NaN for an absent seed, got an inf or a partly NaN seed")
     seeds = check_array("seeds", arr, (batch, "seeds", dof), device, finite=False)
     return seeds, seeds.shape[1]
 
@@ -317,7 +317,7 @@ def _check_problem(problem, batch: int, device) -> wp.array:
     if not isinstance(problem, wp.array):
         arr = np.asarray(problem)
         if arr.dtype.kind in "iu" and arr.size and (arr.min() < 0 or arr.max() >= 2**31):
-            raise InputError(f"problem has values in [{arr.min()}, {arr.max()}]; keys must be in [0, 2**31)")
+            raise InputError(f"problem must hold keys in [0, 2**31), got values in [{arr.min()}, {arr.max()}]")
     return check_int_array("problem", problem, (batch,), device, broadcast=False)
 
 
@@ -330,14 +330,14 @@ def _prepare(chain: KinematicChain, name: str, poses, link, offset, seeds, confi
     """
     config = _DEFAULT_CONFIG if config is None else config
     if not isinstance(config, IKConfig):
-        raise InputError(f"config is a {type(config).__name__}; expected an IKConfig or None")
+        raise InputError(f"config must be an IKConfig or None, got {type(config).__name__}")
     chain = chain.on(device)
     ik = ik_chain_data(chain, link, offset)
     poses = check_poses(name, poses, (None, "samples") if name == "paths" else None, chain.device)
     batch = poses.shape[0]
     seeds, given = _check_seeds(seeds, batch, chain.dof, chain.device)
     if given + config.seed_count == 0:
-        raise InputError("config.seed_count is 0 and no seeds are given; give seeds or set IKConfig.seed_count >= 1")
+        raise InputError("config.seed_count must be >= 1 when no seeds are given, got 0")
     return config, chain, ik, poses, seeds, given, _check_problem(problem, batch, chain.device)
 
 

@@ -158,7 +158,7 @@ class IKConfig:
                 fix(name, cls(getattr(self, name)))
             except ValueError:
                 allowed = ", ".join(m.value for m in cls)
-                raise InputError(f"IKConfig.{name} is {getattr(self, name)!r}; allowed: {allowed}") from None
+                raise InputError(f"IKConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}") from None
         units = {"pos_tol": "m", "rot_tol": "rad", "rot_weight": "m/rad", "max_jump": "rad or m"}
         for name in ("pos_tol", "rot_tol", "rot_weight", "damping", "damping_min", "damping_max", "max_jump", "track_damping"):
             fix(name, check_scalar(f"IKConfig.{name}", getattr(self, name), lo=0.0, lo_open=True, unit=units.get(name, "m^2")))
@@ -166,23 +166,23 @@ class IKConfig:
         fix("damping_down", check_scalar("IKConfig.damping_down", self.damping_down, lo=0.0, hi=1.0, lo_open=True))
         fix("seed_spread", check_scalar("IKConfig.seed_spread", self.seed_spread, lo=0.0, hi=1.0, lo_open=True))
         if self.damping_down == 1.0:
-            raise InputError("IKConfig.damping_down is 1.0; expected a number in (0, 1)")
+            raise InputError("IKConfig.damping_down must be a number in (0, 1), got 1.0")
         for name, lo, hi in (("max_iters", 1, None), ("seed_count", 0, None), ("seed_offset", 0, None),
                              ("track_iters", 1, None), ("rng_seed", 0, 2**31 - 1)):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < lo or (hi is not None and v > hi):
                 allowed = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
-                raise InputError(f"IKConfig.{name} is {v!r}; expected {allowed}")
+                raise InputError(f"IKConfig.{name} must be {allowed}, got {v!r}")
             fix(name, int(v))
         if not isinstance(self.active_set, (bool, np.bool_)):
-            raise InputError(f"IKConfig.active_set is {self.active_set!r}; expected True or False")
+            raise InputError(f"IKConfig.active_set must be True or False, got {self.active_set!r}")
         fix("active_set", bool(self.active_set))
         if not self.damping_min <= self.damping <= self.damping_max:
-            raise InputError(f"IKConfig.damping is {self.damping!r}; expected damping_min <= damping <= damping_max "
-                             f"({self.damping_min!r}, {self.damping_max!r})")
+            raise InputError(f"IKConfig.damping must be in [damping_min, damping_max] = [{self.damping_min!r}, {self.damping_max!r}], "
+                             f"got {self.damping!r}")
         if not self.damping_min <= self.track_damping <= self.damping:
-            raise InputError(f"IKConfig.track_damping is {self.track_damping!r}; expected a number in [damping_min, damping] "
-                             f"= [{self.damping_min!r}, {self.damping!r}]")
+            raise InputError(f"IKConfig.track_damping must be in [damping_min, damping] = [{self.damping_min!r}, {self.damping!r}], "
+                             f"got {self.track_damping!r}")
 
     def settings(self) -> IKSettings:
         """The `IKSettings` kernel struct of these options (the one place the struct is filled)."""

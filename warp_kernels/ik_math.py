@@ -250,7 +250,7 @@ def ik_chain_data(chain: KinematicChain, link, offset=(0.0, 0.0, 0.0)) -> IKChai
 
 def _build_ik_chain_data(chain: KinematicChain, link: int, offset: np.ndarray) -> IKChainData:
     if chain.dof > IK_MAX_DOF:
-        raise InputError(f"chain has {chain.dof} dof; the IK kernels hold at most {IK_MAX_DOF}")
+        raise InputError(f"chain must have at most {IK_MAX_DOF} dof (the IK kernels' limit), got {chain.dof}")
     path = []
     i = link
     while i >= 0:
@@ -268,7 +268,7 @@ def _build_ik_chain_data(chain: KinematicChain, link: int, offset: np.ndarray) -
             q_index.append(int(chain.joint_q_index[i]))
             pending = np.eye(4)
     if not X_p:
-        raise InputError(f"link {chain.link_names[link]!r} has no movable joint between it and the root; the IK needs at least one")
+        raise InputError(f"link must have a movable joint between it and the root (the IK needs one), got {chain.link_names[link]!r}")
     pending = pending @ np.block([[np.eye(3), offset[:, None]], [np.zeros((1, 3)), 1.0]])
     tip = _matrix_to_pose(pending).astype(np.float32)
     dev = chain.device

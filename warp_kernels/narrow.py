@@ -408,11 +408,11 @@ class LinkHulls:
         links = np.asarray(part_link, dtype=np.int64).reshape(-1)
         verts = [np.asarray(v, dtype=np.float64).reshape(-1, 3) for v in part_vertices]
         if len(links) != len(verts):
-            raise InputError(f"part_link ({len(links)}) and part_vertices ({len(verts)}) disagree; expected one link per part")
+            raise InputError(f"part_link must have one link per part of part_vertices ({len(verts)}), got {len(links)}")
         if len(links) and (links.min() < 0 or links.max() >= link_count):
-            raise InputError(f"part_link has a value outside [0, {link_count}); expected link indices")
+            raise InputError(f"part_link must hold link indices in [0, {link_count}), got {links[(links < 0) | (links >= link_count)][0]}")
         if any(len(v) == 0 or not np.isfinite(v).all() for v in verts):
-            raise InputError("part_vertices has an empty part or a NaN/inf; every part needs at least one finite vertex (m)")
+            raise InputError("part_vertices must give every part at least one finite vertex (m), got an empty part or a NaN/inf")
         order = np.argsort(links, kind="stable")
         links, verts = links[order], [verts[i] for i in order]
         counts = np.array([len(v) for v in verts], dtype=np.int64)
@@ -473,13 +473,13 @@ def eval_hulls_kernel(
 
 def _link_arg(hulls: LinkHulls, name: str, link) -> int:
     if not isinstance(link, (int, np.integer)) or not 0 <= int(link) < hulls.link_count:
-        raise InputError(f"{name} is {link!r}; expected a link index in [0, {hulls.link_count})")
+        raise InputError(f"{name} must be a link index in [0, {hulls.link_count}), got {link!r}")
     return int(link)
 
 
 def _hulls_on(hulls, device) -> LinkHulls:
     if not isinstance(hulls, LinkHulls):
-        raise InputError(f"hulls is a {type(hulls).__name__}; expected LinkHulls")
+        raise InputError(f"hulls must be a LinkHulls, got {type(hulls).__name__}")
     return hulls.on(device)
 
 

@@ -245,11 +245,11 @@ def _as_boxes(centers, half_extents) -> tuple[np.ndarray, np.ndarray]:
     c = np.asarray(centers, dtype=np.float64).reshape(-1, 3) if np.size(centers) else np.zeros((0, 3))
     h = np.asarray(half_extents, dtype=np.float64).reshape(-1, 3) if np.size(half_extents) else np.zeros((0, 3))
     if c.shape != h.shape:
-        raise InputError(f"centers {c.shape} and half_extents {h.shape} disagree; expected both of shape (B, 3)")
+        raise InputError(f"centers and half_extents must both have shape (B, 3), got {c.shape} and {h.shape}")
     if not (np.isfinite(c).all() and np.isfinite(h).all()):
-        raise InputError("centers or half_extents contains NaN or inf; all values must be finite")
+        raise InputError("centers and half_extents must hold finite values, got NaN or inf")
     if np.any(h <= 0):
-        raise InputError(f"half_extents has value {h[h <= 0][0]:g}; expected values > 0 (m)")
+        raise InputError(f"half_extents must hold values > 0 (m), got {h[h <= 0][0]:g}")
     return c, h
 
 
@@ -388,9 +388,10 @@ class MeshEnvironment:
         v = np.asarray(vertices, dtype=np.float64)
         f = np.asarray(faces)
         if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.isfinite(v).all():
-            raise InputError(f"vertices has shape {v.shape} or a NaN/inf; expected a finite (V >= 3, 3) array (m)")
+            raise InputError(f"vertices must be a finite (V >= 3, 3) array (m), got shape {v.shape}" + ("" if np.isfinite(v).all() else " with NaN or inf"))
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or f.dtype.kind not in "iu" or f.min() < 0 or f.max() >= len(v):
-            raise InputError(f"faces has shape {f.shape} and dtype {f.dtype}; expected a (F >= 1, 3) integer array of vertex indices in [0, {len(v)})")
+            raise InputError(f"faces must be a (F >= 1, 3) integer array of vertex indices in [0, {len(v)}), "
+                             f"got shape {f.shape}, dtype {f.dtype}" + (f", values in [{f.min()}, {f.max()}]" if f.size and f.dtype.kind in "iu" else ""))
         max_dist = check_scalar("max_dist", max_dist, lo=0.0, lo_open=True, unit="m")
         mesh = wp.Mesh(
             points=wp.array(v.astype(np.float32), dtype=wp.vec3, device=device),
@@ -421,7 +422,7 @@ class MeshEnvironment:
             c = np.vstack([c, [0.0, 0.0, plane_z - 0.5 * plane_depth]])
             h = np.vstack([h, [plane_half_size, plane_half_size, 0.5 * plane_depth]])
         if len(c) == 0:
-            raise InputError("centers is empty and plane_z is None; a mesh environment needs at least one box or a plane")
+            raise InputError("centers or plane_z must give a mesh environment at least one box or a plane, got no boxes and plane_z None")
         v, f = box_mesh(c, h)
         return MeshEnvironment.from_mesh(v, f, max_dist=max_dist, device=device)
 
@@ -457,7 +458,7 @@ class ObjectGeometry:
         device = resolve_device(device)
         s = np.asarray(size, dtype=np.float64).reshape(-1)
         if s.shape != (3,) or not np.isfinite(s).all() or np.any(s <= 0):
-            raise InputError(f"size is {np.asarray(size).tolist()}; expected 3 finite edge lengths > 0 (m)")
+            raise InputError(f"size must be 3 finite edge lengths > 0 (m), got {np.asarray(size).tolist()}")
         point_spacing = check_scalar("point_spacing", point_spacing, lo=0.0, lo_open=True, unit="m")
         axes = [np.linspace(-0.5 * v, 0.5 * v, max(2, int(np.ceil(v / point_spacing)) + 1)) for v in s]
         pts = []
@@ -505,7 +506,7 @@ def eval_sdf_kernel(
 def check_env(env, device) -> "BoxEnvironment | MeshEnvironment":
     """`env` on `device` (a cached copy), or an `InputError` if it is not an environment."""
     if not isinstance(env, (BoxEnvironment, MeshEnvironment)):
-        raise InputError(f"env is a {type(env).__name__}; expected a BoxEnvironment or MeshEnvironment")
+        raise InputError(f"env must be a BoxEnvironment or MeshEnvironment, got {type(env).__name__}")
     return env.on(device)
 
 

@@ -384,12 +384,12 @@ class SphereModel:
         centers = np.asarray(sphere_center, dtype=np.float64).reshape(-1, 3)
         radii = np.asarray(sphere_radius, dtype=np.float64).reshape(-1)
         if not (len(links) == len(centers) == len(radii)) or len(links) == 0:
-            raise InputError(f"sphere_link {links.shape}, sphere_center {centers.shape}, sphere_radius {radii.shape} disagree; "
-                             "expected the same S >= 1 spheres")
+            raise InputError("sphere_link, sphere_center and sphere_radius must describe the same S >= 1 spheres, "
+                             f"got {len(links)}, {len(centers)} and {len(radii)}")
         if np.any(links < 0) or np.any(links >= L):
-            raise InputError(f"sphere_link has a value outside [0, {L}); expected link indices")
+            raise InputError(f"sphere_link must hold link indices in [0, {L}), got {links[(links < 0) | (links >= L)][0]}")
         if not (np.isfinite(centers).all() and np.isfinite(radii).all()) or np.any(radii <= 0):
-            raise InputError("sphere_center or sphere_radius has a non-finite or non-positive value; expected finite centres and radii > 0 (m)")
+            raise InputError("sphere_center and sphere_radius must be finite with radii > 0 (m), got a NaN, inf or radius <= 0")
         order = np.argsort(links, kind="stable")
         links, centers, radii = links[order], centers[order], radii[order]
         start = np.searchsorted(links, np.arange(L + 1)).astype(np.int32)
@@ -404,19 +404,19 @@ class SphereModel:
         pairs = [(idx(a), idx(b)) for a, b in (self_pairs if len(self_pairs) else [])]
         pairs = np.array(pairs, dtype=np.int32).reshape(-1, 2)
         if len(pairs) and (pairs.min() < 0 or pairs.max() >= L or np.any(pairs[:, 0] == pairs[:, 1])):
-            raise InputError(f"self_pairs has an invalid pair; expected pairs of distinct link indices in [0, {L})")
+            raise InputError(f"self_pairs must be pairs of distinct link indices in [0, {L}), got {pairs.tolist()}")
         has = br > 0
         env = has.copy() if env_links is None else np.isin(np.arange(L), [idx(v) for v in env_links]) & has
         grip = np.isin(np.arange(L), [idx(v) for v in gripper_links])
         tool = L - 1 if tool_link is None else idx(tool_link)
         if not 0 <= tool < L:
-            raise InputError(f"tool_link is {tool_link!r}; expected a link of the chain (index in [0, {L}) or name)")
+            raise InputError(f"tool_link must be a link of the chain (index in [0, {L}) or name), got {tool_link!r}")
         off = np.asarray(tool_offset, dtype=np.float64).reshape(-1)
         if off.shape == (3,):
             off = np.concatenate([off, [0, 0, 0, 1.0]])
         if off.shape != (7,) or not np.isfinite(off).all() or abs(np.linalg.norm(off[3:]) - 1) > UNIT_QUAT_TOL:
-            raise InputError(f"tool_offset is {np.asarray(tool_offset).tolist()}; expected (3,) m or a finite (7,) pose "
-                             f"[x, y, z, qx, qy, qz, qw] with a unit quaternion (±{UNIT_QUAT_TOL})")
+            raise InputError(f"tool_offset must be (3,) m or a finite (7,) pose [x, y, z, qx, qy, qz, qw] with a unit quaternion "
+                             f"(norm within ±{UNIT_QUAT_TOL:g}), got {np.asarray(tool_offset).tolist()}")
         dev = chain.device
         data = SphereModelData()
         data.sphere_center = wp.array(centers.astype(np.float32), dtype=wp.vec3, device=dev)

@@ -328,7 +328,7 @@ _DEFAULTS: dict = {}  # (what, device alias, ...) -> the stand-in hulls / object
 def _sweep_outputs(out, batch: int, samples: int, device) -> SweepResult:
     """The caller's `out` after checking each array, or new arrays (written in full by the kernels)."""
     if out is not None and not isinstance(out, SweepResult):
-        raise InputError(f"out is a {type(out).__name__}; expected a SweepResult of wp.arrays")
+        raise InputError(f"out must be a SweepResult of wp.arrays or None, got {type(out).__name__}")
     arrays = {}
     for f in fields(SweepResult):
         shape = (batch,) if f.name.startswith("first_") else (batch, samples)
@@ -346,8 +346,8 @@ def _hulls(hulls, model) -> HullData:
             _DEFAULTS[key] = LinkHulls.empty(L, device=device)
         return _DEFAULTS[key].data
     if not isinstance(hulls, LinkHulls) or hulls.link_count != L:
-        got = f"LinkHulls of {hulls.link_count} links" if isinstance(hulls, LinkHulls) else f"a {type(hulls).__name__}"
-        raise InputError(f"hulls is {got}; expected LinkHulls for the chain's {L} links or None")
+        got = f"LinkHulls of {hulls.link_count} links" if isinstance(hulls, LinkHulls) else f"{type(hulls).__name__}"
+        raise InputError(f"hulls must be LinkHulls for the chain's {L} links or None, got {got}")
     return hulls.on(device).data
 
 
@@ -363,7 +363,7 @@ def _object_inputs(obj, object_mode, T_G_O, T_W_O, object_tol, shape: tuple, dev
             _DEFAULTS[key] = ObjectGeometry.cuboid((1e-3, 1e-3, 1e-3), point_spacing=1.0, device=device)
         obj = _DEFAULTS[key]
     if not isinstance(obj, ObjectGeometry):
-        raise InputError(f"object is a {type(obj).__name__}; expected an ObjectGeometry or None")
+        raise InputError(f"object must be an ObjectGeometry or None, got {type(obj).__name__}")
     n = shape[0]
     identity = wp.transform_identity()
     mode = wp.zeros(shape, dtype=wp.int32, device=device) if object_mode is None else check_int_array(

@@ -137,7 +137,7 @@ def fit_link_spheres(
             gain = cover[:, uncovered].sum(1)
             k = int(np.argmax(gain + 1e-3 * R))  # ties: the bigger sphere
             if gain[k] == 0:
-                raise ConfigError("sphere fit failed: a target point is out of reach of every candidate; lower candidate_spacing")
+                raise ConfigError(f"candidate_spacing must put a candidate sphere in reach of every target point (lower it), got {candidate_spacing}")
             centers.append(cand[k])
             radii.append(R[k])
             uncovered &= ~cover[k]

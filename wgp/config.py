@@ -135,7 +135,7 @@ def config_section(key: str, cls, value):
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(value) - names)
     if unknown:
-        raise ConfigError(f"unknown key {key}.{unknown[0]}; allowed: {', '.join(sorted(names)) or '(none)'}")
+        raise ConfigError(f"[{key}] must hold only the keys {', '.join(sorted(names)) or '(none)'}, got {key}.{unknown[0]}")
     try:
         return cls(**{k: _tuples(v) for k, v in value.items()})
     except ConfigError as e:
@@ -171,7 +171,7 @@ def run_config_from_dict(values: dict) -> RunConfig:
             top[key] = value
         else:
             allowed = ["seed", "shard_candidates"] + [f"[{s}]" for s in _SECTIONS]
-            raise ConfigError(f"unknown key {key!r} in the run config; allowed: {', '.join(allowed)}")
+            raise ConfigError(f"the run config must hold only the keys {', '.join(allowed)}, got {key!r}")
     return RunConfig(**top, **sections)
 
 

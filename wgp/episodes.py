@@ -102,7 +102,7 @@ class EpisodeConfig:
         set_("pedestals", integers("pedestals", self.pedestals, 0, 999))
         faces = integers("support_faces", self.support_faces, 0, 5)
         if not faces:
-            raise ConfigError("support_faces must list at least one face in 0..5 (+X, -X, +Y, -Y, +Z, -Z)")
+            raise ConfigError(f"support_faces must list at least one face in 0..5 (+X, -X, +Y, -Y, +Z, -Z), got {list(faces)}")
         set_("support_faces", faces)
         set_("spin_count", integer("spin_count", self.spin_count, 1, 360))
         set_("spin_mode", member("spin_mode", self.spin_mode, SpinMode))

@@ -1,4 +1,22 @@
-"""The one exception hierarchy of wgp. The CLI turns any `WgpError` into a one-line message and exit 2."""
+"""The one exception hierarchy of wgp. The CLI turns any `WgpError` into a one-line message and exit 2.
+
+One rule picks the type of a bad value:
+
+- `ConfigError`: a setting, i.e. a field of one of wgp's frozen configs (`RunConfig` and its sections,
+  `TrainConfig`, `SimConfig`, ...) or of a TOML file that fills one; checked by `wgp.fields`.
+- `InputError`: data or an argument given to a function or command: arrays, poses, devices, paths,
+  options of a single call. `warp_kernels` has only its own `InputError` (it cannot import wgp);
+  wgp's `InputError` subclasses it, so `except warp_kernels.InputError` catches both.
+
+`warp_kernels.ik.IKConfig` is a launcher argument, so a bad option raises the kernel-level
+`InputError`. wgp never passes it a value the user chose unchecked: every `[labels]` field it is
+built from (`ik_pos_tol`, `ik_rot_tol`, `ik_max_iters`, `ik_track_iters`, `ik_seeds`, `ik_rng_seed`,
+`max_joint_jump`) is range-checked by `wgp.context.LabelConfig` first, as a `ConfigError`, within
+the ranges IKConfig accepts.
+
+Every one-line message reads ``"NAME must ALLOWED, got VALUE"`` (`wgp.fields`,
+`warp_kernels._validate`), e.g. ``"q must have shape (batch, 7), got (3, 2)"``.
+"""
 
 from warp_kernels import InputError as KernelInputError
 
@@ -10,11 +28,11 @@ class WgpError(Exception):
 
 
 class ConfigError(WgpError, ValueError):
-    """A configuration field is out of its allowed range."""
+    """A setting (a config or TOML field) is outside what it allows."""
 
 
 class InputError(WgpError, KernelInputError):
-    """An array or argument has the wrong shape, dtype or value (NaN, non-unit quaternion, ...)."""
+    """Data or an argument (array, pose, device, path) has the wrong shape, dtype or value (NaN, non-unit quaternion, ...)."""
 
 
 class ModelError(WgpError):

@@ -1,9 +1,13 @@
 """Checkers of config fields, shared by every config's `__post_init__`.
 
 Each returns the field's normalised value (float, int, tuple, enum member) or raises `ConfigError`
-with a one-line message that names the field and its allowed range, e.g.
+with a one-line message in the grammar ``"NAME must ALLOWED, got VALUE"``, e.g.
 ``max_opening must be in (0, 0.3] m, got 0.0``. A range is [lo, hi] unless `open_lo` / `open_hi`
 make an end open; `text` replaces the range's generated wording (for bounds such as π).
+
+`warp_kernels._validate` (the kernel inputs' `InputError`s) follows the same grammar; a config
+check written by hand in a config's `__post_init__` follows it too. `ConfigError` is for a setting
+of a config / TOML field only; data and arguments raise `InputError` (`wgp.errors`).
 """
 
 import math
@@ -103,4 +107,4 @@ def member(name: str, value, enum: type[Enum]) -> Enum:
     try:
         return enum(value)
     except ValueError:
-        raise ConfigError(f"{name} must be one of {[m.value for m in enum]}, got {value!r}") from None
+        raise ConfigError(f"{name} must be one of {', '.join(str(m.value) for m in enum)}, got {value!r}") from None

@@ -332,5 +332,5 @@ def _first_rows(orientation) -> np.ndarray:
     """Row of the first episode of each orientation index 0..O-1."""
     values, first = np.unique(orientation, return_index=True)
     if not np.array_equal(values, np.arange(len(values))):
-        raise ConfigError("episode orientations must be numbered 0..O-1")
+        raise ConfigError(f"episode orientations must be numbered 0..O-1, got {values[:10].tolist()}")
     return first

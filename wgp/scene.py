@@ -119,8 +119,8 @@ class SceneConfig:
         wy = numbers("workspace_y", self.workspace_y, -5.0, 5.0, "m", size=2, order="increasing")
         if not (wx[0] <= 0.0 < wx[1] and wy[0] < 0.0 < wy[1]):
             raise ConfigError(
-                f"workspace_x {wx} and workspace_y {wy} must contain the robot base at 0 "
-                f"(workspace_x min <= 0 < max: the base may stand on the top edge; workspace_y min < 0 < max)"
+                f"workspace_x and workspace_y must contain the robot base at 0 (workspace_x min <= 0 < max: the base "
+                f"may stand on the top edge; workspace_y min < 0 < max), got {list(wx)} and {list(wy)}"
             )
         fp = numbers("base_footprint", self.base_footprint, -5.0, 5.0, "m", size=4)
         if not (fp[0] <= 0.0 < fp[1] and fp[2] <= 0.0 < fp[3]):
@@ -133,7 +133,7 @@ class SceneConfig:
         tt = number("table_thickness", self.table_thickness, 0.0, 1.0, "m", open_lo=True)
         cs = numbers("cuboid_size", self.cuboid_size, 0.0, 0.5, "m", open_lo=True, size=3)
         if ps[0] > wx[1] - wx[0] + _EPS or ps[1] > wy[1] - wy[0] + _EPS:
-            raise ConfigError(f"pedestal_size {ps} must fit in the workspace span {wx} × {wy} m")
+            raise ConfigError(f"pedestal_size must fit in the workspace span {wx[1] - wx[0]:g} × {wy[1] - wy[0]:g} m, got {list(ps)}")
         for name, v in (("workspace_x", wx), ("workspace_y", wy), ("base_footprint", fp), ("pedestal_size", ps),
                         ("pedestal_height", ph), ("table_thickness", tt), ("cuboid_size", cs)):
             object.__setattr__(self, name, v)
@@ -156,7 +156,7 @@ def support_quat(support_face, spin) -> np.ndarray:
         raise InputError(f"support_face must be integers 0..5 (+X, -X, +Y, -Y, +Z, -Z), got {support_face!r}")
     spin = np.asarray(spin, dtype=np.float64)
     if not np.isfinite(spin).all():
-        raise InputError("spin must be finite (rad)")
+        raise InputError(f"spin must be finite (rad), got {spin[~np.isfinite(spin)][0]:g}")
     face, spin = np.broadcast_arrays(face, spin)
     q_spin = quat_from_axis_angle(np.broadcast_to([0.0, 0.0, 1.0], spin.shape + (3,)), spin)
     return quat_mul(q_spin, _SUPPORT_BASE_QUAT[face])
@@ -253,8 +253,8 @@ def build_scene(config: SceneConfig | None = None) -> Scene:
     fx0, fx1, fy0, fy1 = config.base_footprint
     ex, ey = _grid_axis(x0, x1, sx), _grid_axis(y0, y1, sy)
     if len(ex) * len(ey) > MAX_GRID_CELLS:
-        raise ConfigError(f"the workspace holds a {len(ex)} x {len(ey)} grid of {sx} x {sy} m pedestals; at most "
-                          f"{MAX_GRID_CELLS:,} cells are allowed (larger pedestals or a smaller workspace)")
+        raise ConfigError(f"scene must have at most {MAX_GRID_CELLS:,} pedestal cells (larger pedestals or a smaller workspace), "
+                          f"got a {len(ex)} x {len(ey)} grid of {sx} x {sy} m pedestals")
     ix, iy = np.meshgrid(np.arange(len(ex)), np.arange(len(ey)), indexing="ij")
     ix, iy = ix.ravel(), iy.ravel()
     cx0, cy0 = ex[ix], ey[iy]

@@ -33,11 +33,13 @@ def check_poses(name: str, poses, *, shape_tail=(7,)) -> np.ndarray:
     if arr.shape[-1:] != tuple(shape_tail):
         raise InputError(f"{name} must have shape (..., 7) [x, y, z, qx, qy, qz, qw], got {arr.shape}")
     if not np.isfinite(arr).all():
-        raise InputError(f"{name} contains NaN or inf; poses must be finite")
+        idx = ", ".join(str(int(i)) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise InputError(f"{name} must hold finite poses, got {arr[~np.isfinite(arr)][0]:g} at [{idx}]")
     norm = np.linalg.norm(arr[..., 3:], axis=-1)
     if np.any(np.abs(norm - 1.0) > _UNIT_TOL):
-        bad = float(norm.reshape(-1)[np.argmax(np.abs(norm - 1.0).reshape(-1))])
-        raise InputError(f"{name} has a non-unit quaternion (norm {bad:.4f}); quaternions must have norm 1 ± {_UNIT_TOL}")
+        first = np.argwhere(np.abs(norm - 1.0) > _UNIT_TOL)[0]
+        raise InputError(f"{name} must have unit quaternions [qx, qy, qz, qw] (norm within ±{_UNIT_TOL:g}), "
+                         f"got norm {norm[tuple(first)]:.6f} at [{', '.join(str(int(i)) for i in first)}]")
     return arr
 
 
