@@ -44,7 +44,7 @@ def main():
     from dataclasses import replace
 
     from sims.exec_sim import make_executor, plan_exec, plan_seeds
-    from sims.execute import ExecConfig, Executor
+    from sims.executor import ExecConfig, Executor
     from sims.planner import Planner
 
     print(machine_info())

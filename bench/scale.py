@@ -35,9 +35,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine_info, median_time  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
-from wgp.dataset import MANIFEST_NAME, file_sha256, write_json_atomic  # noqa: E402
+from wgp.dataset import MANIFEST_NAME, write_json_atomic  # noqa: E402
+from wgp.runs import file_sha256
 from wgp.pipeline import plan_run, run_label, shard_inputs  # noqa: E402
-from wgp.shards import CHECKPOINT_SECONDS, ray_session  # noqa: E402
+from wgp.parallel import CHECKPOINT_SECONDS, ray_session  # noqa: E402
 
 
 def label_throughput(config, out: Path, *, backend: str, workers: int, repeats: int) -> dict:

@@ -82,13 +82,13 @@ def label(
     from wgp.pipeline import run_label
 
     from wgp import kernel_cache_is_cold
-    from wgp.shards import check_backend
+    from wgp.parallel import check_backend
 
     check_backend(backend)
     cfg = load_run_config(config, preset=preset.value, seed=seed)
     console = Console()
     if kernel_cache_is_cold():
-        console.print("compiling Warp kernels: the first run on this machine takes about a minute longer (the kernels "
+        console.print("compiling Warp kernels: the first run on this machine takes about 15 s longer (the kernels "
                       "are cached for later runs)")
     with LazyProgress(
         TextColumn("[progress.description]{task.description}"),

@@ -78,9 +78,9 @@ def exec_sim(
 ):
     """Execute held-out candidates: IK gate, RRT-Connect transit, Newton physics with a friction grasp."""
     _check_sim_extra()
-    from sims.execute import load_exec_config
+    from sims.executor import load_exec_config
     from sims.exec_sim import run_exec_sim
-    from wgp.shards import check_backend
+    from wgp.parallel import check_backend
 
     check_backend(backend)
     cfg = load_exec_config(config)
@@ -116,7 +116,7 @@ def compare(
     """Rank-then-plan with the model vs the random per-face baseline on identical trials (Table 1)."""
     _check_sim_extra()
     from sims.compare import MEASURES, run_compare
-    from sims.execute import load_exec_config
+    from sims.executor import load_exec_config
 
     cfg = load_exec_config(config)
     console = Console()

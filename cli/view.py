@@ -20,7 +20,8 @@ def view(
     """Show the scene, the Panda, a candidate's grasp pool and template path, and its executed trajectory (meshcat on 127.0.0.1)."""
     import tempfile
 
-    from present.viewer import LocalMeshcat, ViewerError, check_html_path, draw_view, load_view, screenshot_html
+    from present.server import LocalMeshcat, ViewerError, check_html_path, screenshot_html
+    from present.viewer import draw_view, load_view
 
     inputs = load_view(data=data, candidate_id=candidate, exec_dir=exec_dir, ckpt=ckpt)  # every input checked before the server starts
     if html is not None:

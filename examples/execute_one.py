@@ -11,9 +11,9 @@ centred top grasp (of its +X face, fingers closing across it, no roll) carries i
 with the same orientation. In library calls:
 
 1. `wgp.scene.build_scene()`, `wgp.robot.load_robot()`, and
-   `wgp.labels.make_label_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot)` —
+   `wgp.context.make_robot_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot)` —
    the labeller's robot, collision checker and P/G/L template, which the executed simulation reuses.
-2. `sims.execute.Executor(ctx, scene)` — what an `exec-sim` worker builds once: the Newton (MuJoCo) world
+2. `sims.executor.Executor(ctx, scene)` — what an `exec-sim` worker builds once: the Newton (MuJoCo) world
    with the Panda and a free cuboid held by friction alone, and the OMPL RRT-Connect planner checked by
    our Warp collision kernels.
 3. `executor.gate(...)` — the IK gate: one continuous in-limit IK branch along P(i)→G(i)→L(i) and one
@@ -37,10 +37,11 @@ import numpy as np
 from wgp import init_warp
 
 init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
-from sims.execute import PHASES, Executor  # noqa: E402
-from present.viewer import LocalMeshcat, animate_trajectory, draw_object, draw_robot, draw_scene  # noqa: E402
+from sims.executor import PHASES, Executor  # noqa: E402
+from present.server import LocalMeshcat  # noqa: E402
+from present.viewer import animate_trajectory, draw_object, draw_robot, draw_scene  # noqa: E402
 from wgp.grasps import generate_grasps  # noqa: E402
-from wgp.labels import LabelConfig, make_label_context  # noqa: E402
+from wgp.context import LabelConfig, make_robot_context  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
 from wgp.scene import build_scene  # noqa: E402
 from wgp.template import TemplateConfig  # noqa: E402
@@ -61,7 +62,7 @@ def centred_grasp(face: int) -> np.ndarray:
 def execute():
     """(scene, robot, executor, candidate, record, trajectory) of the hand-made candidate."""
     scene, robot = build_scene(), load_robot()
-    ctx = make_label_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot)
+    ctx = make_robot_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot)
     executor = Executor(ctx, scene)
     candidate = {"T_W_Oi": scene.object_pose(PICK, SUPPORT_FACE, SPIN), "T_O_G": centred_grasp(TOP_FACE),
                  "T_W_Of": scene.object_pose(PLACE, SUPPORT_FACE, SPIN)}

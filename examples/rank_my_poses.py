@@ -16,7 +16,7 @@ into OUT (as in score_and_view.py: enough to rank, not a good model). In library
    (`wgp rank --ckpt RUN --pick ... --place ...` prints the same; `--json` for scripts.)
 3. `ranker.choose(T_W_Oi, ranker.spin_targets(T_W_Of, 8), k=3)` — where to place as well as how to hold:
    (spin, grasp) pairs ranked jointly over 8 spins of the place's pedestal and support face.
-4. `sims.execute.Executor(...).gate(...)` and `.run(...)` — the top (spin, grasp) executed in physics, as in
+4. `sims.executor.Executor(...).gate(...)` and `.run(...)` — the top (spin, grasp) executed in physics, as in
    execute_one.py, then played back in meshcat.
 
 `--test` asserts that the ranked grasps lie in the surviving pool, best first, that the chosen pair scores
@@ -34,9 +34,9 @@ from wgp import init_warp
 init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
 from execute_one import draw  # noqa: E402
 from score_and_view import tiny_data, tiny_model  # noqa: E402
-from sims.execute import Executor  # noqa: E402
-from present.viewer import LocalMeshcat  # noqa: E402
-from wgp.labels import LabelConfig, make_label_context  # noqa: E402
+from sims.executor import Executor  # noqa: E402
+from present.server import LocalMeshcat  # noqa: E402
+from wgp.context import LabelConfig, make_robot_context  # noqa: E402
 from wgp.ranker import Ranker, parse_pose  # noqa: E402
 from wgp.ranking import surviving_pool  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
@@ -81,7 +81,7 @@ def main(argv=None):
     _print("with the place's spin free (8 spins), the best (spin, grasp) pairs:", chosen)
 
     scene, robot = ranker.scene, load_robot()
-    executor = Executor(make_label_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot), scene)
+    executor = Executor(make_robot_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot), scene)
     candidate = {"T_W_Oi": T_W_Oi, "T_O_G": chosen.T_O_G[0, 0], "T_W_Of": chosen.T_W_Of[0, 0]}
     gate = executor.gate(*(candidate[key][None] for key in ("T_W_Oi", "T_O_G", "T_W_Of")))
     record, traj = executor.run(gate, 0, candidate, SEED)

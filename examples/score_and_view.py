@@ -18,7 +18,7 @@ good model; `wgp train` trains a real one). Then, in library calls:
    collision heads' probabilities, for that one pick/place.
 4. `wgp.ranking.surviving_pool(grasps.face, support_face_i)` — the grasps a gripper can reach at pick
    (not the face the object stands on, not ±Z); `wgp.ranking.rank_pool(scores, pool, 3)` — the top 3 of it.
-5. `present.viewer.LocalMeshcat()` + `build_view(vis, data=..., candidate_id=..., ckpt=...)` — the scene, the
+5. `present.server.LocalMeshcat()` + `present.viewer.build_view(vis, data=..., candidate_id=..., ckpt=...)` — the scene, the
    Panda, the object and its green target ghost, every pooled grasp as a gripper marker coloured by score
    (red 0 → green 1), the top 3 drawn larger, framed on the candidate with a legend of the colours and the
    pool's score range; `server.publish(html)` writes it as one HTML file (or serves it without one).
@@ -36,7 +36,8 @@ import numpy as np
 from wgp import init_warp
 
 init_warp()  # before anything starts Warp: no banner, no kernel-cache lines, no "no CUDA driver" line on a CPU machine
-from present.viewer import LocalMeshcat, build_view, load_candidate  # noqa: E402
+from present.server import LocalMeshcat  # noqa: E402
+from present.viewer import build_view, load_candidate  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
 from wgp.grasps import generate_grasps  # noqa: E402
 from wgp.pipeline import run_label  # noqa: E402

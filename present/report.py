@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from wgp.dataset import TARGET_SETS, file_sha256
+from wgp.dataset import TARGET_SETS
+from wgp.runs import file_sha256
 from wgp.errors import InputError, WgpError
 
 __all__ = ["REPORT_HTML", "REPORT_MD", "SUBFOLDERS", "ReportSources", "build_report", "find_sources"]
@@ -49,7 +50,7 @@ _OPTIONS = {"data": "--data", "ckpt": "--ckpt", "exec_dir": "--exec", "compare":
 _LABEL_SETS = {k: TARGET_SETS[k] for k in ("paper", "gt")}  # the paper's two label sets
 _HEADS = ("ik", "col")
 _RELIABILITY_BINS = 15  # as `wgp.train.head_metrics`' ECE
-_DEFAULT_TOL = (0.02, math.radians(10.0))  # executed success: position (m), angle (rad) (`sims.execute.ExecConfig`)
+_DEFAULT_TOL = (0.02, math.radians(10.0))  # executed success: position (m), angle (rad) (`sims.executor.ExecConfig`)
 _DPI = 100
 
 
@@ -371,9 +372,9 @@ def _model_section(rep: _Report, sec: _Section, ckpt: Path, data: Path | None) -
 # ---- executed simulation --------------------------------------------------------------------------
 
 def _exec_section(rep: _Report, sec: _Section, exec_dir: Path) -> None:
-    from sims.exec_sim import EXEC_FORMAT, EXEC_MANIFEST, label_agreement, read_exec_results
-    from sims.execute import FAILURES
-    from sims.runs import read_run_manifest
+    from sims.exec_sim import label_agreement, read_exec_results
+    from sims.executor import FAILURES
+    from wgp.runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
 
     res = read_exec_results(exec_dir)
     n = len(res["candidate_id"])
@@ -659,7 +660,7 @@ def plot_reach(reach, span, path, *, threshold: float = 0.5) -> None:
     """The reach map of `wgp.reach` as a PNG at `path`: each candidate cell coloured by its score, the kept span outlined."""
     from matplotlib.patches import Rectangle
 
-    from wgp.dataset import atomic_file
+    from wgp.runs import atomic_file
 
     plt = _plt()
     cfg = reach.scene_config

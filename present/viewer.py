@@ -2,17 +2,11 @@
 and playback of an executed trajectory (`wgp view`).
 
     inputs = load_view(data="runs/quick", candidate_id=17, exec_dir="runs/exec", ckpt="runs/main")  # checked first
-    with LocalMeshcat() as server:                       # a meshcat server on 127.0.0.1 only
+    with LocalMeshcat() as server:                       # present.server: a meshcat server on 127.0.0.1 only
         summary = draw_view(server.vis, inputs)
         server.write_html("view.html")                   # one self-contained file, animation included
 
-**Server.** meshcat 0.3.2's own `meshcat-server` binds its ZMQ socket to 127.0.0.1 but its HTTP /
-WebSocket server to every interface, and `Visualizer.close()` is broken. `LocalMeshcat` runs the same
-bridge (`meshcat.servers.zmqserver.ZMQWebSocketBridge`) in a subprocess of its own
-(``python -m present.viewer --meshcat-server``) with both sockets bound to `LOCALHOST`, in a new process
-group that `close()` (or leaving the `with` block, or interpreter exit) terminates and reaps; a server
-whose parent dies without closing it (SIGKILL) exits by itself within a second.
-`write_html` asks that server for `static_html()`, which needs no browser.
+The meshcat server, its HTML export and the headless-Chromium screenshot are `present.server`.
 
 **What is drawn** (meshcat paths under ``/meshcat``):
 
@@ -38,35 +32,25 @@ camera, ``/Cameras/default/rotated/<object>/legend``: it stays at the frame's to
 in the live viewer, the HTML export and the screenshot alike.
 """
 
-import atexit
 import io
 import math
-import os
-import queue
-import signal
-import subprocess
-import sys
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from sims.runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
-from wgp.dataset import POSE_COLUMNS, atomic_file
-from wgp.errors import DatasetError, InputError, WgpError
+from wgp.dataset import POSE_COLUMNS
+from wgp.runs import EXEC_FORMAT, EXEC_MANIFEST, read_run_manifest
+from wgp.errors import DatasetError, InputError
 
-__all__ = ["BROWSERS", "headless_chromium_command", "screenshot_html", "frame_camera", "draw_legend", "LOCALHOST", "READY_Q", "ViewerError", "LocalMeshcat", "check_html_path", "Candidate", "Trajectory", "load_candidate",
+__all__ = ["frame_camera", "draw_legend", "READY_Q", "Candidate", "Trajectory", "load_candidate",
            "read_trajectory", "link_poses", "draw_scene", "draw_robot", "draw_object", "draw_grasps",
            "draw_template_path", "animate_trajectory", "ViewInputs", "load_view", "draw_view", "build_view"]
 
-LOCALHOST = "127.0.0.1"
 READY_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 """(7,) rad: the arm pose drawn when nothing else gives one (the Franka 'ready' pose)."""
 
-_SERVER_FLAG = "--meshcat-server"
 _LEGEND_PATH = "/Cameras/default/rotated/<object>/legend"  # a child of the camera: it moves with the view
-_REPO = Path(__file__).resolve().parent.parent
 _MAX_FRAMES = 2000  # animation keyframes at most; longer trajectories are strided
 
 _ROBOT_COLOR, _OBJECT_COLOR, _TARGET_COLOR = 0xD8D8D8, 0xE08A2E, 0x22CC44
@@ -84,195 +68,6 @@ _MIN_ASPECT = 4 / 3  # frame width / height that framing and the legend allow fo
 _LEGEND_PX = 1600  # legend image pixels per frame height (2 per screen pixel of an 800 px high view)
 _LEGEND_ROW, _LEGEND_PAD, _LEGEND_BAR = 52, 14, 420  # px of that image: one row, the padding, the score bar's length
 _LEGEND_DEPTH = 0.1  # m in front of the camera (its near plane is at 0.01 m)
-
-
-class ViewerError(WgpError):
-    """The meshcat server could not be started or did not answer."""
-
-
-# ---- the server ----------------------------------------------------------------------------------
-
-def _serve() -> None:
-    """The server subprocess: meshcat's ZMQ/WebSocket bridge with its HTTP server on LOCALHOST too."""
-    from meshcat.servers.zmqserver import ZMQWebSocketBridge
-
-    class _LocalBridge(ZMQWebSocketBridge):
-        def make_app(self):
-            app = super().make_app()
-            listen = app.listen
-            app.listen = lambda port, **kw: listen(port, address=LOCALHOST, **kw)  # meshcat passes no address (= all)
-            return app
-
-    import tornado.ioloop
-
-    bridge = _LocalBridge(host=LOCALHOST)
-    parent = os.getppid()
-
-    def orphaned():  # the parent was killed before it could stop us (SIGKILL, SIGTERM): exit too
-        if os.getppid() != parent:
-            bridge.ioloop.stop()
-
-    tornado.ioloop.PeriodicCallback(orphaned, 500).start()
-    print(f"zmq_url={bridge.zmq_url}", flush=True)
-    print(f"web_url={bridge.web_url}", flush=True)
-    try:
-        bridge.run()
-    except KeyboardInterrupt:
-        pass
-
-
-BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
-"""Headless browsers `headless_chromium` looks for on PATH (Debian's `chromium` package: /usr/bin/chromium)."""
-
-
-def headless_chromium_command(chromium: str, url: str, profile: Path, *args: str, window=(1200, 800),
-                              budget_ms: int = 5000) -> list[str]:
-    """The command line of one headless Chromium run on `url`: WebGL through SwiftShader (no GPU needed), a fresh
-    profile, `budget_ms` of virtual time for the page to render, console messages on stderr."""
-    return [chromium, "--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--no-first-run",
-            "--disable-extensions", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--hide-scrollbars",
-            f"--user-data-dir={profile}", f"--window-size={window[0]},{window[1]}", f"--virtual-time-budget={budget_ms}",
-            "--enable-logging=stderr", "--v=0", *args, url]
-
-
-def screenshot_html(html, png, *, window=(1200, 800), budget_ms: int = 8000) -> Path:
-    """Render the HTML file `html` in headless Chromium and write its screenshot to `png`; returns `png`."""
-    import shutil
-    import tempfile
-
-    chromium = next((p for p in map(shutil.which, BROWSERS) if p), None)
-    if chromium is None:
-        raise ViewerError(f"--screenshot needs headless Chromium ({', '.join(BROWSERS)} on PATH); "
-                          "install the Debian package: apt-get install chromium")
-    png = Path(png)
-    if not png.parent.is_dir():
-        raise ViewerError(f"--screenshot {png}: the folder {png.parent} does not exist")
-    with tempfile.TemporaryDirectory() as tmp:
-        shot = Path(tmp) / "shot.png"
-        cmd = headless_chromium_command(chromium, Path(html).resolve().as_uri(), Path(tmp) / "profile",
-                                        f"--screenshot={shot}", window=window, budget_ms=budget_ms)
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, check=False)
-        if r.returncode != 0 or not shot.is_file():
-            raise ViewerError(f"chromium could not render {html} (exit code {r.returncode})")
-        shutil.copyfile(shot, png)
-    return png
-
-
-def check_html_path(path, *, option: str = "--html", suffixes=(".html", ".htm")) -> Path:
-    """`path` as a Path if a file of one of `suffixes` can be written there for `option` (InputError otherwise)."""
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{option} {path} is a directory")
-    if not path.parent.is_dir():
-        raise InputError(f"{option} {path}: folder {path.parent} does not exist")
-    if path.suffix.lower() not in suffixes:
-        raise InputError(f"{option} {path} must end in {' or '.join(suffixes)}")
-    return path
-
-
-class LocalMeshcat:
-    """A meshcat server bound to 127.0.0.1 in its own process group, and a `meshcat.Visualizer` on it.
-
-    Attributes:
-        vis: the `meshcat.Visualizer`.
-        zmq_url, web_url: where the server listens (both on `LOCALHOST`).
-        process: the server's `subprocess.Popen`.
-    """
-
-    def __init__(self, *, timeout: float = 30.0):
-        import warnings
-
-        import zmq
-
-        with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.eventloop.ioloop
-            warnings.simplefilter("ignore", DeprecationWarning)
-            from meshcat.visualizer import ViewerWindow, Visualizer
-
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_REPO), env.get("PYTHONPATH", "")) if p)
-        self.process = subprocess.Popen([sys.executable, "-u", "-m", "present.viewer", _SERVER_FLAG], stdin=subprocess.DEVNULL,
-                                        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
-        atexit.register(self.close)
-        lines: queue.Queue = queue.Queue()
-
-        def drain(stream):  # keep reading so the server never blocks on a full pipe
-            for raw in stream:
-                lines.put(raw.decode("utf-8", "replace").strip())
-            lines.put(None)
-
-        self._drain = threading.Thread(target=drain, args=(self.process.stdout,), daemon=True)
-        self._drain.start()
-        urls = {}
-        try:
-            while len(urls) < 2:
-                line = lines.get(timeout=timeout)
-                if line is None:
-                    raise ViewerError(f"the meshcat server exited at start with code {self.process.wait()}")
-                key, _, value = line.partition("=")
-                if key in ("zmq_url", "web_url"):
-                    urls[key] = value
-        except queue.Empty:
-            self.close()
-            raise ViewerError(f"the meshcat server did not start within {timeout:g} s") from None
-        except BaseException:
-            self.close()
-            raise
-        self.zmq_url, self.web_url = urls["zmq_url"], urls["web_url"]
-        window = ViewerWindow.__new__(ViewerWindow)  # not ViewerWindow(...): it would start meshcat's own server or print
-        window.server_proc, window.zmq_url, window.web_url = self.process, self.zmq_url, self.web_url
-        window.connect_zmq()
-        window.zmq_socket.setsockopt(zmq.LINGER, 0)
-        window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(1000 * max(timeout, 60.0)))  # a dead server raises, not hangs
-        self._window = window
-        self.vis = Visualizer(window=window)
-
-    def write_html(self, path) -> Path:
-        """Write the scene (animations included) as one self-contained HTML file, atomically; returns the path."""
-        path = check_html_path(path)
-        html = self.vis.static_html()
-        with atomic_file(path) as tmp:
-            tmp.write_text(html, encoding="utf-8")
-        return path
-
-    def publish(self, html=None, *, hint: str = "Ctrl-C to stop") -> None:
-        """Write the view to the HTML file `html` and say so, or, without one, print the URL (with `hint`) and serve
-        until the server stops or Ctrl-C: how the examples end."""
-        if html is not None:
-            print(f"wrote {self.write_html(html)}")
-            return
-        print(f"meshcat: {self.web_url}  ({hint})")
-        try:
-            self.process.wait()
-        except KeyboardInterrupt:
-            pass
-
-    def close(self) -> None:
-        """Terminate the server's process group and reap it (idempotent)."""
-        window = getattr(self, "_window", None)
-        if window is not None:
-            window.zmq_socket.close(linger=0)
-            self._window = None
-        proc = self.process
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGTERM)
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-            except ProcessLookupError:
-                pass
-        proc.wait()
-        self._drain.join(timeout=2)  # EOF once the server is gone
-        if proc.stdout is not None and not self._drain.is_alive():
-            proc.stdout.close()
-        atexit.unregister(self.close)
-
-    def __enter__(self) -> "LocalMeshcat":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 # ---- inputs --------------------------------------------------------------------------------------
@@ -826,5 +621,3 @@ def _label_key(y_ik: int, y_col: int) -> str:
     return "feasible" if y_ik == 1 and y_col == 1 else "unknown"
 
 
-if __name__ == "__main__" and sys.argv[1:] == [_SERVER_FLAG]:
-    _serve()

@@ -17,7 +17,7 @@
    trial's; beside it, ``model`` ranks grasps for the trial's fixed (randomly drawn) target and ``baseline``
    takes random grasps there.
    Each method tries its grasps in order until one succeeds in physics: the IK gate, the planner and
-   physics (`sims.execute.Executor`) with the same settings. An attempt's outcome depends only on (trial,
+   physics (`sims.executor.Executor`) with the same settings. An attempt's outcome depends only on (trial,
    grasp), so a grasp both methods pick is executed once and its outcome shared.
 3. **Table 1** (`table1`), two measures side by side, each Succ@K and Fail with its 95 % Wilson interval:
    - ``paper``: the paper's Succ@K, "solved within K planner calls" (L401, L408): an attempt succeeds
@@ -47,7 +47,7 @@ import numpy as np
 
 from wgp.fields import integer
 from wgp.config import RunConfig, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, atomic_file, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, open_dataset
 from wgp.episodes import seeded_rng, select_grasps
 from wgp.errors import InputError
 from wgp.grasps import generate_grasps
@@ -57,14 +57,13 @@ from wgp.scene import SIDE_SUPPORTS
 from wgp.train import load_model, score_pool
 
 from .exec_sim import check_supports, make_executor, plan_seeds, read_exec_results, results_table, sample_order
-from .execute import ExecConfig, Executor
-from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
+from .executor import EXECUTOR_VERSION, ExecConfig, Executor
+from wgp.runs import (COMPARE_FORMAT, COMPARE_MANIFEST, EXEC_FORMAT, EXEC_MANIFEST, RunDir, atomic_file, file_sha256,
+                      read_results, read_run_manifest)
 
-__all__ = ["COMPARE_MANIFEST", "MEASURES", "METHODS", "FREE_METHOD", "PAPER_TABLE1", "ComparePlan", "plan_compare", "run_compare", "table1",
+__all__ = ["MEASURES", "METHODS", "FREE_METHOD", "PAPER_TABLE1", "ComparePlan", "plan_compare", "run_compare", "table1",
            "wilson_interval"]
 
-COMPARE_FORMAT = "wgp-compare"
-COMPARE_MANIFEST = "compare.json"
 METHODS = ("baseline", "model")
 FREE_METHOD = "model_free"
 """The model choosing the place's spin and the grasp jointly (`free_spin`, ours)."""
@@ -187,7 +186,7 @@ def plan_compare(ckpt, trials: int, *, seed: int = 0, attempts: int = 3, data=No
                                                   rng=seeded_rng(seed, "baseline", str(t)))
     shard_rows = [min(shard_size, trials - s) for s in range(0, trials, shard_size)]
     identity = {
-        "format": COMPARE_FORMAT, "ckpt_sha256": file_sha256(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
+        "format": COMPARE_FORMAT, "executor_version": EXECUTOR_VERSION, "ckpt_sha256": file_sha256(Path(ckpt) / "model.pt"), "dataset_manifest_sha256": manifest_sha,
         "trials": trials, "attempts": attempts, "seed": int(seed), "rule": rule, "rank": rank, "solvable": bool(solvable), "device": device,
         "supports": list(supports), "exec_candidates_sha256": exec_sha,
         "exec_config": json.loads(json.dumps(dataclasses.asdict(config))),

@@ -6,8 +6,8 @@
    L372-L380; the training data keeps every support), stratified over the distance × angle bins
    (`sample_order`): each bin's rows in a seeded order, taken round-robin over the bins, so any n covers
    every bin as evenly as the data allows. Shards are consecutive runs of `shard_size` of them.
-2. **Execute**: each shard in a worker (`wgp.shards`): the batched IK gate (`sims.gate`), then per
-   candidate the planner and physics (`sims.execute.Executor`). An exception in one candidate is that
+2. **Execute**: each shard in a worker (`wgp.parallel`): the batched IK gate (`sims.gate`), then per
+   candidate the planner and physics (`sims.executor.Executor`). An exception in one candidate is that
    candidate's `physics_error` (its message in `error`); the run goes on.
 3. **Resume**: `exec.json` records the identity (dataset, sample, config) and each finished shard with
    the sha256 of its files; a rerun verifies them and runs only what is missing. A different identity is
@@ -36,17 +36,17 @@ import pyarrow as pa
 
 from wgp.fields import integer
 from wgp.config import RunConfig, config_hash, run_config_from_dict
-from wgp.dataset import MANIFEST_NAME, TARGET_COLUMNS, TARGET_SETS, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, TARGET_COLUMNS, TARGET_SETS, open_dataset
 from wgp.errors import InputError
-from wgp.labels import make_label_context, seed_keys
+from wgp.context import SALT_PLAN, make_robot_context, seed_keys
 from wgp.scene import SIDE_SUPPORTS, build_scene
-from wgp.shards import check_backend
+from wgp.parallel import check_backend
 from wgp.transforms import check_poses
 
-from .execute import FAILURES, RECORD_TYPES, ExecConfig, Executor
-from .runs import EXEC_FORMAT, EXEC_MANIFEST, RunDir, read_results, read_run_manifest
+from .executor import EXECUTOR_VERSION, FAILURES, RECORD_TYPES, ExecConfig, Executor
+from wgp.runs import EXEC_FORMAT, EXEC_MANIFEST, MODEL_FORMAT, MODEL_MANIFEST, RunDir, file_sha256, read_results, read_run_manifest
 
-__all__ = ["EXEC_MANIFEST", "DEFAULT_N", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "sample_order", "check_supports", "run_exec_sim", "read_exec_results",
+__all__ = ["DEFAULT_N", "LABEL_SETS", "RESULT_COLUMNS", "ExecPlan", "plan_exec", "sample_order", "check_supports", "run_exec_sim", "read_exec_results",
            "executed_outcomes", "make_executor", "stratified_order", "label_agreement", "summarize_exec", "plan_seeds", "results_table", "trajectory_table", "trajectory_accuracy"]
 
 LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
@@ -56,7 +56,6 @@ LABEL_SETS = {  # name -> (IK label, collision-free label): 1 = feasible
 _CANDIDATE_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "support_face_i", "support_face_f",
                       "T_W_Oi", "T_Oi_G", "T_W_Of")
 _LABEL_COLUMNS = (*TARGET_COLUMNS, "ik_full", "collision_full")
-_SALT_PLAN = 40
 _KEPT_COLUMNS = ("candidate_id", "pick_id", "route_id", "dist_bin", "ang_bin", "support_face_i", "support_face_f")
 RESULT_COLUMNS = (*_KEPT_COLUMNS, *_LABEL_COLUMNS, *RECORD_TYPES)
 """Columns of results/*.parquet."""
@@ -97,17 +96,10 @@ def stratified_order(bins: np.ndarray, seed: int) -> np.ndarray:
 
 def _test_routes(split_run) -> tuple[np.ndarray, dict]:
     """The test routes of a model run and its dataset identity."""
-    file = Path(split_run) / "run.json"
-    try:
-        info = json.loads(file.read_text())
-    except FileNotFoundError:
-        raise InputError(f"--split {split_run} is not a trained run: run.json is missing") from None
-    except (OSError, ValueError) as e:
-        raise InputError(f"--split {file} cannot be read: {e}") from None
-    if info.get("format") != "wgp-feasibility-model":
-        raise InputError(f"--split {file} is not a wgp model run with a stored split")
+    info = read_run_manifest(split_run, MODEL_MANIFEST, MODEL_FORMAT, error=InputError, prefix="--split ")
     if not isinstance(info.get("split_routes"), dict) or "test" not in info["split_routes"]:
-        raise InputError(f"--split {file} has no test routes (a pose-split run?); execute with a route-split model run")
+        raise InputError(f"--split {split_run}/{MODEL_MANIFEST} has no test routes (a pose-split run?); execute with a "
+                         "route-split model run")
     return np.asarray(info["split_routes"]["test"]), info["dataset"]
 
 
@@ -166,6 +158,7 @@ def plan_exec(data, n: int | None = None, *, seed: int = 0, split_run=None, shar
     shard_rows = [min(shard_size, n - s) for s in range(0, n, shard_size)]
     identity = {
         "format": EXEC_FORMAT,
+        "executor_version": EXECUTOR_VERSION,
         "dataset_manifest_sha256": manifest_sha,
         "split_run": split,
         "supports": list(supports),
@@ -183,7 +176,7 @@ def plan_exec(data, n: int | None = None, *, seed: int = 0, split_run=None, shar
 def make_executor(run_config: RunConfig, config: ExecConfig, device: str) -> Executor:
     """The Executor of a dataset's RunConfig (its scene, template and label settings)."""
     scene = build_scene(run_config.scene)
-    ctx = make_label_context(scene, template=run_config.template, labels=run_config.labels, device=device)
+    ctx = make_robot_context(scene, template=run_config.template, labels=run_config.labels, device=device)
     return Executor(ctx, scene, config, device=device)
 
 
@@ -209,7 +202,7 @@ def trajectory_table(ids: list, rate: float, trajs: list) -> pa.Table:
 
 def plan_seeds(keys: np.ndarray, seed: int) -> np.ndarray:
     """(n,) planner seeds of candidates with stable int keys (n,) in a run with `seed`."""
-    return seed_keys(np.asarray(keys, np.int64) + (np.int64(seed) << 32), _SALT_PLAN)
+    return seed_keys(np.asarray(keys, np.int64) + (np.int64(seed) << 32), SALT_PLAN)
 
 
 def _run_shard(executor: Executor, run: RunDir, index: int, rows: dict, seed: int) -> tuple[dict, dict]:

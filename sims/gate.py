@@ -5,7 +5,7 @@ Before any planning, each candidate must have one continuous in-limit IK branch 
 * the pick side P(i) → G(i) → L(i), tracked forward from P(i): start 0 is the labeller's own pick
   track (the same kernels, settings and seed stream, keyed by the pick episode's content), and
 * the place side L(f) → P(f) → G(f), tracked forward from L(f): start 0 is seeded with the pick
-  branch's L(i) (a short transit), keyed by the candidate's content (`wgp.labels.content_keys`).
+  branch's L(i) (a short transit), keyed by the candidate's content (`wgp.context.content_keys`).
 
 Each side tries up to `labels.ik_starts` starts (each a fresh multi-seed solve at the first sample, the
 next `ik_seeds` seeds of the row's stream), spent only on rows still failing.
@@ -19,12 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wgp.labels import SALT_PICK, LabelContext, content_keys, seed_keys, track_ik
+from wgp.context import SALT_GATE, SALT_PICK, RobotContext, content_keys, seed_keys, track_ik
 from wgp.template import template_path
 
 __all__ = ["GateResult", "ik_gate"]
 
-_SALT_GATE = 48  # seed streams of the place-side starts (the labeller's salts are below)
 
 
 @dataclass
@@ -54,7 +53,7 @@ class GateResult:
         return self.pick_ok & self.place_ok
 
 
-def _branches(ctx: LabelContext, samples: np.ndarray, seeds, keys: np.ndarray, rows: np.ndarray):
+def _branches(ctx: RobotContext, samples: np.ndarray, seeds, keys: np.ndarray, rows: np.ndarray):
     """Forward-track (n, S, 7) Cartesian samples from up to `labels.ik_starts` starts, only on `rows` still failing.
 
     Start 0 uses the given `seeds` (n, 1, 7) (None: none) before its generated ones; start k draws the
@@ -79,11 +78,11 @@ def _branches(ctx: LabelContext, samples: np.ndarray, seeds, keys: np.ndarray, r
     return ok, q, starts
 
 
-def ik_gate(ctx: LabelContext, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
+def ik_gate(ctx: RobotContext, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
     """The IK gate of n candidates, its seed streams keyed by their content (the same candidate, the same gate).
 
     Args:
-        ctx: the labeller's context (`wgp.labels.make_label_context`), the run's template and label settings.
+        ctx: the run's robot context (`wgp.context.make_robot_context`), the labeller's template and settings.
         T_W_Oi, T_O_G, T_W_Of: (n, 7) object at pick, grasp in the object frame, object at place.
     """
     T_W_Oi, T_O_G, T_W_Of = (np.asarray(a, np.float64) for a in (T_W_Oi, T_O_G, T_W_Of))
@@ -92,7 +91,7 @@ def ik_gate(ctx: LabelContext, T_W_Oi, T_O_G, T_W_Of) -> GateResult:
     place = template_path(None, T_W_Of, T_O_G, ctx.template, "descend")
     pick_ok, q_pick, pick_starts = _branches(ctx, pick.samples, None, seed_keys(content_keys(T_W_Oi, T_O_G), SALT_PICK), np.arange(n))
     q_L_i = q_pick[np.arange(n), pick.counts - 1][:, None, :]
-    place_ok, q_place, place_starts = _branches(ctx, place.samples, q_L_i, seed_keys(content_keys(T_W_Oi, T_O_G, T_W_Of), _SALT_GATE),
+    place_ok, q_place, place_starts = _branches(ctx, place.samples, q_L_i, seed_keys(content_keys(T_W_Oi, T_O_G, T_W_Of), SALT_GATE),
                                                 np.flatnonzero(pick_ok))
     return GateResult(pick_ok=pick_ok, place_ok=place_ok, q_pick=q_pick, pick_count=pick.counts,
                       pick_segment=pick.segment, q_place=q_place, place_count=place.counts,

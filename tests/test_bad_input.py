@@ -33,9 +33,10 @@ import pyarrow.parquet as pq
 import pytest
 import warp as wp
 
-from sims.exec_sim import EXEC_MANIFEST
+from wgp.runs import EXEC_MANIFEST
 from wgp.config import load_run_config
-from wgp.dataset import MANIFEST_NAME, file_sha256
+from wgp.dataset import MANIFEST_NAME
+from wgp.runs import file_sha256
 from wgp.pipeline import run_label
 from wgp.robot import panda_description_dir
 from wgp.train import TrainConfig, train_model
@@ -315,7 +316,7 @@ CASES = {
     "label-out-is-a-file": (lambda b, r: ["label", "--out", str(_text(r, "out", "mine\n")), "--preset", "tiny"],
                             "exists and is not a directory"),
     "label-out-holds-another-run": (lambda b, r: ["label", "--out", str(_copy(b / "data", r / "out")), "--preset", "tiny", "--seed", "3"], "pass --overwrite to replace it"),
-    "label-out-holds-other-files": (lambda b, r: ["label", "--out", str(_text(r, "notes.txt", "mine\n").parent), "--preset", "tiny"], "is not empty and holds no wgp dataset"),
+    "label-out-holds-other-files": (lambda b, r: ["label", "--out", str(_text(r, "notes.txt", "mine\n").parent), "--preset", "tiny"], "is not empty and holds no wgp label dataset"),
     # `wgp train`
     "train-corrupt-shard": (lambda b, r: _train(corrupt_shard(b, r), r), "is corrupt: its sha256 does not match the manifest"),
     "train-hash-mismatch": (lambda b, r: _train(hash_mismatch(b, r), r), "is corrupt: its sha256 does not match the manifest"),

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from present.viewer import BROWSERS, headless_chromium_command
+from present.server import BROWSERS, headless_chromium_command
 WINDOW = (800, 600)
 MIN_STD = 10.0  # screenshot pixel std (0..255): a blank page is ~0, the meshcat background gradient ~59
 MIN_DRAWN = 0.005  # share of pixels that must differ from the empty scene's screenshot (the test scene: ~3 %)
@@ -162,7 +162,8 @@ def inspect_page(chromium: str, page: Path, work: Path) -> dict:
 def viewer_pages(tmp_path_factory) -> tuple[Path, Path]:
     """(an exported view: the scene, the Panda, the cuboid, its target, a few scored grasps and a short animation;
     the same viewer with an empty scene), both written by `LocalMeshcat.write_html`."""
-    from present.viewer import READY_Q, LocalMeshcat, animate_trajectory, draw_grasps, draw_object, draw_robot, draw_scene
+    from present.server import LocalMeshcat
+    from present.viewer import READY_Q, animate_trajectory, draw_grasps, draw_object, draw_robot, draw_scene
     from wgp.grasps import generate_grasps
     from wgp.robot import load_robot
     from wgp.scene import build_scene

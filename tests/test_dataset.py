@@ -19,14 +19,13 @@ from wgp.dataset import (
     SHARD_DIR,
     UNKNOWN,
     build_table,
-    file_sha256,
     open_dataset,
     shard_name,
-    write_json_atomic,
     write_shard,
     y_col_exec,
 )
 from wgp.errors import DatasetError
+from wgp.runs import file_sha256, write_json_atomic
 
 
 def _columns(n: int, start: int = 0, *, diagnostics: bool = True) -> dict:

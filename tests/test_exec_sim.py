@@ -15,15 +15,17 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sims.compare import COMPARE_MANIFEST, MEASURES, METHODS, plan_compare, table1, wilson_interval
-from sims.exec_sim import EXEC_MANIFEST, label_agreement, plan_exec, read_exec_results, run_exec_sim, trajectory_accuracy
-from sims.execute import PHASES, Executor, exec_config_from_dict
+from sims.compare import MEASURES, METHODS, plan_compare, table1, wilson_interval
+from wgp.runs import EXEC_MANIFEST
+from sims.exec_sim import label_agreement, plan_exec, read_exec_results, run_exec_sim, trajectory_accuracy
+from sims.executor import PHASES, Executor, exec_config_from_dict
 from wgp.config import load_run_config
 from wgp.dataset import open_dataset
 from wgp.errors import ConfigError, InputError
 from wgp.grasps import generate_grasps
-from wgp.labels import LabelConfig, make_label_context
+from wgp.context import LabelConfig, make_robot_context
 from wgp.pipeline import run_label
+from wgp.runs import COMPARE_MANIFEST
 from wgp.scene import build_scene
 from wgp.template import TemplateConfig
 from wgp.train import TrainConfig, load_model, score_pool, train_model
@@ -42,7 +44,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def executor(scene, robot):
-    ctx = make_label_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot)
+    ctx = make_robot_context(scene, template=TemplateConfig(), labels=LabelConfig(), robot=robot)
     return Executor(ctx, scene)
 
 
@@ -229,7 +231,7 @@ def test_compare_runs_both_methods_on_identical_trials(data, model_run, tmp_path
     for i in range(len(rows["trial"])):  # one (trial, grasp) has one outcome, whichever method chose it
         key = (rows["trial"][i], rows["grasp_id"][i])
         by_grasp.setdefault(key, set()).add((rows["failure"][i], rows["e_t"][i]))
-    assert all(len(v) == 1 for v in by_grasp.values())
+    assert all(len(v) == 1 for v in by_grasp.values()), {k: v for k, v in by_grasp.items() if len(v) > 1}
     with open(out / "table1.csv") as f:
         table = {(r["method"], r["measure"]): r for r in csv.DictReader(f)}
     assert set(table) == {(m, k) for m in METHODS for k in MEASURES}

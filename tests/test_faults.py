@@ -33,10 +33,11 @@ import pytest
 
 from test_ray import ray_env  # noqa: F401 - the fixture
 from wgp.config import load_run_config
-from wgp.dataset import MANIFEST_NAME, file_sha256, open_dataset
+from wgp.dataset import MANIFEST_NAME, open_dataset
+from wgp.runs import file_sha256
 from wgp.errors import DatasetError
 from wgp.pipeline import run_label
-from wgp.shards import RAY_TEMP_PREFIX, _processes_under
+from wgp.parallel import RAY_TEMP_PREFIX, _processes_under
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -238,7 +239,7 @@ def test_one_writer_per_folder_and_a_killed_holders_lock_is_taken_over(toml, ref
     out = tmp_path / "busy"
     r = _finish(_wgp("train", "--data", str(reference), "--out", str(tmp_path / "m"), "--epochs", "1"))
     assert r.returncode == 0, r.stderr
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from wgp.runlock import writer_lock\n"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from wgp.runs import writer_lock\n"
                                f"with writer_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(300)"],
                               cwd=REPO, stdout=subprocess.PIPE, text=True)
     try:
@@ -282,11 +283,11 @@ def test_manifest_checkpoints_are_throttled_and_a_failed_run_still_records_its_s
     """With one checkpoint an hour, the manifest is written before labelling, after the first shard and at
     the end (also when the run fails): every finished shard is recorded, and only those."""
     import wgp.pipeline
-    import wgp.shards
+    import wgp.parallel
 
     writes = []
     real = wgp.pipeline._write_manifest
-    monkeypatch.setattr(wgp.shards, "CHECKPOINT_SECONDS", 3600.0)
+    monkeypatch.setattr(wgp.parallel, "CHECKPOINT_SECONDS", 3600.0)
     monkeypatch.setattr(wgp.pipeline, "_write_manifest", lambda *a, **k: (writes.append(len(a[3])), real(*a, **k)))
     run_label(load_run_config(toml, preset="tiny"), tmp_path / "all")
     n = len(_digests(reference))

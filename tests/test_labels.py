@@ -9,7 +9,8 @@ import warp as wp
 from wgp.dataset import UNKNOWN, y_col_exec
 from wgp.errors import ConfigError, InputError
 from wgp.grasps import generate_grasps
-from wgp.labels import FAIL_REASONS, LabelConfig, label_shard, make_label_context
+from wgp.context import LabelConfig
+from wgp.labels import FAIL_REASONS, label_shard, make_label_context
 from wgp.scene import FACES, build_scene
 from wgp.template import SEGMENTS, TemplateConfig
 

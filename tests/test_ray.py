@@ -22,7 +22,7 @@ from wgp.config import load_run_config
 from wgp.dataset import MANIFEST_NAME
 from wgp.errors import ConfigError
 from wgp.pipeline import run_label
-from wgp.shards import RAY_TEMP_PREFIX, map_shards
+from wgp.parallel import RAY_TEMP_PREFIX, map_shards
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent

@@ -31,9 +31,10 @@ from present.report import (
     build_report,
 )
 from sims.compare import _write_table1, table1
-from sims.exec_sim import EXEC_MANIFEST, read_exec_results, results_table
-from sims.execute import _empty_record
-from sims.runs import RunDir
+from wgp.runs import EXEC_MANIFEST
+from sims.exec_sim import read_exec_results, results_table
+from sims.executor import _empty_record
+from wgp.runs import RunDir
 from wgp.errors import InputError
 from wgp.train import PAPER_TABLE2, TrainConfig, _write_table, head_metrics, train_model
 

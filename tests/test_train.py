@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from wgp.config import RunConfig, config_hash, config_to_dict
-from wgp.dataset import FAIL_REASONS, MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, open_dataset, write_json_atomic, write_shard
+from wgp.dataset import FAIL_REASONS, MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, open_dataset, write_shard
+from wgp.runs import write_json_atomic
 from wgp.errors import ConfigError, DatasetError
 from wgp.train import (
     CheckpointError,

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from fcl_reference import FclReference
-from sims.execute import ExecConfig, Executor
+from sims.executor import ExecConfig, Executor
 from sims.planner import PlannerConfig
 from wgp.config import load_run_config
-from wgp.labels import make_label_context
+from wgp.context import make_robot_context
 from wgp.scene import build_scene
 
 # (candidate_id, T_W_Oi, T_Oi_G, T_W_Of) of the paper preset at seed 0, as stored (float32)
@@ -41,7 +41,7 @@ def paper():
 @pytest.fixture(scope="module")
 def executor(robot, paper):
     config, scene = paper
-    ctx = make_label_context(scene, template=config.template, labels=config.labels, robot=robot)
+    ctx = make_robot_context(scene, template=config.template, labels=config.labels, robot=robot)
     return Executor(ctx, scene, ExecConfig(planner=PlannerConfig(timeout=0.5)))  # 3 solves of 0.5 s, not 2 s
 
 

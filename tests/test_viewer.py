@@ -18,9 +18,11 @@ import pyarrow as pa
 import pytest
 import umsgpack
 
-from present.viewer import LOCALHOST, READY_Q, LocalMeshcat, build_view, link_poses, load_candidate, read_trajectory
-from sims.exec_sim import EXEC_MANIFEST, trajectory_table
-from sims.runs import RunDir
+from present.server import LOCALHOST, LocalMeshcat
+from present.viewer import READY_Q, build_view, link_poses, load_candidate, read_trajectory
+from wgp.runs import EXEC_MANIFEST
+from sims.exec_sim import trajectory_table
+from wgp.runs import RunDir
 from wgp.config import load_run_config
 from wgp.errors import InputError
 from wgp.pipeline import run_label
@@ -168,7 +170,7 @@ def test_server_exits_when_its_parent_is_killed():
     import signal
     import time
 
-    code = "from present.viewer import LocalMeshcat; s = LocalMeshcat(); print(s.process.pid, flush=True); import time; time.sleep(60)"
+    code = "from present.server import LocalMeshcat; s = LocalMeshcat(); print(s.process.pid, flush=True); import time; time.sleep(60)"
     p = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, stdout=subprocess.PIPE, text=True)
     pid = int(p.stdout.readline())
     assert pid in _server_pids()

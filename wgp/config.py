@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from .fields import integer
-from .dataset import canonical_sha256
+from .runs import canonical_sha256
 from .episodes import EpisodeConfig
 from .errors import ConfigError
 from .grasps import GraspConfig
-from .labels import LabelConfig
+from .context import LabelConfig
 from .pairing import PairingConfig
 from .scene import SceneConfig
 from .template import TemplateConfig

@@ -8,9 +8,9 @@ Layout of a dataset directory::
 
 `pandas.read_parquet(DIR / "shards")` and `polars.read_parquet(DIR / "shards" / "*.parquet")`
 read it directly; `open_dataset(DIR)` checks every shard's sha256 and row count against the
-manifest first. Shards and the manifest are written atomically (`atomic_file`: a hidden temporary file
-in the same folder, fsync, `os.replace`), so a killed run never leaves a half-written file under its
-final name, and a full disk leaves the files already there untouched.
+manifest first. Shards and the manifest are written atomically (`wgp.runs.atomic_file`), so a killed run
+never leaves a half-written file under its final name, and a full disk leaves the files already there
+untouched; `wgp.pipeline` writes the folder and resumes it.
 
 Schema (version `SCHEMA_VERSION`), one row per grasp–place candidate. Poses are
 ``fixed_size_list<float32, 7>`` ``[x, y, z, qx, qy, qz, qw]`` (m; unit quaternion, Warp order);
@@ -75,10 +75,6 @@ rows whose targets are unknown when asked: ``to_numpy(..., known_only=("y_col",)
 `iter_batches` / `iter_torch_batches`); a training loss masks them.
 """
 
-import hashlib
-import json
-import os
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -88,6 +84,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import DatasetError
+from .runs import LABEL_FORMAT, canonical_sha256, file_sha256, read_run_manifest, write_table_atomic
 from .template import SWEEPS
 
 __all__ = [
@@ -109,13 +106,7 @@ __all__ = [
     "shard_name",
     "build_table",
     "write_shard",
-    "TEMP_GLOB",
-    "atomic_file",
-    "remove_temp_files",
-    "write_table_atomic",
-    "write_json_atomic",
     "read_manifest",
-    "file_sha256",
     "LabelDataset",
     "open_dataset",
 ]
@@ -281,64 +272,6 @@ def build_table(columns: dict) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=SCHEMA)
 
 
-def file_sha256(path) -> str:
-    """sha256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-TEMP_GLOB = ".*.tmp"
-"""Names of the temporary files `atomic_file` writes (a killed writer may leave one behind)."""
-
-
-@contextmanager
-def atomic_file(path) -> Iterator[Path]:
-    """A hidden temporary path next to `path` to write to; on success it is fsynced and renamed onto `path`.
-
-    Datasets, run directories, checkpoints, tables and viewer pages are written through here, so a killed
-    run never leaves a half-written file under its final name. The parent folders are created. An OSError (a full disk, a read-only or unwritable
-    folder) becomes a one-line DatasetError and the temporary file is removed; `path` is untouched.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        yield tmp
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        folder = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(folder)  # the rename itself survives a power loss
-        finally:
-            os.close(folder)
-    except OSError as e:
-        reason = os.strerror(e.errno) if e.errno else str(e)
-        raise DatasetError(f"cannot write {path}: {reason}; free disk space or choose a writable directory, "
-                           f"then rerun the same command") from None
-    finally:
-        if tmp.exists():  # not unlink(missing_ok=True): on a read-only filesystem that raises
-            tmp.unlink()
-
-
-def remove_temp_files(folder) -> None:
-    """Delete the temporary files (`TEMP_GLOB`) that killed writers left in `folder`, if it exists."""
-    folder = Path(folder)
-    for tmp in folder.glob(TEMP_GLOB) if folder.is_dir() else ():
-        tmp.unlink(missing_ok=True)
-
-
-def write_table_atomic(path, table: pa.Table) -> str:
-    """Write `table` as zstd Parquet to `path` through `atomic_file`; returns its sha256."""
-    with atomic_file(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
-        digest = file_sha256(tmp)
-    return digest
-
-
 def write_shard(out_dir, index: int, columns: dict) -> dict:
     """Write shard `index` of the dataset at `out_dir` atomically; returns its manifest entry.
 
@@ -351,30 +284,11 @@ def write_shard(out_dir, index: int, columns: dict) -> dict:
     return {"index": int(index), "file": file, "rows": table.num_rows, "sha256": digest}
 
 
-def write_json_atomic(path, data: dict) -> None:
-    """Write `data` as JSON to `path` through `atomic_file`."""
-    with atomic_file(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-
-
 def read_manifest(path) -> dict:
-    """The manifest of the dataset directory `path`; DatasetError if missing or unreadable."""
-    file = Path(path) / MANIFEST_NAME
-    try:
-        manifest = json.loads(file.read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{path} is not a wgp label dataset: no {MANIFEST_NAME}") from None
-    except (OSError, ValueError) as e:
-        raise DatasetError(f"{file} cannot be read: {e}") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != "wgp-label-dataset":
-        raise DatasetError(f"{file} is not a wgp label dataset manifest")
-    _check_manifest(file, manifest)
+    """The manifest of the dataset directory `path`, checked (`_check_manifest`); DatasetError if missing or unreadable."""
+    manifest = read_run_manifest(path, MANIFEST_NAME, LABEL_FORMAT)
+    _check_manifest(Path(path) / MANIFEST_NAME, manifest)
     return manifest
-
-
-def canonical_sha256(obj) -> str:
-    """sha256 (hex) of the canonical JSON of `obj` (sorted keys, no spaces): the hash of a stored config."""
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def _check_manifest(file: Path, m: dict) -> None:

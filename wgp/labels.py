@@ -51,113 +51,40 @@ solve there. The labels are the same as without the certificate, byte for byte.
 import dataclasses
 import enum
 import inspect
-import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik, solve_ik_path
+from warp_kernels.ik import IKConfig, eval_conditioning, solve_ik
 from warp_kernels.sweep import HIT_OBJECT_ENV, HIT_ROBOT_ENV, HIT_ROBOT_OBJECT, HIT_SELF, OBJECT_FIXED, OBJECT_HELD
 
-from .dataset import FAIL_REASONS, UNKNOWN
-from .collision import (
-    DEFAULT_MARGIN,
-    DEFAULT_NARROW_TOL,
-    DEFAULT_SUPPORT_TOL,
-    DEFAULT_SURFACE_SPACING,
-    CollisionChecker,
-    fit_link_spheres,
+from .collision import fit_link_spheres
+from .context import (
+    SALT_CHAIN,
+    SALT_PICK,
+    SALT_PLACE,
+    LabelConfig,
+    RobotContext,
+    content_keys,
+    ik_configs,
+    make_robot_context,
+    seed_keys,
+    track_ik,
 )
-from .fields import integer, number
-from .errors import ConfigError, InputError
-from .robot import ReachBound, Robot, load_robot, reach_bound
-from .template import SEGMENTS, TemplateConfig, template_path, template_waypoints
+from .dataset import FAIL_REASONS, UNKNOWN
+from .errors import InputError
+from .template import SEGMENTS, template_path, template_waypoints
 
-__all__ = ["LABELLER_VERSION", "LabelConfig", "LabelContext", "make_label_context", "label_definition", "label_shard",
-           "FAIL_REASONS", "content_keys", "seed_keys", "track_ik", "pick_side", "pick_feasible"]
+__all__ = ["LABELLER_VERSION", "make_label_context", "label_definition", "label_shard", "pick_side", "pick_feasible"]
 
 LABELLER_VERSION = 3
 """Bumped whenever the label definition changes in a way no config field expresses; part of a run's identity."""
+make_label_context = make_robot_context
+"""The labeller's per-worker context (the `wgp.pipeline` labeller protocol): `wgp.context.make_robot_context`."""
 _HIT_REASON = {hit: FAIL_REASONS.index(name) for hit, name in
                ((HIT_ROBOT_ENV, "robot_env"), (HIT_OBJECT_ENV, "object_env"), (HIT_SELF, "self"), (HIT_ROBOT_OBJECT, "robot_object"))}
 _APPROACH_I, _APPROACH_F = 0, 4  # indices into SEGMENTS
 _CONTACT_ONLY = 1e-4  # m: self and robot ↔ object distances saturate just above the clearance (hits only)
-# salts of the IK seed-stream keys: one stream per (id, purpose); `sims.gate` uses SALT_PICK and its own
-SALT_PICK, _SALT_CHAIN, _SALT_PLACE = 0, 1, 16
-
-
-@dataclass(kw_only=True, frozen=True)
-class LabelConfig:
-    """Settings of the geometric labels: every value that changes a label (part of the run's config hash)."""
-
-    margin: float = DEFAULT_MARGIN
-    """Outward error of the robot's sphere cover (m), in [0, 0.05]: spheres are that much conservative."""
-    clearance: float = 0.0
-    """Extra distance (m) below which robot/object ↔ environment counts as a collision, in [0, 0.1]."""
-    support_tol: float = DEFAULT_SUPPORT_TOL
-    """Allowed object ↔ support penetration (m) where the object rests or slides on it, in [0, 0.01]."""
-    finger_opening: float = 0.08
-    """Finger distance (m) while approaching and carrying, in (0, 0.08]."""
-    ik_pos_tol: float = 1.0e-3
-    """IK success: position error (m), in (0, 0.01]."""
-    ik_rot_tol: float = math.radians(1.0)
-    """IK success: orientation error (rad), in (0, 0.1]."""
-    ik_max_iters: int = 16
-    """LM iterations per start of a fresh solve, in [1, 1000]."""
-    ik_track_iters: int = 30
-    """LM iterations per warm-started sample (path tracking and chained waypoints), in [1, 1000]."""
-    ik_seeds: int = 16
-    """IK starts per fresh solve (at P(i), at G(f), and a chain's fallback), in [1, 1024]. 16 solve 99.9 %
-    of random reachable targets (32: 99.99 %) at half the cost on unreachable ones, which try every seed."""
-    ik_starts: int = 32
-    """Distinct branches tried on the place sweep before ik = 0, in [1, 64]: each is the first converged
-    of the next `ik_seeds` starts at G(f), tracked to P(f); tried only while the row still fails."""
-    ik_rng_seed: int = 0
-    """Seed of the IK seed generator, in [0, 2**31)."""
-    max_joint_jump: float = 0.5
-    """Largest joint change between successive samples on one branch (rad), in (0, π]."""
-    gt_joint_step: float = 0.05
-    """Largest joint change (rad) between collision samples of the ground-truth joint-space segments, in (0, 0.5]."""
-    sphere_spacing: float = DEFAULT_SURFACE_SPACING
-    """Spacing of the surface points the sphere cover must contain (m), in [0.002, 0.02] (`fit_link_spheres`)."""
-    narrow_tol: float = DEFAULT_NARROW_TOL
-    """Tolerance of the exact narrow phase (m), in [0, 0.005]: it may call a pair within `narrow_tol` of
-    touching a collision, never miss one (`wgp.collision.CollisionChecker`)."""
-    clearance_cutoff: float = 0.05
-    """Distances saturate here (m), in (clearance, 0.2]: `min_clearance` reads at most this; smaller is faster."""
-
-    def __post_init__(self):
-        for name, lo, hi, open_lo in (
-            ("margin", 0.0, 0.05, False),
-            ("clearance", 0.0, 0.1, False),
-            ("support_tol", 0.0, 0.01, False),
-            ("finger_opening", 0.0, 0.08, True),
-            ("ik_pos_tol", 0.0, 0.01, True),
-            ("narrow_tol", 0.0, 0.005, False),
-            ("sphere_spacing", 0.002, 0.02, False),
-            ("clearance_cutoff", 1e-3, 0.2, False),
-        ):
-            object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), lo, hi, "m", open_lo=open_lo))
-        for name, hi, text in (("max_joint_jump", math.pi + 1e-12, "(0, π] rad"), ("ik_rot_tol", 0.1, "(0, 0.1] rad"),
-                               ("gt_joint_step", 0.5, "(0, 0.5] rad")):
-            object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), 0.0, hi, open_lo=True, text=text))
-        for name, lo, hi in (("ik_seeds", 1, 1024), ("ik_starts", 1, 64), ("ik_max_iters", 1, 1000),
-                             ("ik_track_iters", 1, 1000), ("ik_rng_seed", 0, 2**31 - 1)):
-            object.__setattr__(self, name, integer(f"labels.{name}", getattr(self, name), lo, hi))
-        if self.clearance_cutoff <= self.clearance:
-            raise ConfigError(f"labels.clearance_cutoff must be > labels.clearance ({self.clearance} m), got {self.clearance_cutoff}")
-
-
-def _ik_configs(labels: LabelConfig) -> dict:
-    """The IKConfigs of the labeller: "fresh" (multi-start), "track" (warm start only), "chain" (warm, then nearest)."""
-    common = dict(pos_tol=labels.ik_pos_tol, rot_tol=labels.ik_rot_tol, max_iters=labels.ik_max_iters,
-                  track_iters=labels.ik_track_iters, max_jump=labels.max_joint_jump, rng_seed=labels.ik_rng_seed)
-    return {
-        "fresh": IKConfig(seed_count=labels.ik_seeds, **common),
-        "track": IKConfig(seed_count=0, **common),
-        "chain": IKConfig(seed_count=labels.ik_seeds, select="nearest", **common),
-    }
 
 
 def label_definition(labels: LabelConfig) -> dict:
@@ -168,81 +95,13 @@ def label_definition(labels: LabelConfig) -> dict:
     def plain(v):
         return v.value if isinstance(v, enum.Enum) else v
 
-    ik = {k: {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)} for k, v in _ik_configs(labels).items()}
+    ik = {k: {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)} for k, v in ik_configs(labels).items()}
     fit = {k: v.default for k, v in inspect.signature(fit_link_spheres).parameters.items() if v.default is not v.empty}
     fit.update(margin=labels.margin, surface_spacing=labels.sphere_spacing)
     return {"labeller_version": LABELLER_VERSION, "ik": ik, "sphere_fit": fit}
 
 
-@dataclass
-class LabelContext:
-    """What a worker builds once: the robot, its collision model, the template, IK settings and reach certificate.
-
-    `timings` accumulates seconds per stage ("template", "ik", "collision") over `label_shard` calls.
-    """
-
-    robot: Robot
-    checker: CollisionChecker
-    template: TemplateConfig
-    labels: LabelConfig
-    ik: dict  # name -> IKConfig, see `_ik_configs`
-    reach: ReachBound  # the robot's certificate of unreachable tool poses
-    timings: dict = field(default_factory=lambda: {"template": 0.0, "ik": 0.0, "collision": 0.0})
-
-    @property
-    def chain(self):
-        return self.checker.chain
-
-
-def make_label_context(scene, *, template: TemplateConfig, labels: LabelConfig, device="cpu", robot: Robot | None = None) -> LabelContext:
-    """Build the per-worker label context for `scene` (a `wgp.scene.Scene`) on a Warp device."""
-    robot = load_robot() if robot is None else robot
-    checker = CollisionChecker(robot, scene, margin=labels.margin, finger_opening=labels.finger_opening,
-                               clearance=labels.clearance, narrow_tol=labels.narrow_tol,
-                               surface_spacing=labels.sphere_spacing, device=device)
-    return LabelContext(robot=robot, checker=checker, template=template, labels=labels, ik=_ik_configs(labels),
-                        reach=reach_bound(robot))
-
-
-def content_keys(*arrays: np.ndarray) -> np.ndarray:
-    """(n,) uint64 keys of the rows of float arrays (n, k_j): a splitmix64 hash of their float64 bits.
-
-    Equal rows give equal keys in any dataset and order; -0.0 is taken as 0.0.
-    """
-    cols = np.concatenate([np.asarray(a, np.float64).reshape(len(a), -1) for a in arrays], axis=1) + 0.0
-    bits = np.ascontiguousarray(cols).view(np.uint64)
-    h = np.full(len(cols), 0x243F6A8885A308D3, np.uint64)
-    with np.errstate(over="ignore"):
-        for c in bits.T:
-            z = (h ^ c) + np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            h = z ^ (z >> np.uint64(31))
-    return h
-
-
-def seed_keys(ids: np.ndarray, salt: int) -> np.ndarray:
-    """(n,) int32 seed-stream keys in [0, 2**31) of (id, salt): a splitmix64 hash, stable across shards and orders."""
-    with np.errstate(over="ignore"):
-        z = np.asarray(ids, dtype=np.uint64) * np.uint64(64) + np.uint64(salt) + np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-    return (z & np.uint64(0x7FFFFFFF)).astype(np.int32)
-
-
-def track_ik(ctx: LabelContext, samples: np.ndarray, seeds, config: IKConfig, keys=None) -> dict:
-    """Path-track IK along (batch, S, 7) samples, stopping each path at its first failure."""
-    t0 = time.perf_counter()
-    res = solve_ik_path(ctx.chain, samples, link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset, seeds=seeds,
-                        config=config, stop_on_failure=True, problem=keys)
-    out = res.numpy()
-    ctx.timings["ik"] += time.perf_counter() - t0
-    out["bad"] = ~out["success"] | (out["jump"] > config.max_jump)
-    return out
-
-
-def _solve(ctx: LabelContext, targets: np.ndarray, seeds, config: IKConfig, keys) -> dict:
+def _solve(ctx: RobotContext, targets: np.ndarray, seeds, config: IKConfig, keys) -> dict:
     """Multi-start IK of (batch, 7) tool targets."""
     t0 = time.perf_counter()
     out = solve_ik(ctx.chain, targets, link=ctx.robot.tool_link, offset=ctx.robot.tcp_offset, seeds=seeds,
@@ -251,12 +110,12 @@ def _solve(ctx: LabelContext, targets: np.ndarray, seeds, config: IKConfig, keys
     return out
 
 
-def _unreachable(ctx: LabelContext, targets: np.ndarray) -> np.ndarray:
+def _unreachable(ctx: RobotContext, targets: np.ndarray) -> np.ndarray:
     """(...) bool: tool targets (..., 7) that no IK solve can reach within the labeller's tolerances (`ctx.reach`)."""
     return ctx.reach.unreachable(targets, pos_tol=ctx.labels.ik_pos_tol, rot_tol=ctx.labels.ik_rot_tol)
 
 
-def _conditioning(ctx: LabelContext, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
+def _conditioning(ctx: RobotContext, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Condition numbers of the tool Jacobian at configurations q (..., dof); NaN where `ok` is False."""
     t0 = time.perf_counter()
     q = np.where(ok[..., None], q, 0.0)
@@ -271,7 +130,7 @@ def _waypoint_samples(segment: np.ndarray) -> np.ndarray:
     return np.stack([*first, np.full(len(segment), segment.shape[1] - 1)], axis=1)
 
 
-def _sweep(ctx: LabelContext, q, segment, T_O_G, object_mode, T_W_O, object_tol, sample_count):
+def _sweep(ctx: RobotContext, q, segment, T_O_G, object_mode, T_W_O, object_tol, sample_count):
     """Collision sweep of joint paths, checking the first `sample_count` samples of each."""
     t0 = time.perf_counter()
     res = ctx.checker.sweep(q, segment=segment, T_O_G=T_O_G, object_mode=object_mode, T_W_O=T_W_O, object_tol=object_tol,
@@ -281,7 +140,7 @@ def _sweep(ctx: LabelContext, q, segment, T_O_G, object_mode, T_W_O, object_tol,
     return res
 
 
-def _path_hits(ctx: LabelContext, q: np.ndarray, row: np.ndarray, T_O_G: np.ndarray, tol: np.ndarray) -> np.ndarray:
+def _path_hits(ctx: RobotContext, q: np.ndarray, row: np.ndarray, T_O_G: np.ndarray, tol: np.ndarray) -> np.ndarray:
     """(batch,) True where a held-object path collides: its samples are the (N, dof) `q` with `row[k]` < batch.
 
     Args:
@@ -301,7 +160,7 @@ def _path_hits(ctx: LabelContext, q: np.ndarray, row: np.ndarray, T_O_G: np.ndar
     return hit
 
 
-def _masked_hits(ctx: LabelContext, q: np.ndarray, real: np.ndarray, T_O_G: np.ndarray, tol: float) -> np.ndarray:
+def _masked_hits(ctx: RobotContext, q: np.ndarray, real: np.ndarray, T_O_G: np.ndarray, tol: float) -> np.ndarray:
     """`_path_hits` of padded paths (batch, S, dof) at their `real` (batch, S) samples, with one `tol` (m)."""
     rows, cols = np.nonzero(real)
     return _path_hits(ctx, q[rows, cols], rows, T_O_G, np.full(rows.size, tol, np.float32))
@@ -334,7 +193,7 @@ def _check_inputs(picks: dict, pairs: dict):
         raise InputError(f"pairs.pick_row must index the {n} picks, got values in [{rows.min()}, {rows.max()}]")
 
 
-def _chain(ctx: LabelContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.ndarray, salt: int) -> tuple:
+def _chain(ctx: RobotContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.ndarray, salt: int) -> tuple:
     """Chain IK through waypoints (batch, K, 7) from q_prev (batch, dof), NaN where a row has no start.
 
     Each waypoint is warm-started from the previous solution; where that does not converge, the converged
@@ -381,7 +240,7 @@ def _joint_segments(q_wp: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
             np.concatenate([k, np.maximum(reached[end] - 2, 0)]))
 
 
-def _take_branches(ctx: LabelContext, out: dict, rows: np.ndarray, res: dict, at_G: int, real: np.ndarray, T_O_G) -> np.ndarray:
+def _take_branches(ctx: RobotContext, out: dict, rows: np.ndarray, res: dict, at_G: int, real: np.ndarray, T_O_G) -> np.ndarray:
     """Record the place-sweep branches that `res` (tracked paths of `rows`) solved; returns that (len(rows),) mask.
 
     Sets ik, the G(f) configuration (path sample `at_G`), the residuals and pt_collision (at the `real`
@@ -398,7 +257,7 @@ def _take_branches(ctx: LabelContext, out: dict, rows: np.ndarray, res: dict, at
     return solved
 
 
-def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_wp) -> dict:
+def _place_flags(ctx: RobotContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_wp) -> dict:
     """The raw flags of the place sweep S = P(f) -> G(f), per pair (see the module docstring)."""
     lcfg = ctx.labels
     in_place = coll.segment == _APPROACH_F  # padding repeats G(f) and stays in this segment
@@ -431,7 +290,7 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     counts = place.counts
     for start in range(lcfg.ik_starts):
         cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
-        res = track_ik(ctx, rev, seeds if start == 0 else None, cfg, seed_keys(ids[todo], _SALT_PLACE))
+        res = track_ik(ctx, rev, seeds if start == 0 else None, cfg, seed_keys(ids[todo], SALT_PLACE))
         if start == 0:  # G(f) itself: the first IK solution found there (col_collision where no branch solves S)
             out["q_G_f"][todo] = res["q"][:, 0]
             out["col_known"][todo] = res["success"][:, 0]
@@ -454,7 +313,7 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     lost = lost[~hopeless[lost]]
     if lost.size:
         fwd = template_path(None, T_W_Of[lost], T_O_G[lost], ctx.template, "place")
-        res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(ids[lost], _SALT_PLACE + 1))
+        res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(ids[lost], SALT_PLACE + 1))
         real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
         out["col_known"][lost[_take_branches(ctx, out, lost, res, -1, real, T_O_G)]] = True  # the padding repeats G(f)
     at_G = np.flatnonzero(~reused & out["col_known"])  # G(f) from a fresh search: check it
@@ -464,7 +323,7 @@ def _place_flags(ctx: LabelContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     return out
 
 
-def pick_side(ctx: LabelContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> tuple:
+def pick_side(ctx: RobotContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> tuple:
     """The pick template P(i) -> G(i) -> L(i) of n picks: its path, IK track and collision sweep.
 
     Args:
@@ -485,14 +344,14 @@ def pick_side(ctx: LabelContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> tuple
     return pick, ik_p, col_p
 
 
-def pick_feasible(ctx: LabelContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> np.ndarray:
+def pick_feasible(ctx: RobotContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> np.ndarray:
     """(n,) bool: the pick template P(i) -> G(i) -> L(i) of poses T_W_Oi (n, 7) and grasps T_O_G (n, 7) has an
     in-limit IK branch free of collisions (`pick_side`)."""
     _, ik_p, col_p = pick_side(ctx, np.asarray(T_W_Oi, np.float64), np.asarray(T_O_G, np.float64))
     return ~ik_p["bad"].any(axis=1) & ~(col_p.hit_kind != 0).any(axis=1)
 
 
-def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
+def label_shard(ctx: RobotContext, picks: dict, pairs: dict) -> dict:
     """Labels and diagnostics of the pairs of one shard.
 
     Args:
@@ -525,9 +384,9 @@ def label_shard(ctx: LabelContext, picks: dict, pairs: dict) -> dict:
     # The ground-truth chain: P(i) = the pick track's first sample (a fresh solve), then G(i), L(i) per pick,
     # then L(f), P(f), G(f) per pair.
     q_P_i = np.where(ik_p["success"][:, :1], ik_p["q"][:, 0], np.nan).astype(np.float32)
-    q_pick, _ = _chain(ctx, W_pick[:, 1:], q_P_i, key_pick, _SALT_CHAIN)
+    q_pick, _ = _chain(ctx, W_pick[:, 1:], q_P_i, key_pick, SALT_CHAIN)
     q_L_i = q_pick[r, -1]
-    q_place, _ = _chain(ctx, W_place, q_L_i, key_pair, _SALT_CHAIN + 2)
+    q_place, _ = _chain(ctx, W_place, q_L_i, key_pair, SALT_CHAIN + 2)
     q_wp = np.concatenate([np.broadcast_to(q_P_i[r, None], (m, 1, 7)), q_pick[r], q_place], axis=1)  # (m, 6, 7)
     ok_wp = ~np.isnan(q_wp[..., 0])
     q_gt, row_gt, seg_gt = _joint_segments(q_wp[:, 2:], lcfg.gt_joint_step)  # L(i) -> L(f) -> P(f) -> G(f)

@@ -9,9 +9,9 @@
    calling process when workers = 1; each worker's kernels get cores // workers CPU threads, so
    the processes do not oversubscribe the cores). A worker builds its label context once, then per shard
    calls `label_shard(context, picks, pairs)` and writes the shard atomically (`wgp.dataset`). A worker
-   process that dies has its shards rerun on a new one (`wgp.shards`).
+   process that dies has its shards rerun on a new one (`wgp.parallel`).
 3. **Manifest**: only the calling process writes `manifest.json`, atomically, after finished shards
-   (at most once a second, and at the end: `wgp.shards.map_shards`); a shard counts as done once it
+   (at most once a second, and at the end: `wgp.parallel.map_shards`); a shard counts as done once it
    is in the manifest with its sha256.
 4. **Resume**: rerunning into the same directory verifies the manifest's identity (schema version,
    config hash, labeller, device, and the plan's shard sizes) and each listed shard's sha256, then
@@ -34,7 +34,7 @@ stand-in). `label_shard` gets:
 
 and returns the `wgp.dataset.LABEL_COLUMNS` for the m candidates (flags and targets required). A
 row's labels must depend only on what that row is (the real labeller keys its random streams by the
-candidate's poses, `wgp.labels.content_keys`), so shard size, order and run seed change nothing. A labeller may expose ``label_definition(labels) -> dict``
+candidate's poses, `wgp.context.content_keys`), so shard size, order and run seed change nothing. A labeller may expose ``label_definition(labels) -> dict``
 (everything its labels depend on beyond the config: its version, library defaults) and
 ``LABELLER_VERSION``; both are part of the run's identity.
 If the context has a ``timings`` dict (seconds by stage, e.g. "ik", "collision", accumulated over
@@ -61,12 +61,9 @@ from .dataset import (
     SCHEMA_VERSION,
     SHARD_DIR,
     TARGET_COLUMNS,
-    TEMP_GLOB,
     UNKNOWN,
     open_dataset,
     read_manifest,
-    remove_temp_files,
-    write_json_atomic,
     write_shard,
 )
 from .episodes import EpisodeSet, build_episodes
@@ -74,8 +71,8 @@ from .errors import ConfigError, DatasetError
 from .grasps import GraspSet, generate_grasps
 from .pairing import PairSet, pair_episodes
 from .scene import Scene, build_scene
-from .runlock import writer_lock
-from .shards import check_backend, map_shards, verified_shards
+from .runs import LABEL_FORMAT, KINDS, TEMP_GLOB, remove_temp_files, resume_folder, verified_shards, write_json_atomic, writer_lock
+from .parallel import check_backend, map_shards
 
 __all__ = ["DEFAULT_LABELLER", "RunPlan", "LabelSummary", "plan_run", "shard_inputs", "run_label", "summarize"]
 
@@ -302,30 +299,17 @@ def _remove_dataset_files(out: Path) -> None:
 def _prepare_output(out: Path, identity: dict, overwrite: bool) -> tuple[dict[int, dict], bool]:
     """Create or check the output directory; returns the verified finished shards {index: entry} and whether the
     stored manifest says the dataset is complete."""
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"--out {out} exists and is not a directory")
-    if not out.exists() or not any(out.iterdir()):
+    manifest = resume_folder(out, MANIFEST_NAME, KINDS[LABEL_FORMAT], read=read_manifest, overwrite=overwrite,
+                             differ=lambda m: [k for k, v in identity.items() if m.get(k) != v],
+                             remove=lambda: _remove_dataset_files(out), shard_folders=(SHARD_DIR,))
+    if manifest is None:
         return {}, False
-    if not (out / MANIFEST_NAME).is_file():
-        raise DatasetError(f"--out {out} is not empty and holds no wgp dataset; choose a new or empty directory")
-    manifest = read_manifest(out)
-    same = all(manifest.get(k) == v for k, v in identity.items())
-    if overwrite:
-        _remove_dataset_files(out)
-        return {}, False
-    if not same:
-        diff = [k for k, v in identity.items() if manifest.get(k) != v]
-        raise DatasetError(
-            f"--out {out} holds a dataset of a different run ({', '.join(diff)} differ); "
-            f"pass --overwrite to replace it or choose another directory"
-        )
-    remove_temp_files(out / SHARD_DIR)
     return verified_shards(out, manifest.get("shards", []), identity["shard_rows"]), manifest.get("complete") is True
 
 
 def _write_manifest(out: Path, plan: RunPlan, identity: dict, done: dict[int, dict], *, preset: str | None) -> None:
     manifest = {
-        "format": "wgp-label-dataset",
+        "format": LABEL_FORMAT,
         **identity,
         "seed": plan.config.seed,
         "preset": preset,

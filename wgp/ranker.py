@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import RunConfig, run_config_from_dict
-from .dataset import MANIFEST_NAME, file_sha256, read_manifest
+from .dataset import MANIFEST_NAME, read_manifest
+from .runs import file_sha256
 from .episodes import episode_spins, select_grasps
 from .errors import InputError
 from .grasps import generate_grasps

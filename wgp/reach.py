@@ -26,7 +26,8 @@ import numpy as np
 from .episodes import EpisodeConfig, valid_pick_basic
 from .errors import ConfigError
 from .grasps import GraspConfig, generate_grasps
-from .labels import LabelConfig, make_label_context, pick_feasible
+from .context import LabelConfig, make_robot_context
+from .labels import pick_feasible
 from .scene import SIDE_SUPPORTS, SceneConfig, build_scene
 from .template import TemplateConfig
 
@@ -70,7 +71,7 @@ def reach_map(scene_config: SceneConfig, *, grasps: GraspConfig = GraspConfig(),
     _check_candidate_span(scene_config)
     scene = build_scene(scene_config)
     gset = generate_grasps(grasps, np.asarray(scene_config.cuboid_size))
-    ctx = make_label_context(scene, template=template, labels=labels, device=device)
+    ctx = make_robot_context(scene, template=template, labels=labels, device=device)
     spin = 2 * math.pi * np.arange(spins) / spins
     face = np.repeat(np.array(SIDE_SUPPORTS), spins)  # (O,) support face of each pose
     o_spin = np.tile(spin, len(SIDE_SUPPORTS))

@@ -37,19 +37,17 @@ import torch.nn.functional as F
 from .fields import integer, number
 from .versions import package_versions
 from .config import run_config_from_dict
-from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, atomic_file, file_sha256, open_dataset, write_json_atomic
+from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, open_dataset
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
 from .model import FeasibilityMLP
-from .runlock import writer_lock
+from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
 
-__all__ = ["TARGETS", "SPLITS", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
+__all__ = ["SPLITS", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
            "lookup_scores", "lookup_baseline", "train_model", "load_model", "evaluate",
            "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
-TARGETS = TARGET_SETS
-"""Target set -> (IK column, COL column) of the dataset (`wgp.dataset.TARGET_SETS`)."""
 HEADS = ("ik", "col")
 SPLITS = ("route", "pose")
 """Split kinds: route-disjoint (the paper's) or pose-disjoint (`pose_split`)."""
@@ -102,8 +100,8 @@ class TrainConfig:
 
     def __post_init__(self):
         feature_spec(self.variant, self.rotation)  # validates both
-        if self.target not in TARGETS:
-            raise ConfigError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
+        if self.target not in TARGET_SETS:
+            raise ConfigError(f"target must be one of {', '.join(TARGET_SETS)}, got {self.target!r}")
         if self.split_kind not in SPLITS:
             raise ConfigError(f"split_kind must be one of {', '.join(SPLITS)}, got {self.split_kind!r}")
         for name, lo, hi in (("seed", 0, 2**31 - 1), ("batch_size", 1, 10**6), ("warmup_epochs", 0, 1000),
@@ -252,12 +250,12 @@ def _load(data, spec, target: str, norm: Normalization | None = None):
     data_norm = _data_normalization(ds.manifest)
     if norm is not None and norm != data_norm:
         raise CheckpointError(f"the checkpoint was trained with {norm.to_dict()}, the data at {data} has {data_norm.to_dict()}")
-    cols = ds.to_numpy([*_INPUT_COLUMNS, "route_id", *_KEY_COLUMNS, *TARGETS[target]])
+    cols = ds.to_numpy([*_INPUT_COLUMNS, "route_id", *_KEY_COLUMNS, *TARGET_SETS[target]])
     if len(cols["route_id"]) == 0:
         raise DatasetError(f"{data} has no rows")
-    y = np.stack([cols[c] for c in TARGETS[target]], axis=1)
+    y = np.stack([cols[c] for c in TARGET_SETS[target]], axis=1)
     if np.isnan(y.astype(np.float32)).any():
-        raise DatasetError(f"{data} has no {'/'.join(TARGETS[target])} targets (labeller v1 data?); relabel or use --target paper")
+        raise DatasetError(f"{data} has no {'/'.join(TARGET_SETS[target])} targets (labeller v1 data?); relabel or use --target paper")
     blocks = encode(spec, data_norm, cols["T_W_Oi"], cols["T_Oi_G"], cols["T_W_Of"], cols["meta"])
     keys = {c: cols[c] for c in _KEY_COLUMNS}
     return ({k: torch.from_numpy(v) for k, v in blocks.items()}, y.astype(np.int8), cols["route_id"], keys, data_norm,
@@ -406,11 +404,11 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
     model.eval()
     p_test = _predict(model, blocks, split["test"])
     info = {
-        "format": "wgp-feasibility-model",
+        "format": MODEL_FORMAT,
         "feature": spec.to_dict(),
         "normalization": norm.to_dict(),
         "target": config.target,
-        "target_columns": list(TARGETS[config.target]),
+        "target_columns": list(TARGET_SETS[config.target]),
         "train": _train_record(config),
         "resolved": {"threads": threads, "batch_size": batch_size, "steps_per_epoch": math.ceil(len(train_rows) / batch_size)},
         "dataset": identity,
@@ -425,7 +423,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
     }
     with atomic_file(out / "model.pt") as tmp:
         torch.save(model.state_dict(), tmp)
-    write_json_atomic(out / "run.json", info)
+    write_json_atomic(out / MODEL_MANIFEST, info)
     (out / CHECKPOINT).unlink(missing_ok=True)
     return info
 
@@ -465,7 +463,7 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
 
     run = Path(run)
     try:
-        info = json.loads((run / "run.json").read_text())
+        info = json.loads((run / MODEL_MANIFEST).read_text())
         with warnings.catch_warnings():  # torch warns about a raw pickle's protocol before refusing it
             warnings.simplefilter("ignore")
             state = torch.load(run / "model.pt", weights_only=True)
@@ -476,7 +474,7 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
                               f"torch.load(weights_only=True) refuses it") from None
     except (OSError, ValueError, RuntimeError) as e:
         raise CheckpointError(f"{run} cannot be read: {str(e).splitlines()[0]}") from None
-    if not isinstance(info, dict) or info.get("format") != "wgp-feasibility-model":
+    if not isinstance(info, dict) or info.get("format") != MODEL_FORMAT:
         raise CheckpointError(f"{run}/run.json is not a wgp model run")
     missing = [k for k in _RUN_FIELDS if not isinstance(info.get(k), dict)]
     if missing or not all(isinstance(info["feature"].get(k), str) for k in ("variant", "rotation")):
@@ -631,7 +629,7 @@ def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict)
 
     target = config.target
     lines = [f"Label-set accuracy on the {config.split_kind}-disjoint test split (targets: {target}, "
-             f"{' / '.join(TARGETS[target])}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
+             f"{' / '.join(TARGET_SETS[target])}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
              "rows' positive rate of the same place episode (`wgp.train.lookup_baseline`), the simplest model of what "
              f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
              f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f}). Trajectory set: accuracy "

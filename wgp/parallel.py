@@ -39,11 +39,10 @@ from typing import Callable
 from warp_kernels import cpu_thread_count
 
 from ._warp import init_warp
-from .dataset import file_sha256
 from .errors import ConfigError, WgpError
 
 __all__ = ["BACKENDS", "CHECKPOINT_SECONDS", "RETRIES", "RAY_TEMP_PREFIX", "check_backend", "map_shards", "ray_session",
-           "reap_ray_leftovers", "verified_shards"]
+           "reap_ray_leftovers"]
 
 BACKENDS = ("local", "ray")
 CHECKPOINT_SECONDS = 1.0
@@ -402,23 +401,3 @@ def _run_actors(ray, todo: list[int], task_args: Callable[[int], tuple], *, setu
     finally:
         for actor in actors:
             ray.kill(actor, no_restart=True)
-
-
-def _intact(out: Path, file: str, sha256: str) -> bool:
-    path = Path(out) / file
-    return path.is_file() and file_sha256(path) == sha256
-
-
-def verified_shards(out: Path, entries: list[dict], shard_rows: list[int]) -> dict[int, dict]:
-    """The manifest `entries` whose files are intact: {index: entry}.
-
-    An entry is {"index", "file", "rows", "sha256"}, optionally with "extra": [{"file", "sha256"}, ...]
-    (more files of the same shard); its row count must be `shard_rows[index]`.
-    """
-    done = {}
-    for entry in entries:
-        i = int(entry["index"])
-        files = [entry, *entry.get("extra", [])]
-        if 0 <= i < len(shard_rows) and entry["rows"] == shard_rows[i] and all(_intact(out, f["file"], f["sha256"]) for f in files):
-            done[i] = entry
-    return done

@@ -34,15 +34,18 @@ from warp_kernels import eval_fk
 from wgp.fields import number
 from wgp.config import config_section, read_toml
 from wgp.errors import ConfigError
-from wgp.labels import LabelContext
+from wgp.context import RobotContext
 from wgp.transforms import pose_inv, pose_mul, quat_angle
 
 from .gate import GateResult, ik_gate
 from .planner import Planner, PlannerConfig
 from .world import CONTACT_OBJECT_ENV, CONTACT_ROBOT_ENV, CONTACT_SELF, SimConfig, World
 
-__all__ = ["PHASES", "FAILURES", "RECORD_TYPES", "ExecConfig", "Executor", "exec_config_from_dict", "load_exec_config"]
+__all__ = ["EXECUTOR_VERSION", "PHASES", "FAILURES", "RECORD_TYPES", "ExecConfig", "Executor", "exec_config_from_dict", "load_exec_config"]
 
+EXECUTOR_VERSION = 2
+"""Bumped whenever the same settings give another outcome (2: an invalid transit endpoint fails as plan_invalid at
+once, a timeout names a tight endpoint); part of the identity of exec-sim and compare runs."""
 PHASES = ("approach_i", "grip", "lift_i", "transit", "descend_f", "release", "retreat", "settle")
 """Phase of each control step of an executed trajectory (its index is stored)."""
 FAILURES = ("none", "ik_gate", "plan_invalid", "plan_timeout", "collision", "drop", "pose_error", "physics_error")
@@ -139,13 +142,13 @@ class Executor:
     """What a worker builds once: the physics world and the planner, on the label context's robot and scene.
 
     Args:
-        ctx: the run's label context (`wgp.labels.make_label_context`): robot, collision checker, template.
+        ctx: the run's robot context (`wgp.context.make_robot_context`): robot, collision checker, template.
         scene: the run's `wgp.scene.Scene`.
         config: ExecConfig.
         device: Warp device of the physics ("cpu": MuJoCo on the CPU).
     """
 
-    def __init__(self, ctx: LabelContext, scene, config: ExecConfig = ExecConfig(), device: str = "cpu"):
+    def __init__(self, ctx: RobotContext, scene, config: ExecConfig = ExecConfig(), device: str = "cpu"):
         self.ctx, self.config = ctx, config
         self.world = World(scene, ctx.robot, config.sim, device=device)
         self.planner = Planner(ctx.checker, config.planner)
