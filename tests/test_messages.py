@@ -122,8 +122,9 @@ def test_every_warp_kernels_message_is_written_in_the_grammar():
 
 def test_label_config_checks_every_field_that_builds_an_ik_config():
     """IKConfig stays a kernel-level InputError: wgp's LabelConfig accepts only values IKConfig accepts (ConfigError before)."""
-    context = pytest.importorskip("wgp.context")
-    LabelConfig = context.LabelConfig
+    from wgp import context
+    from wgp.context import LabelConfig
+
     lows = dict(ik_pos_tol=1e-12, ik_rot_tol=1e-12, ik_max_iters=1, ik_track_iters=1, ik_seeds=1, ik_rng_seed=0,
                 max_joint_jump=1e-12)
     highs = dict(ik_pos_tol=0.01, ik_rot_tol=0.1, ik_max_iters=1000, ik_track_iters=1000, ik_seeds=1024,

@@ -2,8 +2,8 @@
 
 from ._warp import init_warp, kernel_cache_is_cold
 from .errors import WgpError
+from .versions import __version__
 
-__version__ = "0.1.0"
 __all__ = ["WgpError", "init_warp", "kernel_cache_is_cold", "rank", "Ranker", "__version__"]
 
 

@@ -2,7 +2,8 @@
 
 from importlib import metadata
 
-from . import __version__
+__version__ = "0.1.0"
+"""wgp's version (`wgp.__version__`)."""
 
 
 def package_versions(*dists: str) -> dict:
