@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, ProgressColumn, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, MofNCompleteColumn, ProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 from rich.text import Text
 
@@ -87,7 +87,8 @@ def label(
     check_backend(backend)
     cfg = load_run_config(config, preset=preset.value, seed=seed)
     console = Console()
-    if kernel_cache_is_cold():
+    compiling = kernel_cache_is_cold()
+    if compiling:
         console.print("compiling Warp kernels: the first run on this machine takes about 15 s longer (the kernels "
                       "are cached for later runs)")
     with LazyProgress(
@@ -95,6 +96,7 @@ def label(
         BarColumn(),
         MofNCompleteColumn(),
         _RateColumn(),
+        TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
         console=console,
@@ -104,10 +106,10 @@ def label(
 
         def progress(done: int, total: int) -> None:
             nonlocal task
-            if task is None:
-                task = bar.add_task("labelling", total=total, completed=done, first=done)
+            if task is None:  # the first shard compiles the kernels on a cold cache: the bar says so meanwhile
+                task = bar.add_task("compiling kernels" if compiling else "labelling", total=total, completed=done, first=done)
             else:
-                bar.update(task, completed=done)
+                bar.update(task, completed=done, description="labelling")
 
         summary = run_label(cfg, out, device=device, workers=workers, overwrite=overwrite, progress=progress,
                             labeller=labeller, preset=preset.value, backend=backend, address=address)
