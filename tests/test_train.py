@@ -8,7 +8,7 @@ import torch
 
 from wgp.config import RunConfig, config_hash, config_to_dict
 from wgp.dataset import FAIL_REASONS, MANIFEST_NAME, SCHEMA, SCHEMA_VERSION, UNKNOWN, open_dataset, write_shard
-from wgp.runs import write_json_atomic
+from wgp.runs import file_sha256, write_json_atomic
 from wgp.errors import ConfigError, DatasetError
 from wgp.train import (
     CheckpointError,
@@ -261,6 +261,7 @@ def test_train_killed_and_rerun_ends_with_the_weights_of_an_uninterrupted_run(tm
     assert again.returncode == 0, again.stderr
     a, b = torch.load(tmp_path / "ref" / "model.pt", weights_only=True), torch.load(out / "model.pt", weights_only=True)
     assert all(torch.equal(a[k], b[k]) for k in a)
+    assert file_sha256(tmp_path / "ref" / "model.pt") == file_sha256(out / "model.pt"), "same weights, other bytes"
     resumed = json.loads((out / "run.json").read_text())
     drop = lambda h: [{k: v for k, v in r.items() if k != "seconds"} for r in h]  # noqa: E731
     assert drop(resumed["history"]) == drop(reference["history"]) and resumed["test_metrics"] == reference["test_metrics"]

@@ -24,6 +24,7 @@ bit for bit, on the CPU; another thread count sums in another order and gives ot
 """
 
 import dataclasses
+import io
 import math
 import time
 from dataclasses import dataclass
@@ -421,8 +422,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         "test_overlap": split_overlap(keys, split["train"], split["test"]),
         "test_lookup": lookup_baseline(keys, y, split["train"], split["test"]),
     }
-    with atomic_file(out / "model.pt") as tmp:
-        torch.save(model.state_dict(), tmp)
+    _save(model.state_dict(), out / "model.pt")
     write_json_atomic(out / MODEL_MANIFEST, info)
     (out / CHECKPOINT).unlink(missing_ok=True)
     return info
@@ -432,10 +432,18 @@ CHECKPOINT = "checkpoint.pt"
 """The state after the last finished epoch of an unfinished training (removed when model.pt is written)."""
 
 
+def _save(obj, path: Path) -> None:
+    """`torch.save(obj)` to `path` atomically, in bytes that depend on `obj` only: torch names the zip's folder after
+    the file it writes (here a temporary one, with the pid in its name), so it writes to memory first."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())
+
+
 def _write_checkpoint(out: Path, state: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_file(out / CHECKPOINT) as tmp:
-        torch.save(state, tmp)
+    _save(state, out / CHECKPOINT)
 
 
 def _read_checkpoint(out: Path, resume: dict) -> dict | None:
