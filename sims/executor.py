@@ -271,7 +271,7 @@ def exec_config_from_dict(values: dict) -> ExecConfig:
         elif key in names:
             kwargs[key] = value
         else:
-            raise ConfigError(f"unknown key {key!r} in the exec config; allowed: {', '.join(sorted(names - set(sections)))}, [sim], [planner]")
+            raise ConfigError(f"exec config keys must be one of {', '.join(sorted(names - set(sections)))}, [sim], [planner], got {key!r}")
     return ExecConfig(**kwargs)
 
 

@@ -235,7 +235,7 @@ class Planner:
         self.batched_edges = batched_edges
         self.q_lower, self.q_upper = robot.q_lower, robot.q_upper
         if len(config.acceleration_limit) != len(self.q_lower):
-            raise ConfigError(f"planner.acceleration_limit needs {len(self.q_lower)} values (one per arm joint), "
+            raise ConfigError(f"planner.acceleration_limit must have {len(self.q_lower)} values (one per arm joint), "
                               f"got {len(config.acceleration_limit)}")
         self.checker, self.config = checker, config
         self.v_max = config.velocity_scale * robot.velocity_limit

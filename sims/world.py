@@ -205,11 +205,11 @@ class World:
 
         robot = load_robot() if robot is None else robot
         if len(config.arm_ke) != len(robot.arm_joints):
-            raise ConfigError(f"sim.arm_ke needs one gain per arm joint ({len(robot.arm_joints)}), got {len(config.arm_ke)}")
+            raise ConfigError(f"sim.arm_ke must have one gain per arm joint ({len(robot.arm_joints)}), got {len(config.arm_ke)}")
         self.scene, self.robot, self.config = scene, robot, config
         self.device = wp.get_device(device)
         if config.stepping == "mujoco" and not self.device.is_cpu:
-            raise ConfigError(f"sim.stepping 'mujoco' needs the CPU, got device {self.device}; use 'newton' or 'auto'")
+            raise ConfigError(f"sim.stepping must be 'newton' or 'auto' on {self.device} ('mujoco' runs on the CPU only), got 'mujoco'")
         builder = newton.ModelBuilder()
         newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
         shape_cfg = newton.ModelBuilder.ShapeConfig(mu=config.friction, gap=config.contact_gap)
@@ -439,7 +439,7 @@ class World:
             want = f"(T, {width})" if rows else f"({width},)"
             raise InputError(f"{name} must have shape {want}: the arm joints (rad) then the fingers (m), got {arr.shape}")
         if not np.isfinite(arr).all():
-            raise InputError(f"{name} contains NaN or inf")
+            raise InputError(f"{name} must be finite, got NaN or inf")
         return arr
 
     def _advance(self, path: np.ndarray, qd: np.ndarray) -> int:

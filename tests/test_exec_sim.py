@@ -99,7 +99,7 @@ def test_finger_below_the_pedestal_tops_is_an_executed_collision(executor, scene
 def test_exec_config_from_toml_layout():
     cfg = exec_config_from_dict({"cartesian_speed": 0.2, "sim": {"dt": 0.0005}, "planner": {"timeout": 1.0}})
     assert cfg.cartesian_speed == 0.2 and cfg.sim.dt == 0.0005 and cfg.planner.timeout == 1.0
-    for bad, msg in (({"speed": 1}, "unknown key 'speed'"), ({"sim": {"dtt": 1}}, "sim.dtt"),
+    for bad, msg in (({"speed": 1}, "exec config keys must be one of .*, got 'speed'"), ({"sim": {"dtt": 1}}, "sim.dtt"),
                      ({"position_tol": -1}, "exec.position_tol")):
         with pytest.raises(ConfigError, match=msg):
             exec_config_from_dict(bad)

@@ -139,7 +139,7 @@ def test_bad_input_and_config_raise_one_line_errors(checker):
             PlannerConfig(**{field: value})
         assert "\n" not in str(err.value)
     assert planner.plan(LOW_RIGHT, LOW_LEFT, seed=2**31 - 1).success  # the largest seed a run derives (`seed_keys`)
-    with pytest.raises(ConfigError, match="acceleration_limit needs 7"):
+    with pytest.raises(ConfigError, match="acceleration_limit must have 7 values .*, got 6"):
         Planner(checker, PlannerConfig(acceleration_limit=(10.0,) * 6))
 
 
