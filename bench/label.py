@@ -11,6 +11,8 @@ on the 2-core CPU machine, with full-template diagnostics on.
     python bench/label.py --preset paper        # ~10^6 candidates
     python bench/label.py --config my.toml --workers 2 --device cuda:0
     python bench/label.py --preset paper --sample 6   # 6 shards in-process, reach certificate on vs off
+    python bench/label.py --preset paper --workers 2 --reference runs/paper  # the same labels as an earlier run?
+    python bench/label.py --budget runs/paper   # the starts feasible rows needed, and what a smaller budget loses
 
 `--sample N` labels N evenly spread shards of the plan in this one process, each twice, alternating: with the
 labeller's reach certificate (`wgp.robot.ReachBound`) and with the bound that rejects nothing (the labeller
@@ -26,6 +28,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -37,12 +41,64 @@ from wgp.pipeline import DEFAULT_LABELLER, plan_run, run_label, shard_inputs  # 
 from wgp.robot import ReachBound  # noqa: E402
 
 
-def bench(config, *, workers: int, device: str, labeller: str) -> dict:
+def _values(column) -> np.ndarray:
+    """A Parquet column as one flat numpy array, float nulls as NaN (older runs stored NaN, newer ones null)."""
+    column = column.combine_chunks()
+    while pa.types.is_fixed_size_list(column.type):
+        column = column.flatten()
+    if pa.types.is_floating(column.type):
+        column = column.fill_null(float("nan"))
+    return column.to_numpy(zero_copy_only=False)
+
+
+def same_shards(out: Path, reference: Path) -> str:
+    """How many of `out`'s label shards hold the same values, column for column, as those of `reference`, a run
+    of the same config."""
+    a, b = (json.loads((Path(d) / "manifest.json").read_text()) for d in (out, reference))
+    if a["config_hash"] != b["config_hash"]:
+        return f"not comparable with {reference}: its config hash differs"
+    same, columns = 0, set()
+    for x, y in zip(a["shards"], b["shards"], strict=True):
+        tx, ty = pq.read_table(Path(out) / x["file"]), pq.read_table(Path(reference) / y["file"])
+        differ = [c for c in tx.column_names if c not in ty.column_names
+                  or not np.array_equal(_values(tx[c]), _values(ty[c]), equal_nan=pa.types.is_floating(_leaf(tx[c].type)))]
+        same += not differ
+        columns.update(differ)
+    return f"{same} of {len(a['shards'])} shards hold the same values as {reference}" + (f"; differing: {sorted(columns)}" if columns else "")
+
+
+def _leaf(t):
+    while pa.types.is_fixed_size_list(t):
+        t = t.value_type
+    return t
+
+
+def start_budget(run: Path, budgets=(1, 2, 4, 8, 12, 16, 20, 24, 28, 32)) -> list[str]:
+    """What the place-side start budget (`labels.ik_starts`) buys on a label run: the starts that its feasible rows
+    needed (`ik_starts`, 0 = the full-template branch) and, per smaller budget, the rows that would turn
+    infeasible, against the label audit's false-negative allowance (0.5 % of the negatives)."""
+    shards = json.loads((Path(run) / "manifest.json").read_text())["shards"]
+    tables = [pq.read_table(Path(run) / s["file"], columns=["y_ik", "ik_starts"]) for s in shards]
+    y = np.concatenate([_values(x["y_ik"]) for x in tables]).astype(bool)
+    starts = np.concatenate([_values(x["ik_starts"]) for x in tables]).astype(int)
+    need = starts[y]
+    lines = [f"{run}: {y.size:,} rows, {y.sum():,} feasible; starts the feasible rows needed: "
+             + ", ".join(f"{k}: {c:,}" for k, c in enumerate(np.bincount(need)) if c)]
+    for b in budgets:
+        lost = int((need > b).sum())
+        lines.append(f"budget {b:2d}: {lost:6,} feasible rows lost = {lost / y.size:.4%} of rows, "
+                     f"{lost / max(1, (~y).sum()):.3%} of the negatives (audit allowance 0.5 %, less the audit's own)")
+    return lines
+
+
+def bench(config, *, workers: int, device: str, labeller: str, reference: Path | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="wgp-bench-") as tmp:
         t0 = time.perf_counter()
         s = run_label(config, Path(tmp) / "out", device=device, workers=workers, labeller=labeller)
         wall = time.perf_counter() - t0
+        same = same_shards(Path(tmp) / "out", reference) if reference else None
     return {
+        "same_as_reference": same,
         "workers": workers,
         "candidates": s.candidates,
         "shards": s.shards,
@@ -98,8 +154,13 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--labeller", default=DEFAULT_LABELLER, help="labeller module (default: the real wgp.labels)")
     ap.add_argument("--json", default=None, help="also write the results to this JSON file")
+    ap.add_argument("--reference", type=Path, default=None, help="a label run of the same config: check every shard holds the same values")
     ap.add_argument("--sample", type=int, default=0, help="label this many shards in-process, reach certificate on and off")
+    ap.add_argument("--budget", type=Path, default=None, help="a label run: print what each place-side start budget would lose, then exit")
     args = ap.parse_args(argv)
+    if args.budget:
+        print("\n".join(start_budget(args.budget)))
+        return 0
 
     config = load_run_config(args.config, preset=args.preset, seed=args.seed)
     print(machine_info())
@@ -119,13 +180,15 @@ def main(argv=None) -> int:
         return 0
     results = []
     for w in args.workers:
-        r = bench(config, workers=w, device=args.device, labeller=args.labeller)
+        r = bench(config, workers=w, device=args.device, labeller=args.labeller, reference=args.reference)
         results.append(r)
         split = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["timings_s"].items()))
         print(f"workers {w}: {r['candidates']:,} candidates in {r['wall_s']:.1f} s = {r['end_to_end_per_s']:,.0f}/s end to end, "
               f"{r['label_stage_per_s']:,.0f}/s labelling; time (s, summed over workers): {split}; "
               f"y_ik {r['rate_ik']:.3f}, y_col {r['rate_col']:.3f} (unknown {r['unknown_col']:.3f}), "
               f"y_ik_gt {r['rate_ik_gt']:.3f}, y_col_gt {r['rate_col_gt']:.3f}, y_col_exec {r['rate_col_exec']:.3f}")
+        if r["same_as_reference"]:
+            print(f"workers {w}: {r['same_as_reference']}")
     goal = 3000.0  # candidates/s: 10^6 in <= 6 minutes
     base = results[0]["end_to_end_per_s"]
     for r in results:

@@ -162,6 +162,38 @@ def test_labels_do_not_depend_on_batch_order_or_company(ctx, scene, grasps):
     assert 0 < out["ik"].mean() < 1 and (out["ik_starts"] > 1).any(), "the mix must exercise the branch search"
 
 
+def test_pairs_sharing_a_place_episode_get_the_same_labels_together_or_apart(ctx, scene, grasps):
+    """The place side's later starts and forward start are searched once per place episode (`ctx.memo`). Pairs
+    sharing an episode, labelled in one batch, in a second batch on the warm memo, or each alone on a fresh
+    context, get the same labels, column for column; and the memo holds fewer episodes than rows that used it."""
+    rng = np.random.default_rng(5)
+    T_W_Oi, T_O_G, T_W_Of = random_candidates(scene, grasps, 240, rng)
+    screen = label(dataclasses.replace(ctx), T_W_Oi, T_O_G, T_W_Of)
+    searched = np.flatnonzero(~screen["ik_full"] & (screen["ik_starts"] > 1))[:8]  # episodes that reached the search
+    plain = np.flatnonzero(screen["ik_starts"] <= 1)[:2]
+    episodes = np.concatenate([searched, plain])
+    assert len(searched) == 8
+    e = np.repeat(episodes, 4)  # four pairs per place episode, each from another pick
+    picks = random_candidates(scene, grasps, len(e), rng)[0]
+    args = (picks, T_O_G[e], T_W_Of[e])
+    fresh = dataclasses.replace(ctx)
+    together = label(fresh, *args)
+    memo = fresh.memo("place_starts")
+    assert 0 < len(memo) <= len(searched) and memo.served > len(memo)  # pairs shared an episode's search
+    rev, searched_once = np.arange(len(e))[::-1], len(memo)
+    again = label(fresh, *(a[rev] for a in args), ids=rev)  # every episode already searched
+    assert len(memo) == searched_once
+    for k in together:
+        np.testing.assert_array_equal(again[k], together[k][rev], err_msg=k)
+    for j in range(len(e)):
+        alone = label(dataclasses.replace(ctx), *(a[j] for a in args), ids=[j])
+        for k in together:
+            np.testing.assert_array_equal(alone[k], together[k][j:j + 1], err_msg=f"{k}, pair {j}")
+    known = np.array([c is not None for c in together["col_collision"]])
+    assert (together["ik"] & (together["ik_starts"] > 1)).any()  # some pairs found a branch by a later start
+    assert (~together["ik"] & known & (together["ik_starts"] == ctx.labels.ik_starts)).any()  # some spent them all
+
+
 def test_the_reach_certificate_changes_no_label(ctx, scene, grasps):
     """Labels with the reach certificate equal, column for column, the labels of the same context with a bound that
     rejects nothing, on a random mix where it fires both ways: rows whose G(f) has IK but whose place sweep has a

@@ -21,7 +21,7 @@ from .fields import integer, number
 from .robot import ReachBound, Robot, load_robot, reach_bound
 from .template import TemplateConfig
 
-__all__ = ["LabelConfig", "RobotContext", "make_robot_context", "ik_configs", "content_keys", "seed_keys", "track_ik",
+__all__ = ["LabelConfig", "RobotContext", "EpisodeMemo", "make_robot_context", "ik_configs", "content_keys", "seed_keys", "track_ik",
            "SALT_PICK", "SALT_CHAIN", "SALT_PLACE", "SALT_PLAN", "SALT_GATE"]
 
 # the seed streams of `seed_keys`, one per purpose (salts in [0, 64)): the labeller's pick track, its chains
@@ -108,7 +108,9 @@ class RobotContext:
     """What a worker builds once: the robot, its collision model of the scene, the template, IK settings and reach
     certificate. The labeller (`wgp.labels`) and the executed simulation (`sims`) both run on it.
 
-    `timings` accumulates seconds per stage ("template", "ik", "collision") over `label_shard` calls.
+    `timings` accumulates seconds per stage ("template", "ik", "collision") over `label_shard` calls. `memos`
+    holds the labeller's `EpisodeMemo`s by name, filled as the worker labels its shards; `dataclasses.replace`
+    gives the copy empty ones.
     """
 
     robot: Robot
@@ -118,10 +120,54 @@ class RobotContext:
     ik: dict  # name -> IKConfig, see `ik_configs`
     reach: ReachBound  # the robot's certificate of unreachable tool poses
     timings: dict = field(default_factory=lambda: {"template": 0.0, "ik": 0.0, "collision": 0.0})
+    memos: dict = field(default_factory=dict, init=False, repr=False)
+
+    def memo(self, name: str) -> "EpisodeMemo":
+        """The memo `name` of this worker (created empty on first use)."""
+        return self.memos.setdefault(name, EpisodeMemo())
 
     @property
     def chain(self):
         return self.checker.chain
+
+
+class EpisodeMemo:
+    """Results of work that depends only on an episode (its content key), computed once per episode.
+
+    A worker keeps its memos across the shards it labels. Results must be a function of the key alone, so
+    what a row gets does not depend on which rows, shards or workers came before.
+    """
+
+    def __init__(self):
+        self._where: dict[int, tuple[int, int]] = {}  # key -> (batch, row in it)
+        self._batches: list[dict] = []
+        self.served = 0  # rows answered so far
+
+    def __len__(self) -> int:
+        """Episodes computed so far."""
+        return len(self._where)
+
+    def lookup(self, keys: np.ndarray, compute) -> dict:
+        """Per-row results for rows with episode `keys` (n,) uint64.
+
+        `compute(rows)` gets the indices (into `keys`) of one row per episode not yet stored and returns a
+        dict of (len(rows), ...) arrays, the same columns on every call. Returns that dict for all n rows.
+        """
+        self.served += len(keys)
+        uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        new = np.array([k not in self._where for k in uniq.tolist()], bool)
+        if new.any():
+            self._batches.append(compute(first[new]))
+            batch = len(self._batches) - 1
+            self._where.update((k, (batch, j)) for j, k in enumerate(uniq[new].tolist()))
+        where = np.array([self._where[k] for k in uniq.tolist()], np.int64).reshape(-1, 2)
+        columns = self._batches[0] if self._batches else {}
+        out = {c: np.empty((len(uniq),) + v.shape[1:], v.dtype) for c, v in columns.items()}
+        for batch in np.unique(where[:, 0]):
+            sel = where[:, 0] == batch
+            for c in out:
+                out[c][sel] = self._batches[batch][c][where[sel, 1]]
+        return {c: v[inverse] for c, v in out.items()}
 
 
 def make_robot_context(scene, *, template: TemplateConfig, labels: LabelConfig, device="cpu", robot: Robot | None = None) -> RobotContext:

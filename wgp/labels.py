@@ -40,7 +40,9 @@ Content-keyed: every random IK start is keyed by what the candidate is (`content
 by a row id: the pick side by the pick episode (ᵂT_Oi, ᴼT_G), the place-side search by the place episode
 (ᵂT_Of, ᴼT_G), the chain over L(i) → G(f) by the pair. The same candidate gets the same labels in any
 dataset, shard or position, under any run seed and any pairing.
-Pick-side work (P(i), G(i), L(i)) is done once per pick and reused by all its pairs.
+Pick-side work (P(i), G(i), L(i)) is done once per pick and reused by all its pairs. The place-side search past
+start 0 (the later fresh starts at G(f), the forward start at P(f)) depends on the place episode alone: each worker
+runs it once per episode and shares it with every pair that needs it, in any shard (`RobotContext.memo`).
 
 Certified unreachable targets (`wgp.robot.ReachBound`: the wrist cannot get there within the joint limits)
 get no IK solve that can only fail and whose result is not stored: no extra starts on a place sweep with such
@@ -257,12 +259,17 @@ def _take_branches(ctx: RobotContext, out: dict, rows: np.ndarray, res: dict, at
     return solved
 
 
-def _place_flags(ctx: RobotContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_wp) -> dict:
-    """The raw flags of the place sweep S = P(f) -> G(f), per pair (see the module docstring)."""
+def _place_flags(ctx: RobotContext, keys, T_W_Of, T_O_G, coll, ik_c: dict, col_c, q_wp) -> dict:
+    """The raw flags of the place sweep S = P(f) -> G(f), per pair (see the module docstring).
+
+    `keys` (m,) are the place episodes' content keys. Start 0 at G(f) is the pair's own (seeded by its chain);
+    the later starts and the forward start at P(f) depend on the place episode alone, so each is searched once
+    per episode per worker (`ctx.memo`) and shared by every pair that needs it.
+    """
     lcfg = ctx.labels
     in_place = coll.segment == _APPROACH_F  # padding repeats G(f) and stays in this segment
     hit_c = col_c.hit_kind != 0
-    m = len(ids)
+    m = len(keys)
     reused = ik_c["path_success"].copy()  # the full branch solved all of L(i) -> ... -> G(f), S included
     last = coll.counts - 1
     out = {
@@ -282,45 +289,88 @@ def _place_flags(ctx: RobotContext, ids, T_W_Of, T_O_G, coll, ik_c: dict, col_c,
     place = template_path(None, T_W_Of[todo], T_O_G[todo], ctx.template, "place")
     ctx.timings["template"] += time.perf_counter() - t0
     rev = np.ascontiguousarray(place.samples[:, ::-1])  # sample 0 = G(f); padding (copies of G(f)) now leads
-    hopeless = np.zeros(m, bool)  # a sample of S is certified unreachable: every start fails
-    hopeless[todo] = _unreachable(ctx, place.samples).any(axis=1)
-    # given starts: the chain's G(f) solution, else its last solved waypoint (NaN = absent)
+    hopeless = _unreachable(ctx, place.samples).any(axis=1)  # a sample of S is certified unreachable: every start fails
+    # start 0: the chain's G(f) solution, else its last solved waypoint (NaN = absent), before the fresh seeds
     last = np.maximum((~np.isnan(q_wp[:, :, 0])).sum(axis=1) - 1, 0)
     seeds = q_wp[np.arange(len(q_wp)), last][todo][:, None, :]
-    counts = place.counts
-    for start in range(lcfg.ik_starts):
-        cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
-        res = track_ik(ctx, rev, seeds if start == 0 else None, cfg, seed_keys(ids[todo], SALT_PLACE))
-        if start == 0:  # G(f) itself: the first IK solution found there (col_collision where no branch solves S)
-            out["q_G_f"][todo] = res["q"][:, 0]
-            out["col_known"][todo] = res["success"][:, 0]
-            out["pos_err"][todo] = _nanmax(res["pos_err"])
-            out["rot_err"][todo] = _nanmax(res["rot_err"])
-        out["starts"][todo] = start + 1
-        real = np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[:, None]  # padding leads
-        solved = _take_branches(ctx, out, todo, res, 0, real, T_O_G)
-        keep = ~solved & out["col_known"][todo]  # unsolved rows whose G(f) is reachable try the next start
-        if start == 0:  # ... unless hopeless: they count every start, tracking none
-            out["starts"][todo[keep & hopeless[todo]]] = lcfg.ik_starts
-            keep &= ~hopeless[todo]
-        todo, rev, counts = todo[keep], rev[keep], counts[keep]
-        if todo.size == 0:
-            break
+    res = track_ik(ctx, rev, seeds, ctx.ik["fresh"], seed_keys(keys[todo], SALT_PLACE))
+    out["q_G_f"][todo] = res["q"][:, 0]  # G(f) itself: the first IK solution found there (col_collision where no branch solves S)
+    out["col_known"][todo] = res["success"][:, 0]
+    out["pos_err"][todo] = _nanmax(res["pos_err"])
+    out["rot_err"][todo] = _nanmax(res["rot_err"])
+    out["starts"][todo] = 1
+    solved = _take_branches(ctx, out, todo, res, 0, _real_reversed(rev, place.counts), T_O_G)
+    # unsolved rows whose G(f) is reachable try the later starts, unless hopeless: they count every start, tracking none
+    search = ~solved & out["col_known"][todo]
+    out["starts"][todo[search & hopeless]] = lcfg.ik_starts
+    rest = todo[search & ~hopeless]
+    if rest.size:
+        found = ctx.memo("place_starts").lookup(keys[rest], lambda u: _later_starts(ctx, keys[rest[u]], T_W_Of[rest[u]], T_O_G[rest[u]]))
+        _merge(out, rest, found, found["ik"], ("ik", "q_G_f", "pos_err", "rot_err", "pt_collision"))
+        out["starts"][rest] = found["starts"]
     # Rows whose G(f) no start solved: one forward start at P(f), tracked to G(f) (near the edge of reach a
     # fresh solve at G(f) can miss a solution that continuation from P(f) finds); hopeless rows count it only.
-    lost = np.flatnonzero(~reused & ~out["col_known"])
+    lost = todo[~out["col_known"][todo]]
     out["starts"][lost] += 1
-    lost = lost[~hopeless[lost]]
+    lost = lost[~hopeless[np.searchsorted(todo, lost)]]
     if lost.size:
-        fwd = template_path(None, T_W_Of[lost], T_O_G[lost], ctx.template, "place")
-        res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(ids[lost], SALT_PLACE + 1))
-        real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
-        out["col_known"][lost[_take_branches(ctx, out, lost, res, -1, real, T_O_G)]] = True  # the padding repeats G(f)
+        found = ctx.memo("place_forward").lookup(keys[lost], lambda u: _forward_start(ctx, keys[lost[u]], T_W_Of[lost[u]], T_O_G[lost[u]]))
+        _merge(out, lost, found, found["ik"], ("ik", "q_G_f", "pos_err", "rot_err", "pt_collision"))
+        out["col_known"][lost[found["ik"]]] = True
     at_G = np.flatnonzero(~reused & out["col_known"])  # G(f) from a fresh search: check it
     if at_G.size:
         out["col_collision"][at_G] = _path_hits(ctx, out["q_G_f"][at_G], np.arange(at_G.size), T_O_G[at_G],
                                                 np.full(at_G.size, lcfg.support_tol, np.float32))
     return out
+
+
+def _real_reversed(rev: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(n, S) mask of the real samples of reversed paths (n, S, 7), whose padding leads."""
+    return np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[:, None]
+
+
+def _merge(out: dict, rows: np.ndarray, found: dict, take: np.ndarray, columns) -> None:
+    """Copy `columns` of per-row results `found` into `out` at `rows` where `take` (len(rows),) holds."""
+    for c in columns:
+        out[c][rows[take]] = found[c][take]
+
+
+def _branch_record(n: int) -> dict:
+    """An empty place-sweep record of n episodes: no branch found yet."""
+    return {"ik": np.zeros(n, bool), "q_G_f": np.full((n, 7), np.nan, np.float32), "pos_err": np.full(n, np.nan),
+            "rot_err": np.full(n, np.nan), "pt_collision": np.zeros(n, bool)}
+
+
+def _later_starts(ctx: RobotContext, keys, T_W_Of, T_O_G) -> dict:
+    """Starts 1 .. ik_starts - 1 of n place episodes: S tracked back from fresh seeds at G(f), each start tried
+    only while the episode still has no branch. Returns `_branch_record`'s columns and "starts" (n,) tried
+    (start 0 included; ik_starts where none solved S)."""
+    lcfg = ctx.labels
+    n = len(keys)
+    rec = {**_branch_record(n), "starts": np.full(n, lcfg.ik_starts, np.int8)}
+    place = template_path(None, T_W_Of, T_O_G, ctx.template, "place")
+    rev = np.ascontiguousarray(place.samples[:, ::-1])
+    todo = np.arange(n)
+    for start in range(1, lcfg.ik_starts):
+        cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
+        res = track_ik(ctx, rev[todo], None, cfg, seed_keys(keys[todo], SALT_PLACE))
+        solved = _take_branches(ctx, rec, todo, res, 0, _real_reversed(rev[todo], place.counts[todo]), T_O_G)
+        rec["starts"][todo[solved]] = start + 1
+        todo = todo[~solved]
+        if todo.size == 0:
+            break
+    return rec
+
+
+def _forward_start(ctx: RobotContext, keys, T_W_Of, T_O_G) -> dict:
+    """The forward start of n place episodes: a fresh solve at P(f), tracked to G(f). Returns `_branch_record`'s
+    columns (q_G_f = the track's last sample: the padding repeats G(f))."""
+    rec = _branch_record(len(keys))
+    fwd = template_path(None, T_W_Of, T_O_G, ctx.template, "place")
+    res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(keys, SALT_PLACE + 1))
+    real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
+    _take_branches(ctx, rec, np.arange(len(keys)), res, -1, real, T_O_G)
+    return rec
 
 
 def pick_side(ctx: RobotContext, T_W_Oi: np.ndarray, T_O_G: np.ndarray) -> tuple:
