@@ -73,11 +73,18 @@ def _metrics_table(title: str, metrics: dict) -> Table:
     return table
 
 
-def _config(variant, rot, target, seed, epochs, batch_size, threads, split):
+def _config(variant, rot, target, seed, epochs, batch_size, threads, split, trunk: str | None = None):
+    from wgp.errors import ConfigError
     from wgp.train import TrainConfig
 
+    widths = {}
+    if trunk is not None:
+        try:
+            widths["trunk"] = tuple(int(w) for w in trunk.split(","))
+        except ValueError:
+            raise ConfigError(f"--trunk must be comma-separated layer widths such as 256,256,128, got {trunk!r}") from None
     return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
-                       batch_size=batch_size, threads=threads, split_kind=split.value)
+                       batch_size=batch_size, threads=threads, split_kind=split.value, **widths)
 
 
 def train(
@@ -91,19 +98,22 @@ def train(
     epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
+    trunk: str = typer.Option(None, help="Trunk widths, comma-separated (default 128,128,64; a wider one such as 256,256,128 is ours, "
+                              "see docs/model.md)."),
     overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Replace a trained model (or an interrupted training) in --out."),
 ):
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model
 
-    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split)
+    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, trunk)
     console = Console()
     with _bar(console) as bar:
         update = _updater(bar)
         info = train_model(data, out, cfg, overwrite=overwrite, progress=lambda r: update(f"training {variant.value}-{rot.value}", r))
     r = info["resolved"]
     console.print(f"best epoch {info['best_epoch']} of {len(info['history'])}; split rows {info['split_rows']}; "
-                  f"batch {r['batch_size']} ({r['steps_per_epoch']} steps an epoch), {r['threads']} torch threads; run in {out}")
+                  f"trunk {'-'.join(map(str, cfg.trunk))}, batch {r['batch_size']} ({r['steps_per_epoch']} steps an epoch), "
+                  f"{r['threads']} torch threads; run in {out}")
     console.print(_metrics_table(f"test split ({', '.join(info['target_columns'])})", info["test_metrics"]))
     o = info["test_overlap"]
     console.print(f"{split.value} split: test rows whose place / pick episode is also a training row's: "

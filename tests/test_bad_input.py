@@ -340,6 +340,8 @@ CASES = {
                                 "already holds a trained model; pass --overwrite"),
     "train-epochs-0": (lambda b, r: _train(b / "data", r, "--epochs", "0"), "'--epochs': Input should be greater than or equal to 1"),
     "train-negative-batch": (lambda b, r: _train(b / "data", r, "--batch-size", "-64"), "'--batch-size': Input should be greater"),
+    "train-trunk-not-widths": (lambda b, r: _train(b / "data", r, "--trunk", "256,wide"), "--trunk must be comma-separated layer widths"),
+    "train-trunk-zero": (lambda b, r: _train(b / "data", r, "--trunk", "256,0"), r"trunk[1] must be an integer in [1, 4096], got 0"),
     # `wgp exec-sim`
     "exec-malformed-toml": (_exec_cfg(_MALFORMED), "is not valid TOML"),
     "exec-unknown-key": (_exec_cfg("[planner]\nbogus = 1\n"), ", got planner.bogus"),

@@ -107,6 +107,32 @@ def test_same_seed_same_weights_and_reloaded_scores_are_identical(run, data, tmp
     assert other["split_routes"] != info["split_routes"]
 
 
+def test_a_named_trunk_is_trained_recorded_and_rebuilt(run, data, tmp_path):
+    """`TrainConfig.trunk` sets the trunk's layers; run.json records it and `load_model` rebuilds that trunk (a run
+    from before the setting loads with the default one; a run.json naming another trunk is refused)."""
+    info = train_model(data, tmp_path / "wide", TrainConfig(**{**FAST, "max_epochs": 8}, trunk=(48, 24)))
+    stored = json.loads((tmp_path / "wide" / "run.json").read_text())["train"]["trunk"]
+    model, _ = load_model(tmp_path / "wide")
+    widths = [m.out_features for m in model.trunk if isinstance(m, torch.nn.Linear)]
+    assert stored == [48, 24] and widths == [48, 24] and info["test_metrics"]["ik"]["accuracy"] > 0.8
+    out, _ = run
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "model.pt").write_bytes((out / "model.pt").read_bytes())
+    record = json.loads((out / "run.json").read_text())
+    del record["train"]["trunk"]
+    (old / "run.json").write_text(json.dumps(record))
+    assert [m.out_features for m in load_model(old)[0].trunk if isinstance(m, torch.nn.Linear)] == [128, 128, 64]
+    record["train"]["trunk"] = [48, 24]
+    (old / "run.json").write_text(json.dumps(record))
+    with pytest.raises(CheckpointError, match=r"does not match .* trunk \[48, 24\]"):
+        load_model(old)
+    for bad, message in (((), "trunk must be 1 to 8 layer widths"), ((64, 0), r"trunk\[1\] must be an integer in \[1, 4096\]"),
+                         ("64", "trunk must be 1 to 8 layer widths")):
+        with pytest.raises(ConfigError, match=message):
+            TrainConfig(trunk=bad)
+
+
 def test_exec_target_learns_the_pick_side_collisions(data, tmp_path):
     info = train_model(data, tmp_path / "exec", TrainConfig(**FAST, target="exec"))
     assert info["target_columns"] == ["y_ik_gt", "y_col_exec"]

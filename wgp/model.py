@@ -1,13 +1,17 @@
 """The dual-output feasibility MLP (paper, "Model Architecture"; torch is imported here and in `wgp.train` only).
 
 z = concat(pose block, [φ_C = LayerNorm(MLP(corners))], [φ_m = MLP(meta)]) → trunk 128–128–64 (ReLU,
-dropout) → two logits (s_IK, s_COL). Higher = more feasible (DESIGN.md "Label polarity").
+dropout; `TRUNK`, or the widths a run names) → two logits (s_IK, s_COL). Higher = more feasible (DESIGN.md
+"Label polarity").
 """
 
 import torch
 from torch import nn
 
-__all__ = ["FeasibilityMLP"]
+__all__ = ["TRUNK", "FeasibilityMLP"]
+
+TRUNK = (128, 128, 64)
+"""The default trunk widths (`TrainConfig.trunk`)."""
 
 
 class FeasibilityMLP(nn.Module):
@@ -20,7 +24,7 @@ class FeasibilityMLP(nn.Module):
         corner_width, meta_width: output widths of the corner and meta sub-MLPs.
     """
 
-    def __init__(self, dims: dict, *, hidden=(128, 128, 64), dropout: float = 0.1, corner_width: int = 32, meta_width: int = 16):
+    def __init__(self, dims: dict, *, hidden=TRUNK, dropout: float = 0.1, corner_width: int = 32, meta_width: int = 16):
         super().__init__()
         self.corners = (nn.Sequential(nn.Linear(dims["corners"], 64), nn.ReLU(), nn.Linear(64, corner_width),
                                       nn.LayerNorm(corner_width)) if dims["corners"] else None)

@@ -41,7 +41,7 @@ from .config import run_config_from_dict
 from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, open_dataset
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
-from .model import FeasibilityMLP
+from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
 
@@ -95,6 +95,9 @@ class TrainConfig:
     min_steps: int = 32
     """Least optimiser steps per epoch, in [1, 10**6]: on a small training split the batch shrinks to
     ceil(train rows / min_steps), so an epoch budget cannot starve the model (run.json `resolved`)."""
+    trunk: tuple[int, ...] = TRUNK
+    """Trunk widths, 1 to 8 layers of 1 to 4096 units each. The default is 128–128–64; a wider one (ours, for
+    example 256–256–128, docs/model.md) is a named extra, recorded in run.json."""
     threads: int = 0
     """torch CPU threads while training, in [0, 1024]; 0 = torch's default here (the core count). The
     count used is recorded (run.json `resolved`): weights are reproducible at a fixed thread count."""
@@ -115,6 +118,10 @@ class TrainConfig:
         if len(split) != 3 or abs(sum(split) - 1.0) > 1e-9:
             raise ConfigError(f"split must be three fractions (train, val, test) summing to 1, got {self.split!r}")
         object.__setattr__(self, "split", split)
+        trunk = tuple(self.trunk) if isinstance(self.trunk, (tuple, list)) else ()
+        if not 1 <= len(trunk) <= 8:
+            raise ConfigError(f"trunk must be 1 to 8 layer widths, got {self.trunk!r}")
+        object.__setattr__(self, "trunk", tuple(integer(f"trunk[{k}]", w, 1, 4096) for k, w in enumerate(trunk)))
 
 
 def route_split(route_id: np.ndarray, fractions, seed: int) -> dict[str, np.ndarray]:
@@ -333,7 +340,7 @@ def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Pro
 
 def _train_record(config: TrainConfig) -> dict:
     """run.json's "train": the config as JSON values."""
-    return {**dataclasses.asdict(config), "split": list(config.split)}
+    return {**dataclasses.asdict(config), "split": list(config.split), "trunk": list(config.trunk)}
 
 
 def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
@@ -344,7 +351,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         if rows.size == 0:
             raise DatasetError(f"the {name} split of {data} is empty")
     torch.manual_seed(config.seed)
-    model = FeasibilityMLP(spec.dims)
+    model = FeasibilityMLP(spec.dims, hidden=config.trunk)
     # fused: one update kernel over all parameters per step (on the CPU since torch 2.4), 8 % faster training
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     decay = max(config.max_epochs - config.warmup_epochs, 1)
@@ -489,11 +496,13 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
         raise CheckpointError(f"{run}/run.json is not a complete wgp model run: {', '.join(missing) or 'feature'} "
                               f"missing or malformed (it needs {', '.join(_RUN_FIELDS)})")
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    model = FeasibilityMLP(spec.dims)
+    trunk = info["train"].setdefault("trunk", list(TRUNK))  # runs from before the setting have the default trunk
     try:
+        model = FeasibilityMLP(spec.dims, hidden=TrainConfig(trunk=trunk).trunk)
         model.load_state_dict(state)
-    except (RuntimeError, TypeError):
-        raise CheckpointError(f"{run}/model.pt does not match its feature variant {spec.variant} ({spec.dim} inputs)") from None
+    except (RuntimeError, TypeError, ConfigError):
+        raise CheckpointError(f"{run}/model.pt does not match its feature variant {spec.variant} ({spec.dim} inputs) "
+                              f"and trunk {trunk}") from None
     model.eval()
     return model, info
 
