@@ -306,7 +306,7 @@ def _place_flags(ctx: RobotContext, keys, T_W_Of, T_O_G, coll, ik_c: dict, col_c
     rest = todo[search & ~hopeless]
     if rest.size:
         found = ctx.memo("place_starts").lookup(keys[rest], lambda u: _later_starts(ctx, keys[rest[u]], T_W_Of[rest[u]], T_O_G[rest[u]]))
-        _merge(out, rest, found, found["ik"], ("ik", "q_G_f", "pos_err", "rot_err", "pt_collision"))
+        _merge(out, rest, found)
         out["starts"][rest] = found["starts"]
     # Rows whose G(f) no start solved: one forward start at P(f), tracked to G(f) (near the edge of reach a
     # fresh solve at G(f) can miss a solution that continuation from P(f) finds); hopeless rows count it only.
@@ -315,7 +315,7 @@ def _place_flags(ctx: RobotContext, keys, T_W_Of, T_O_G, coll, ik_c: dict, col_c
     lost = lost[~hopeless[np.searchsorted(todo, lost)]]
     if lost.size:
         found = ctx.memo("place_forward").lookup(keys[lost], lambda u: _forward_start(ctx, keys[lost[u]], T_W_Of[lost[u]], T_O_G[lost[u]]))
-        _merge(out, lost, found, found["ik"], ("ik", "q_G_f", "pos_err", "rot_err", "pt_collision"))
+        _merge(out, lost, found)
         out["col_known"][lost[found["ik"]]] = True
     at_G = np.flatnonzero(~reused & out["col_known"])  # G(f) from a fresh search: check it
     if at_G.size:
@@ -329,16 +329,17 @@ def _real_reversed(rev: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.arange(rev.shape[1])[None, :] >= rev.shape[1] - counts[:, None]
 
 
-def _merge(out: dict, rows: np.ndarray, found: dict, take: np.ndarray, columns) -> None:
-    """Copy `columns` of per-row results `found` into `out` at `rows` where `take` (len(rows),) holds."""
-    for c in columns:
-        out[c][rows[take]] = found[c][take]
-
-
 def _branch_record(n: int) -> dict:
-    """An empty place-sweep record of n episodes: no branch found yet."""
+    """An empty place-sweep record of n episodes, no branch found yet: `_take_branches`' columns."""
     return {"ik": np.zeros(n, bool), "q_G_f": np.full((n, 7), np.nan, np.float32), "pos_err": np.full(n, np.nan),
             "rot_err": np.full(n, np.nan), "pt_collision": np.zeros(n, bool)}
+
+
+def _merge(out: dict, rows: np.ndarray, found: dict) -> None:
+    """Copy the branches in `found` (per-row `_branch_record`s of `rows`) into `out`, where they exist."""
+    take = found["ik"]
+    for c in _branch_record(0):
+        out[c][rows[take]] = found[c][take]
 
 
 def _later_starts(ctx: RobotContext, keys, T_W_Of, T_O_G) -> dict:
