@@ -36,8 +36,8 @@ def _with_gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict:
     extra = []
     for T_W_O in (T_W_Oi, T_W_Of):
         T_W_G = pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp)
-        extra.append(features._block((T_W_G[:, :3] - norm.world_centre) / norm.world_scale, quat_to_matrix(T_W_G[:, 3:]),
-                                     spec.rotation))
+        extra += [(T_W_G[:, :3] - norm.world_centre) / norm.world_scale,
+                  features.rotation_encode(quat_to_matrix(T_W_G[:, 3:]), spec.rotation)]
     out["pose"] = np.concatenate([out["pose"], *extra], axis=1).astype(np.float32)
     return out
 
