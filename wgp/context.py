@@ -139,8 +139,8 @@ class EpisodeMemo:
     """
 
     def __init__(self):
-        self._where: dict[int, tuple[int, int]] = {}  # key -> (batch, row in it)
-        self._batches: list[dict] = []
+        self._where: dict[int, int] = {}  # key -> row of `_rows`
+        self._rows: dict = {}  # column -> (episodes computed, ...) array
         self.served = 0  # rows answered so far
 
     def __len__(self) -> int:
@@ -157,17 +157,11 @@ class EpisodeMemo:
         uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
         new = np.array([k not in self._where for k in uniq.tolist()], bool)
         if new.any():
-            self._batches.append(compute(first[new]))
-            batch = len(self._batches) - 1
-            self._where.update((k, (batch, j)) for j, k in enumerate(uniq[new].tolist()))
-        where = np.array([self._where[k] for k in uniq.tolist()], np.int64).reshape(-1, 2)
-        columns = self._batches[0] if self._batches else {}
-        out = {c: np.empty((len(uniq),) + v.shape[1:], v.dtype) for c, v in columns.items()}
-        for batch in np.unique(where[:, 0]):
-            sel = where[:, 0] == batch
-            for c in out:
-                out[c][sel] = self._batches[batch][c][where[sel, 1]]
-        return {c: v[inverse] for c, v in out.items()}
+            found, base = compute(first[new]), len(self._where)
+            self._where.update((k, base + j) for j, k in enumerate(uniq[new].tolist()))
+            self._rows = {c: np.concatenate([self._rows[c], v]) if self._rows else v for c, v in found.items()}
+        rows = np.array([self._where[k] for k in uniq.tolist()], np.int64)
+        return {c: v[rows[inverse]] for c, v in self._rows.items()}
 
 
 def make_robot_context(scene, *, template: TemplateConfig, labels: LabelConfig, device="cpu", robot: Robot | None = None) -> RobotContext:

@@ -303,20 +303,22 @@ def _place_flags(ctx: RobotContext, keys, T_W_Of, T_O_G, coll, ik_c: dict, col_c
     # unsolved rows whose G(f) is reachable try the later starts, unless hopeless: they count every start, tracking none
     search = ~solved & out["col_known"][todo]
     out["starts"][todo[search & hopeless]] = lcfg.ik_starts
-    rest = todo[search & ~hopeless]
-    if rest.size:
-        found = ctx.memo("place_starts").lookup(keys[rest], lambda u: _later_starts(ctx, keys[rest[u]], T_W_Of[rest[u]], T_O_G[rest[u]]))
-        _merge(out, rest, found)
-        out["starts"][rest] = found["starts"]
+    at = np.flatnonzero(search & ~hopeless)  # positions in todo
+    if at.size:
+        found = ctx.memo("place_starts").lookup(
+            keys[todo[at]], lambda u: _later_starts(ctx, keys[todo[at[u]]], rev[at[u]], place.counts[at[u]], T_O_G[todo[at[u]]]))
+        _merge(out, todo[at], found)
+        out["starts"][todo[at]] = found["starts"]
     # Rows whose G(f) no start solved: one forward start at P(f), tracked to G(f) (near the edge of reach a
     # fresh solve at G(f) can miss a solution that continuation from P(f) finds); hopeless rows count it only.
-    lost = todo[~out["col_known"][todo]]
-    out["starts"][lost] += 1
-    lost = lost[~hopeless[np.searchsorted(todo, lost)]]
-    if lost.size:
-        found = ctx.memo("place_forward").lookup(keys[lost], lambda u: _forward_start(ctx, keys[lost[u]], T_W_Of[lost[u]], T_O_G[lost[u]]))
-        _merge(out, lost, found)
-        out["col_known"][lost[found["ik"]]] = True
+    lost = ~out["col_known"][todo]
+    out["starts"][todo[lost]] += 1
+    at = np.flatnonzero(lost & ~hopeless)
+    if at.size:
+        found = ctx.memo("place_forward").lookup(
+            keys[todo[at]], lambda u: _forward_start(ctx, keys[todo[at[u]]], place.samples[at[u]], place.counts[at[u]], T_O_G[todo[at[u]]]))
+        _merge(out, todo[at], found)
+        out["col_known"][todo[at][found["ik"]]] = True
     at_G = np.flatnonzero(~reused & out["col_known"])  # G(f) from a fresh search: check it
     if at_G.size:
         out["col_collision"][at_G] = _path_hits(ctx, out["q_G_f"][at_G], np.arange(at_G.size), T_O_G[at_G],
@@ -342,20 +344,18 @@ def _merge(out: dict, rows: np.ndarray, found: dict) -> None:
         out[c][rows[take]] = found[c][take]
 
 
-def _later_starts(ctx: RobotContext, keys, T_W_Of, T_O_G) -> dict:
-    """Starts 1 .. ik_starts - 1 of n place episodes: S tracked back from fresh seeds at G(f), each start tried
-    only while the episode still has no branch. Returns `_branch_record`'s columns and "starts" (n,) tried
-    (start 0 included; ik_starts where none solved S)."""
+def _later_starts(ctx: RobotContext, keys, rev, counts, T_O_G) -> dict:
+    """Starts 1 .. ik_starts - 1 of n place episodes: S (reversed samples `rev` (n, S, 7), `counts` (n,) real)
+    tracked back from fresh seeds at G(f), each start tried only while the episode still has no branch. Returns
+    `_branch_record`'s columns and "starts" (n,) tried (start 0 included; ik_starts where none solved S)."""
     lcfg = ctx.labels
     n = len(keys)
     rec = {**_branch_record(n), "starts": np.full(n, lcfg.ik_starts, np.int8)}
-    place = template_path(None, T_W_Of, T_O_G, ctx.template, "place")
-    rev = np.ascontiguousarray(place.samples[:, ::-1])
     todo = np.arange(n)
     for start in range(1, lcfg.ik_starts):
         cfg = dataclasses.replace(ctx.ik["fresh"], seed_offset=start * lcfg.ik_seeds)
         res = track_ik(ctx, rev[todo], None, cfg, seed_keys(keys[todo], SALT_PLACE))
-        solved = _take_branches(ctx, rec, todo, res, 0, _real_reversed(rev[todo], place.counts[todo]), T_O_G)
+        solved = _take_branches(ctx, rec, todo, res, 0, _real_reversed(rev[todo], counts[todo]), T_O_G)
         rec["starts"][todo[solved]] = start + 1
         todo = todo[~solved]
         if todo.size == 0:
@@ -363,13 +363,12 @@ def _later_starts(ctx: RobotContext, keys, T_W_Of, T_O_G) -> dict:
     return rec
 
 
-def _forward_start(ctx: RobotContext, keys, T_W_Of, T_O_G) -> dict:
-    """The forward start of n place episodes: a fresh solve at P(f), tracked to G(f). Returns `_branch_record`'s
-    columns (q_G_f = the track's last sample: the padding repeats G(f))."""
+def _forward_start(ctx: RobotContext, keys, samples, counts, T_O_G) -> dict:
+    """The forward start of n place episodes: a fresh solve at P(f), tracked along S (`samples` (n, S, 7), `counts`
+    (n,) real) to G(f). Returns `_branch_record`'s columns (q_G_f = the track's last sample: the padding repeats G(f))."""
     rec = _branch_record(len(keys))
-    fwd = template_path(None, T_W_Of, T_O_G, ctx.template, "place")
-    res = track_ik(ctx, fwd.samples, None, ctx.ik["fresh"], seed_keys(keys, SALT_PLACE + 1))
-    real = np.arange(fwd.samples.shape[1])[None, :] < fwd.counts[:, None]
+    res = track_ik(ctx, samples, None, ctx.ik["fresh"], seed_keys(keys, SALT_PLACE + 1))
+    real = np.arange(samples.shape[1])[None, :] < counts[:, None]
     _take_branches(ctx, rec, np.arange(len(keys)), res, -1, real, T_O_G)
     return rec
 
