@@ -36,6 +36,13 @@ class SplitKind(str, enum.Enum):
     pose = "pose"
 
 
+class StopOn(str, enum.Enum):
+    loss = "loss"
+    balanced_accuracy = "balanced_accuracy"
+
+
+_STOP_HELP = ("What early stopping watches on the validation rows: loss (the default) or balanced_accuracy (ours; "
+              "better on the pose split, where the loss rises while the accuracy still improves; docs/model.md).")
 _SPLIT_HELP = ("route: whole routes held out (the paper's); pose: whole object poses held out, so no test row's pick "
                "or place episode is seen in training (rows whose two poses fall in different splits are left out).")
 
@@ -73,7 +80,7 @@ def _metrics_table(title: str, metrics: dict) -> Table:
     return table
 
 
-def _config(variant, rot, target, seed, epochs, batch_size, threads, split, trunk: str | None = None):
+def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, trunk: str | None = None):
     from wgp.errors import ConfigError
     from wgp.train import TrainConfig
 
@@ -84,7 +91,7 @@ def _config(variant, rot, target, seed, epochs, batch_size, threads, split, trun
         except ValueError:
             raise ConfigError(f"--trunk must be comma-separated layer widths such as 256,256,128, got {trunk!r}") from None
     return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
-                       batch_size=batch_size, threads=threads, split_kind=split.value, **widths)
+                       batch_size=batch_size, threads=threads, split_kind=split.value, stop_on=stop_on.value, **widths)
 
 
 def train(
@@ -94,6 +101,7 @@ def train(
     rot: Rot = typer.Option(Rot.sixd, "--rot", help="Rotation encoding."),
     target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec: gt plus the pick-side collisions)."),
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
+    stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
@@ -105,7 +113,7 @@ def train(
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model
 
-    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, trunk)
+    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, trunk)
     console = Console()
     with _bar(console) as bar:
         update = _updater(bar)
@@ -156,6 +164,7 @@ def ablate(
     out: Path = typer.Option(..., "--out", help="Directory for the runs and table2.md / table2.csv."),
     target: Target = typer.Option(Target.paper, help="Target set."),
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
+    stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
     seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
@@ -174,7 +183,7 @@ def ablate(
 
         read_exec_results(exec_dir)  # a bad run is an error before any training
         trajectory = lambda run: trajectory_accuracy(run, exec_dir)  # noqa: E731
-    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split)
+    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split, stop_on)
     console = Console()
     with _bar(console) as bar:
         rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar), trajectory=trajectory)

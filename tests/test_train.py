@@ -362,3 +362,23 @@ def test_lookup_baseline_reads_the_finest_level_training_saw():
     np.testing.assert_allclose(lookup_scores(keys, y, train, test), [[2 / 3, 1 / 2], [2 / 4, 1 / 3], [3 / 5, 2 / 4]])
     m = lookup_baseline(keys, y, train, test)
     assert m["ik"]["n"] == 3 and m["col"]["n"] == 3
+
+
+def test_early_stopping_on_balanced_accuracy_keeps_the_epoch_it_names(tmp_path):
+    """stop_on=balanced_accuracy keeps the weights of the epoch with the best validation balanced accuracy (the saved
+    model scores it again on the validation rows) and stops `patience` epochs later. On shuffled labels the model
+    overfits, so that epoch is not the one of the least validation loss, which the default keeps."""
+    data = synthetic_dataset(tmp_path / "shuffled", shuffle_labels=True)
+    cfg = dict(FAST, max_epochs=30, patience=6, threads=1)
+    infos = {m: train_model(data, tmp_path / m, TrainConfig(**cfg, stop_on=m)) for m in ("loss", "balanced_accuracy")}
+    best = {m: info["best_epoch"] for m, info in infos.items()}
+    history = infos["balanced_accuracy"]["history"]
+    accuracy = [h["val_balanced_accuracy"] for h in history]
+    assert best["balanced_accuracy"] == int(np.argmax(accuracy)) + 1 != best["loss"]
+    assert best["loss"] == int(np.argmin([h["val_loss"] for h in infos["loss"]["history"]])) + 1
+    assert len(history) == min(best["balanced_accuracy"] + cfg["patience"], cfg["max_epochs"])
+    again = evaluate(tmp_path / "balanced_accuracy", data, split="val")
+    assert np.mean([again[h]["balanced_accuracy"] for h in ("ik", "col")]) == pytest.approx(max(accuracy), abs=1e-12)
+    assert json.loads((tmp_path / "balanced_accuracy" / "run.json").read_text())["train"]["stop_on"] == "balanced_accuracy"
+    with pytest.raises(ConfigError, match="stop_on must be one of loss, balanced_accuracy"):
+        TrainConfig(stop_on="accuracy")

@@ -3,7 +3,8 @@
 Recipe: AdamW (lr 1e-3, weight decay 3e-4), batch 4096 (smaller on a small training split: at least
 `min_steps` = 32 steps per epoch), global grad-norm clip 2.0, a 5-epoch linear
 warm-up then cosine decay to 0 at `max_epochs` (per epoch), early stopping on the validation loss
-(patience 10; the best epoch's weights are kept). Loss: the sum of two class-weighted BCE terms
+(patience 10; the best epoch's weights are kept; `TrainConfig.stop_on` = balanced_accuracy watches the validation
+balanced accuracy instead). Loss: the sum of two class-weighted BCE terms
 (IK, COL); each class of a head is weighted n_known / (2 n_class) from the training split's label
 frequencies, and unknown targets (−1) are masked out of their head's loss and metrics.
 
@@ -45,12 +46,14 @@ from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
 
-__all__ = ["SPLITS", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
+__all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
            "lookup_scores", "lookup_baseline", "train_model", "load_model", "evaluate",
            "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 HEADS = ("ik", "col")
 SPLITS = ("route", "pose")
+STOP_ON = ("loss", "balanced_accuracy")
+"""Early stopping's validation measures (`TrainConfig.stop_on`)."""
 """Split kinds: route-disjoint (the paper's) or pose-disjoint (`pose_split`)."""
 _INPUT_COLUMNS = ("T_W_Oi", "T_Oi_G", "T_W_Of", "meta")
 _POSE_I, _POSE_F = POSE_COLUMNS["pick"], POSE_COLUMNS["place"]
@@ -92,6 +95,10 @@ class TrainConfig:
     """Row fractions of the train / val / test routes, each in (0, 1), summing to 1."""
     split_kind: str = "route"
     """route (the paper's: whole routes held out) or pose (whole object poses held out, `pose_split`)."""
+    stop_on: str = "loss"
+    """What early stopping watches on the validation rows: loss (the training loss; the default) or balanced_accuracy
+    (the mean of the two heads' at threshold 0.5; ours). On unseen poses (the pose split) confident mistakes raise the
+    loss epochs before the accuracy stops improving (docs/model.md)."""
     min_steps: int = 32
     """Least optimiser steps per epoch, in [1, 10**6]: on a small training split the batch shrinks to
     ceil(train rows / min_steps), so an epoch budget cannot starve the model (run.json `resolved`)."""
@@ -108,6 +115,8 @@ class TrainConfig:
             raise ConfigError(f"target must be one of {', '.join(TARGET_SETS)}, got {self.target!r}")
         if self.split_kind not in SPLITS:
             raise ConfigError(f"split_kind must be one of {', '.join(SPLITS)}, got {self.split_kind!r}")
+        if self.stop_on not in STOP_ON:
+            raise ConfigError(f"stop_on must be one of {', '.join(STOP_ON)}, got {self.stop_on!r}")
         for name, lo, hi in (("seed", 0, 2**31 - 1), ("batch_size", 1, 10**6), ("warmup_epochs", 0, 1000),
                              ("max_epochs", 1, 10000), ("patience", 1, 1000), ("min_steps", 1, 10**6),
                              ("threads", 0, 1024)):
@@ -313,7 +322,12 @@ def _loss_of_probabilities(p: np.ndarray, y: np.ndarray, weights) -> float:
 
 Progress = Callable[[dict], None]
 """progress(epoch record): epoch, epochs, lr, seconds (of the training steps), train_loss, val_loss,
-val_accuracy_ik, val_accuracy_col."""
+val_accuracy_ik, val_accuracy_col, val_balanced_accuracy (the mean of the two heads')."""
+
+
+def _stop_measure(record: dict, stop_on: str) -> float:
+    """The value early stopping minimises for an epoch record: the validation loss, or minus the balanced accuracy."""
+    return record["val_loss"] if stop_on == "loss" else -record["val_balanced_accuracy"]
 
 
 def train_model(data, out, config: TrainConfig = TrainConfig(), *, progress: Progress | None = None, overwrite: bool = False) -> dict:
@@ -393,15 +407,17 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         seconds = time.perf_counter() - t0
         model.eval()
         p_val = _predict(model, blocks, split["val"])
-        val_loss = _loss_of_probabilities(p_val, y[split["val"]], weights)
+        val = [head_metrics(p_val[:, k], y[split["val"], k]) for k in range(len(HEADS))]
         record = {"epoch": epoch + 1, "epochs": config.max_epochs, "lr": lr, "seconds": seconds, "train_loss": total / seen,
-                  "val_loss": val_loss,
-                  **{f"val_accuracy_{h}": head_metrics(p_val[:, k], y[split["val"], k])["accuracy"] for k, h in enumerate(HEADS)}}
+                  "val_loss": _loss_of_probabilities(p_val, y[split["val"]], weights),
+                  **{f"val_accuracy_{h}": m["accuracy"] for h, m in zip(HEADS, val)},
+                  "val_balanced_accuracy": float(np.mean([m["balanced_accuracy"] for m in val]))}
         history.append(record)
         if progress:
             progress(record)
-        if val_loss < best:
-            best, since = val_loss, 0
+        measure = _stop_measure(record, config.stop_on)
+        if measure < best:
+            best, since = measure, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
             since += 1
@@ -423,7 +439,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         "split_routes": {k: sorted(np.unique(routes[v]).tolist()) for k, v in split.items()} if config.split_kind == "route" else None,
         "split_rows": {k: int(len(v)) for k, v in split.items()},
         "packages": package_versions("torch", "numpy"),
-        "best_epoch": int(np.argmin([h["val_loss"] for h in history]) + 1),
+        "best_epoch": int(np.argmin([_stop_measure(h, config.stop_on) for h in history]) + 1),
         "history": history,
         "test_metrics": {h: head_metrics(p_test[:, k], y[split["test"], k]) for k, h in enumerate(HEADS)},
         "test_overlap": split_overlap(keys, split["train"], split["test"]),
@@ -496,7 +512,8 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
         raise CheckpointError(f"{run}/run.json is not a complete wgp model run: {', '.join(missing) or 'feature'} "
                               f"missing or malformed (it needs {', '.join(_RUN_FIELDS)})")
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    trunk = info["train"].setdefault("trunk", list(TRUNK))  # runs from before the setting have the default trunk
+    trunk = info["train"].setdefault("trunk", list(TRUNK))  # runs from before these settings have the defaults
+    info["train"].setdefault("stop_on", "loss")
     try:
         model = FeasibilityMLP(spec.dims, hidden=TrainConfig(trunk=trunk).trunk)
         model.load_state_dict(state)
@@ -646,7 +663,7 @@ def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict)
 
     target = config.target
     lines = [f"Label-set accuracy on the {config.split_kind}-disjoint test split (targets: {target}, "
-             f"{' / '.join(TARGET_SETS[target])}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
+             f"{' / '.join(TARGET_SETS[target])}; early stopping on the validation {config.stop_on.replace('_', ' ')}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
              "rows' positive rate of the same place episode (`wgp.train.lookup_baseline`), the simplest model of what "
              f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
              f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f}). Trajectory set: accuracy "
