@@ -43,6 +43,8 @@ class StopOn(str, enum.Enum):
 
 _STOP_HELP = ("What early stopping watches on the validation rows: loss (the default) or balanced_accuracy (ours; "
               "better on the pose split, where the loss rises while the accuracy still improves; docs/model.md).")
+_TURN_HELP = ("Augmentation (ours; 0 = off): each step turns about half the training rows about the robot base's z axis "
+              "by up to this many radians, COL targets masked (IK does not change under the turn); helps on unseen poses.")
 _SPLIT_HELP = ("route: whole routes held out (the paper's); pose: whole object poses held out, so no test row's pick "
                "or place episode is seen in training (rows whose two poses fall in different splits are left out).")
 
@@ -80,7 +82,7 @@ def _metrics_table(title: str, metrics: dict) -> Table:
     return table
 
 
-def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, trunk: str | None = None):
+def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, trunk: str | None = None):
     from wgp.errors import ConfigError
     from wgp.train import TrainConfig
 
@@ -91,7 +93,8 @@ def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop
         except ValueError:
             raise ConfigError(f"--trunk must be comma-separated layer widths such as 256,256,128, got {trunk!r}") from None
     return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
-                       batch_size=batch_size, threads=threads, split_kind=split.value, stop_on=stop_on.value, **widths)
+                       batch_size=batch_size, threads=threads, split_kind=split.value, stop_on=stop_on.value, base_turn=base_turn,
+                       **widths)
 
 
 def train(
@@ -102,6 +105,7 @@ def train(
     target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec: gt plus the pick-side collisions)."),
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
     stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
+    base_turn: float = typer.Option(0.0, help=_TURN_HELP),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
@@ -113,7 +117,7 @@ def train(
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model
 
-    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, trunk)
+    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, trunk)
     console = Console()
     with _bar(console) as bar:
         update = _updater(bar)
@@ -165,6 +169,7 @@ def ablate(
     target: Target = typer.Option(Target.paper, help="Target set."),
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
     stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
+    base_turn: float = typer.Option(0.0, help=_TURN_HELP),
     seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
     epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
@@ -183,7 +188,7 @@ def ablate(
 
         read_exec_results(exec_dir)  # a bad run is an error before any training
         trajectory = lambda run: trajectory_accuracy(run, exec_dir)  # noqa: E731
-    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split, stop_on)
+    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split, stop_on, base_turn)
     console = Console()
     with _bar(console) as bar:
         rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar), trajectory=trajectory)

@@ -382,3 +382,57 @@ def test_early_stopping_on_balanced_accuracy_keeps_the_epoch_it_names(tmp_path):
     assert json.loads((tmp_path / "balanced_accuracy" / "run.json").read_text())["train"]["stop_on"] == "balanced_accuracy"
     with pytest.raises(ConfigError, match="stop_on must be one of loss, balanced_accuracy"):
         TrainConfig(stop_on="accuracy")
+
+
+def test_base_turn_turns_both_poses_by_one_angle_and_masks_col(tmp_path):
+    """`_turned_about_base` (TrainConfig.base_turn): about half the rows come back encoded at poses turned about the
+    base's z axis. Checked from the encodings alone: at both ends the radius and height stay, the azimuth moves by the
+    same angle (at most base_turn), and the object's rotation turns with it (scipy's rotations, not wgp.transforms);
+    the other rows and every IK target are unchanged, the turned rows' COL target is unknown."""
+    from scipy.spatial.transform import Rotation
+
+    from wgp.features import Normalization, encode, feature_spec
+    from wgp.train import _turned_about_base
+
+    rng = np.random.default_rng(3)
+    n = 400
+    inputs = {k: np.concatenate([rng.uniform(lo, hi, (n, 3)), Rotation.random(n, random_state=k_ + 1).as_quat()], axis=1)
+              for k_, (k, lo, hi) in enumerate((("T_W_Oi", 0.1, 0.6), ("T_Oi_G", -0.05, 0.05), ("T_W_Of", 0.1, 0.6)))}
+    inputs["meta"] = np.concatenate([np.full((n, 2), 0.5), np.eye(6)[rng.integers(0, 6, n)]], axis=1)
+    spec, norm = feature_spec("main", "6d"), Normalization((0.143, 0.0915, 0.051), (0.0, 0.6, -0.6, 0.6))
+    blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, *inputs.values()).items()}
+    y = torch.from_numpy(rng.integers(0, 2, (n, 2)).astype(np.int8))
+    rows = torch.from_numpy(rng.permutation(n)[:300])
+    batch, target = _turned_about_base(spec, norm, blocks, inputs, rows, y, 0.6, torch.Generator().manual_seed(0))
+    turned = (batch["pose"] != blocks["pose"][rows]).any(dim=1).numpy()
+    assert 100 < turned.sum() < 200
+    assert torch.equal(batch["pose"][~turned], blocks["pose"][rows][~turned])
+    assert torch.equal(target[:, 0], y[rows, 0]) and torch.equal(target[~turned, 1], y[rows][~turned, 1])
+    assert (target[turned, 1] == UNKNOWN).all()
+    scale, centre = norm.world_scale, norm.world_centre
+    angles = []
+    for off, name in ((9, "T_W_Oi"), (18, "T_W_Of")):
+        p = batch["pose"][turned, off:off + 3].double().numpy() * scale + centre
+        p0 = inputs[name][rows.numpy()[turned], :3]
+        assert np.allclose(np.hypot(p[:, 0], p[:, 1]), np.hypot(p0[:, 0], p0[:, 1]), atol=1e-6)
+        assert np.allclose(p[:, 2], p0[:, 2], atol=1e-6)
+        angle = np.angle(np.exp(1j * (np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(p0[:, 1], p0[:, 0]))))
+        R = Rotation.from_rotvec(np.outer(angle, [0, 0, 1])) * Rotation.from_quat(inputs[name][rows.numpy()[turned], 3:])
+        assert np.allclose(batch["pose"][turned, off + 3:off + 9].numpy(), R.as_matrix()[:, :, :2].transpose(0, 2, 1).reshape(-1, 6), atol=1e-6)
+        angles.append(angle)
+    assert np.allclose(angles[0], angles[1], atol=1e-6) and np.abs(angles[0]).max() <= 0.6 + 1e-6
+    assert np.abs(angles[0]).max() > 0.4  # the angles spread over the range
+
+
+def test_base_turn_training_repeats_and_is_recorded(data, tmp_path):
+    """A training with base_turn gives the same weights twice, other weights than without it, and run.json records it."""
+    cfg = dict(FAST, max_epochs=4, threads=1)
+    for k in range(2):
+        train_model(data, tmp_path / f"turn{k}", TrainConfig(**cfg, base_turn=0.5))
+    train_model(data, tmp_path / "plain", TrainConfig(**cfg))
+    a, b, c = (torch.load(tmp_path / r / "model.pt", weights_only=True) for r in ("turn0", "turn1", "plain"))
+    assert all(torch.equal(a[k], b[k]) for k in a) and not all(torch.equal(a[k], c[k]) for k in a)
+    assert json.loads((tmp_path / "turn0" / "run.json").read_text())["train"]["base_turn"] == 0.5
+    with pytest.raises(ConfigError, match=r"base_turn must be in \[0, 3.14159\], got 4.0"):
+        TrainConfig(base_turn=4.0)
+

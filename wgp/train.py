@@ -45,6 +45,7 @@ from .features import Normalization, encode, feature_spec
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
+from .transforms import pose_mul
 
 __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
            "lookup_scores", "lookup_baseline", "train_model", "load_model", "evaluate",
@@ -99,6 +100,12 @@ class TrainConfig:
     """What early stopping watches on the validation rows: loss (the training loss; the default) or balanced_accuracy
     (the mean of the two heads' at threshold 0.5; ours). On unseen poses (the pose split) confident mistakes raise the
     loss epochs before the accuracy stops improving (docs/model.md)."""
+    base_turn: float = 0.0
+    """Augmentation (ours; 0 = off, the paper's recipe), in [0, π] rad: at every step each training row is, with
+    probability 1/2, turned about the robot base's z axis (both object poses, by one angle uniform in
+    [−base_turn, base_turn]) and its COL target masked. IK feasibility does not change under that turn (joint 1 is
+    the axis; `bench/base_turn.py` measures it), collisions do (the pedestal grid stays). It helps on unseen poses
+    (the pose split, docs/model.md)."""
     min_steps: int = 32
     """Least optimiser steps per epoch, in [1, 10**6]: on a small training split the batch shrinks to
     ceil(train rows / min_steps), so an epoch budget cannot starve the model (run.json `resolved`)."""
@@ -121,7 +128,8 @@ class TrainConfig:
                              ("max_epochs", 1, 10000), ("patience", 1, 1000), ("min_steps", 1, 10**6),
                              ("threads", 0, 1024)):
             object.__setattr__(self, name, integer(name, getattr(self, name), lo, hi))
-        for name, lo, hi, open_lo in (("lr", 0.0, 1.0, True), ("weight_decay", 0.0, 1.0, False), ("grad_clip", 0.0, 100.0, True)):
+        for name, lo, hi, open_lo in (("lr", 0.0, 1.0, True), ("weight_decay", 0.0, 1.0, False), ("grad_clip", 0.0, 100.0, True),
+                                      ("base_turn", 0.0, math.pi, False)):
             object.__setattr__(self, name, number(name, getattr(self, name), lo, hi, open_lo=open_lo))
         split = tuple(number(f"split[{k}]", v, 0.0, 1.0, open_lo=True, open_hi=True) for k, v in enumerate(self.split))
         if len(split) != 3 or abs(sum(split) - 1.0) > 1e-9:
@@ -262,7 +270,7 @@ def _dataset_identity(path: Path, manifest: dict) -> dict:
 
 def _load(data, spec, target: str, norm: Normalization | None = None):
     """(blocks as float32 tensors, (n, 2) int8 targets, route ids, {`_KEY_COLUMNS`: (n,)}, normalisation, dataset
-    identity) of a dataset."""
+    identity, {`_INPUT_COLUMNS`: (n, ...)}: the unencoded inputs) of a dataset."""
     ds = open_dataset(data)
     data_norm = _data_normalization(ds.manifest)
     if norm is not None and norm != data_norm:
@@ -276,7 +284,7 @@ def _load(data, spec, target: str, norm: Normalization | None = None):
     blocks = encode(spec, data_norm, cols["T_W_Oi"], cols["T_Oi_G"], cols["T_W_Of"], cols["meta"])
     keys = {c: cols[c] for c in _KEY_COLUMNS}
     return ({k: torch.from_numpy(v) for k, v in blocks.items()}, y.astype(np.int8), cols["route_id"], keys, data_norm,
-            _dataset_identity(Path(data), ds.manifest))
+            _dataset_identity(Path(data), ds.manifest), {c: cols[c] for c in _INPUT_COLUMNS})
 
 
 def _class_weights(y: np.ndarray) -> torch.Tensor:
@@ -303,6 +311,26 @@ def _loss(logits: torch.Tensor, y: torch.Tensor, weights: torch.Tensor) -> torch
 def _forward(model, blocks: dict, rows) -> torch.Tensor:
     """(len(rows), 2) logits of the model on those rows of the blocks."""
     return model(blocks["pose"][rows], *(blocks[k][rows] if k in blocks else None for k in ("corners", "meta")))
+
+
+def _turned_about_base(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torch.Tensor, y: torch.Tensor,
+                       max_angle: float, gen: torch.Generator) -> tuple[dict, torch.Tensor]:
+    """(blocks, (len(rows), 2) targets) of the training batch `rows` with about half its rows turned about the base's
+    z axis (`TrainConfig.base_turn`): ᵂT_Oi and ᵂT_Of of a row by one angle, uniform in [−max_angle, max_angle] rad,
+    encoded again by `encode`, and their COL targets UNKNOWN. blocks, inputs, y: of all rows (`_load`)."""
+    turn = torch.rand(len(rows), generator=gen) < 0.5
+    angle = ((2 * torch.rand(len(rows), generator=gen, dtype=torch.float64) - 1) * max_angle)[turn].numpy()
+    picked = rows[turn].numpy()
+    T_z = np.zeros((len(picked), 7))
+    T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
+    turned = encode(spec, norm, pose_mul(T_z, inputs["T_W_Oi"][picked]), inputs["T_Oi_G"][picked],
+                    pose_mul(T_z, inputs["T_W_Of"][picked]), inputs["meta"][picked])
+    batch = {k: v[rows] for k, v in blocks.items()}
+    for k, v in turned.items():
+        batch[k][turn] = torch.from_numpy(v)
+    target = y[rows].clone()
+    target[turn, 1] = UNKNOWN
+    return batch, target
 
 
 def _predict(model, blocks: dict, rows: np.ndarray, batch: int = 65536) -> np.ndarray:
@@ -359,7 +387,7 @@ def _train_record(config: TrainConfig) -> dict:
 
 def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
     spec = feature_spec(config.variant, config.rotation)
-    blocks, y, routes, keys, norm, identity = _load(data, spec, config.target)
+    blocks, y, routes, keys, norm, identity, inputs = _load(data, spec, config.target)
     split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
         if rows.size == 0:
@@ -395,7 +423,11 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         total, seen = 0.0, 0
         for a in range(0, len(order), batch_size):
             rows = order[a:a + batch_size]
-            loss = _loss(_forward(model, blocks, rows), y_t[rows], weights)
+            if config.base_turn:
+                batch, target = _turned_about_base(spec, norm, blocks, inputs, rows, y_t, config.base_turn, gen)
+            else:
+                batch, target = {k: v[rows] for k, v in blocks.items()}, y_t[rows]
+            loss = _loss(_forward(model, batch, slice(None)), target, weights)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
@@ -514,6 +546,7 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
     trunk = info["train"].setdefault("trunk", list(TRUNK))  # runs from before these settings have the defaults
     info["train"].setdefault("stop_on", "loss")
+    info["train"].setdefault("base_turn", 0.0)
     try:
         model = FeasibilityMLP(spec.dims, hidden=TrainConfig(trunk=trunk).trunk)
         model.load_state_dict(state)
@@ -536,7 +569,7 @@ def evaluate(run, data, *, split: str = "test") -> dict:
     (`split_overlap` with the training rows) and "lookup" (`lookup_baseline`'s metrics on the same rows)."""
     model, info = load_model(run)
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    blocks, y, routes, keys, _, _ = _load(data, spec, info["target"], _normalization(info))
+    blocks, y, routes, keys, _, _, _ = _load(data, spec, info["target"], _normalization(info))
     train_cfg = info["train"]
     kind = train_cfg.get("split_kind", "route")
     if split == "all":

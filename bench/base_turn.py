@@ -1,0 +1,79 @@
+"""Does a candidate's IK label survive a turn of the whole task about the robot base's z axis? (`wgp train --base-turn`)
+
+    python bench/base_turn.py                   # 6 shards spread over the paper preset, turns up to ±π/4
+    python bench/base_turn.py --shards 2 --preset quick --angle 1.0
+
+`TrainConfig.base_turn` (ours) trains on copies of candidates turned about the base's z axis and keeps their IK
+targets: joint 1 is that axis, so turning both object poses by one angle only adds the angle to q1, as long as q1
+stays inside its limits. The labeller says so or not: the same candidates are labelled by `wgp.labels` as they are,
+under a second IK seed stream (`labels.ik_rng_seed` = 1), and turned (each pick and its places by one angle uniform
+in [-angle, angle]). A turned candidate has other content keys, so other random IK starts: its labels differ from
+the originals by at least the seed stream's share. Per label it prints both disagreements, on rows known in both.
+The collision labels are not expected to survive (the pedestal grid does not turn), which is why the COL targets of
+turned rows are masked in training.
+"""
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import machine_info  # noqa: E402
+from wgp.config import load_run_config  # noqa: E402
+from wgp.labels import label_shard, make_label_context  # noqa: E402
+from wgp.pipeline import plan_run, shard_inputs  # noqa: E402
+from wgp.transforms import pose_mul  # noqa: E402
+
+LABELS = ("y_ik", "y_ik_gt", "y_col", "y_col_gt")
+
+
+def turn_about_base(T_W_O: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(n, 7) poses turned about the world (= base) z axis by (n,) angles (rad)."""
+    T_z = np.zeros((len(angle), 7))
+    T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
+    return pose_mul(T_z, T_W_O)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="paper", choices=["tiny", "quick", "paper"])
+    ap.add_argument("--shards", type=int, default=6, help="shards spread over the plan")
+    ap.add_argument("--angle", type=float, default=np.pi / 4, help="largest turn (rad)")
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args(argv)
+    print(machine_info())
+    plan = plan_run(load_run_config(None, preset=args.preset))
+    config = plan.config
+    rng = np.random.default_rng(0)
+    inputs = [shard_inputs(plan, int(i))[:2] for i in np.linspace(0, plan.shard_count - 1, args.shards).round().astype(int)]
+    turned = []
+    for picks, pairs in inputs:
+        angle = rng.uniform(-args.angle, args.angle, len(picks["T_W_Oi"]))
+        turned.append(({**picks, "T_W_Oi": turn_about_base(picks["T_W_Oi"], angle)},
+                       {**pairs, "T_W_Of": turn_about_base(pairs["T_W_Of"], angle[pairs["pick_row"]])}))
+    out = {}
+    for name, stream, sets in (("as they are", 0, inputs), ("seed stream 1", 1, inputs), ("turned", 0, turned)):
+        ctx = make_label_context(plan.scene, template=config.template,
+                                 labels=dataclasses.replace(config.labels, ik_rng_seed=stream), device=args.device)
+        t0 = time.perf_counter()
+        parts = [label_shard(ctx, picks, pairs) for picks, pairs in sets]
+        out[name] = {k: np.concatenate([p[k] for p in parts]) for k in LABELS}
+        print(f"{name}: {len(out[name]['y_ik']):,} rows labelled in {time.perf_counter() - t0:.0f} s", flush=True)
+    base = out["as they are"]
+    for k in LABELS:
+        line = [f"{k:8s}"]
+        for name in ("seed stream 1", "turned"):
+            known = (base[k] >= 0) & (out[name][k] >= 0)
+            line.append(f"{name}: disagreement {(base[k][known] != out[name][k][known]).mean():.4f} on {known.sum():,} rows")
+        print("; ".join(line))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
