@@ -6,6 +6,8 @@
 - Training: `wgp.train.train_model` (pre-encoded tensors, one gather per batch) against the usual
   reference, the same model and optimiser fed by `torch.utils.data.DataLoader(TensorDataset(...),
   batch_size=4096, shuffle=True)`; samples/s of the training steps and the ratio. Goal ≥ 100,000/s.
+- Dropout: training steps of the model with `wgp.model.Dropout` (mask from `torch.rand`) against the same model
+  with `torch.nn.Dropout` (mask from `bernoulli_`), alternating, median ms per step and the ratio.
 - Scoring: `wgp.train.score` of a 200-grasp pool for one pick/place, encoding included (median of
   repeated calls), against encoding the pool row by row; ms per pool and the ratio. Goal < 1 ms.
 """
@@ -53,6 +55,38 @@ def reference_rate(blocks, y, train_rows, epochs: int, batch: int) -> float:
     return epochs * len(train_rows) / (time.perf_counter() - t0)
 
 
+def dropout_step_ms(blocks, y, train_rows, batch: int, rounds: int = 7, steps: int = 30) -> dict:
+    """Median ms per training step with `wgp.model.Dropout` ("ours") and with `torch.nn.Dropout` ("torch"), A B A B."""
+    import torch
+
+    from wgp.model import Dropout, FeasibilityMLP
+    from wgp.train import _class_weights, _loss
+
+    dims = {k: blocks[k].shape[1] for k in ("pose", "corners", "meta")}
+    w = _class_weights(y[train_rows])
+    rows = torch.from_numpy(train_rows)
+    y_t = torch.from_numpy(y)
+    runs = {}
+    for name in ("ours", "torch"):
+        torch.manual_seed(0)
+        model = FeasibilityMLP(dims)
+        if name == "torch":
+            model.trunk = torch.nn.Sequential(*(torch.nn.Dropout(m.p) if isinstance(m, Dropout) else m for m in model.trunk))
+        runs[name] = (model, torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=3e-4, fused=True), [])
+    for r in range(rounds):
+        for model, opt, times in runs.values():
+            t0 = time.perf_counter()
+            for k in range(steps):
+                b = rows[((r * steps + k) * batch) % max(len(rows) - batch, 1):][:batch]
+                loss = _loss(model(blocks["pose"][b], blocks["corners"][b], blocks["meta"][b]), y_t[b], w)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), 2.0)
+                opt.step()
+            times.append((time.perf_counter() - t0) / steps * 1e3)
+    return {name: statistics.median(times) for name, (_, _, times) in runs.items()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=None, help="a label dataset (default: a synthetic one of --rows rows)")
@@ -76,11 +110,14 @@ def main():
         cfg = TrainConfig(max_epochs=args.epochs, patience=args.epochs, warmup_epochs=1)
         info = train_model(data, Path(tmp) / "run", cfg)
         ours = info["split_rows"]["train"] * len(info["history"]) / sum(h["seconds"] for h in info["history"])
-        blocks, y, routes, _, _, _ = _load(data, feature_spec("main", "6d"), "paper")
+        blocks, y, routes, _, _, _, _ = _load(data, feature_spec("main", "6d"), "paper")
         ref = reference_rate(blocks, y, route_split(routes, cfg.split, cfg.seed)["train"], args.epochs, cfg.batch_size)
         print(f"training (main-6d, batch {cfg.batch_size}): {ours:,.0f} samples/s; DataLoader reference {ref:,.0f} samples/s; "
               f"ratio {ours / ref:.2f}x; goal >= 100,000/s: {'met' if ours >= 1e5 else 'not met'} ({ours / 1e5:.2f}x); "
               f"an epoch of 10^6 rows in {1e6 / ours:.1f} s")
+        ms = dropout_step_ms(blocks, y, route_split(routes, cfg.split, cfg.seed)["train"], cfg.batch_size)
+        print(f"training step (batch {cfg.batch_size}): wgp.model.Dropout {ms['ours']:.2f} ms vs torch.nn.Dropout "
+              f"{ms['torch']:.2f} ms; ratio {ms['torch'] / ms['ours']:.2f}x")
 
         model, meta = load_model(Path(tmp) / "run")
         grasps = generate_grasps()

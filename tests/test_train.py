@@ -436,3 +436,24 @@ def test_base_turn_training_repeats_and_is_recorded(data, tmp_path):
     with pytest.raises(ConfigError, match=r"base_turn must be in \[0, 3.14159\], got 4.0"):
         TrainConfig(base_turn=4.0)
 
+
+def test_dropout_keeps_each_unit_with_probability_1_minus_p_and_scales_it():
+    """`wgp.model.Dropout` against the definition (what `nn.Dropout` computes): in training each element is zeroed
+    with probability p (binomial 5-sigma band) or scaled by 1/(1 - p), the gradient passes through the same mask;
+    in eval mode it is the identity."""
+    from wgp.model import Dropout
+
+    torch.manual_seed(0)
+    x = torch.rand(2000, 64) + 0.5
+    x.requires_grad_(True)
+    drop = Dropout(0.1)
+    out = drop(x)
+    kept = out != 0
+    n = x.numel()
+    assert abs(int((~kept).sum()) - 0.1 * n) < 5 * (n * 0.1 * 0.9) ** 0.5
+    assert torch.allclose(out[kept], x[kept] / 0.9)
+    out.sum().backward()
+    assert torch.allclose(x.grad, kept.float() / 0.9)
+    assert not torch.equal(drop(x), drop(x))  # a new mask each call
+    drop.eval()
+    assert torch.equal(drop(x), x)

@@ -8,10 +8,20 @@ dropout; `TRUNK`, or the widths a run names) → two logits (s_IK, s_COL). Highe
 import torch
 from torch import nn
 
-__all__ = ["TRUNK", "FeasibilityMLP"]
+__all__ = ["TRUNK", "Dropout", "FeasibilityMLP"]
 
 TRUNK = (128, 128, 64)
 """The default trunk widths (`TrainConfig.trunk`)."""
+
+
+class Dropout(nn.Dropout):
+    """`nn.Dropout` whose mask comes from `torch.rand` (vectorised on the CPU) instead of `bernoulli_` (drawn one
+    element at a time there): the same distribution, 1.1× faster training steps (`bench/train.py`)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0.0:
+            return x
+        return x * ((torch.rand_like(x) >= self.p) * (1.0 / (1.0 - self.p)))
 
 
 class FeasibilityMLP(nn.Module):
@@ -20,7 +30,7 @@ class FeasibilityMLP(nn.Module):
     Args:
         dims: block widths, `FeatureSpec.dims` ({"pose", "corners", "meta"}; 0 = block absent).
         hidden: trunk widths.
-        dropout: dropout after each trunk layer.
+        dropout: dropout after each trunk layer, in [0, 1).
         corner_width, meta_width: output widths of the corner and meta sub-MLPs.
     """
 
@@ -32,7 +42,7 @@ class FeasibilityMLP(nn.Module):
         width = dims["pose"] + (corner_width if self.corners is not None else 0) + (meta_width if self.meta is not None else 0)
         layers = []
         for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU(), nn.Dropout(dropout)]
+            layers += [nn.Linear(width, h), nn.ReLU(), Dropout(dropout)]
             width = h
         self.trunk = nn.Sequential(*layers)
         self.heads = nn.Linear(width, 2)  # column 0: IK, column 1: COL
