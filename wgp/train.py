@@ -53,9 +53,9 @@ __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split",
 
 HEADS = ("ik", "col")
 SPLITS = ("route", "pose")
+"""Split kinds: route-disjoint (the paper's) or pose-disjoint (`pose_split`)."""
 STOP_ON = ("loss", "balanced_accuracy")
 """Early stopping's validation measures (`TrainConfig.stop_on`)."""
-"""Split kinds: route-disjoint (the paper's) or pose-disjoint (`pose_split`)."""
 _INPUT_COLUMNS = ("T_W_Oi", "T_Oi_G", "T_W_Of", "meta")
 _POSE_I, _POSE_F = POSE_COLUMNS["pick"], POSE_COLUMNS["place"]
 _KEY_COLUMNS = (*_POSE_I, *_POSE_F, "grasp_id", "grasp_face")
