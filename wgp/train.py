@@ -696,7 +696,8 @@ def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict)
 
     target = config.target
     lines = [f"Label-set accuracy on the {config.split_kind}-disjoint test split (targets: {target}, "
-             f"{' / '.join(TARGET_SETS[target])}; early stopping on the validation {config.stop_on.replace('_', ' ')}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
+             f"{' / '.join(TARGET_SETS[target])}; early stopping on the validation {config.stop_on.replace('_', ' ')}"
+             f"{f'; rows turned about the base by up to ±{config.base_turn:g} rad, ours' if config.base_turn else ''}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
              "rows' positive rate of the same place episode (`wgp.train.lookup_baseline`), the simplest model of what "
              f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
              f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f}). Trajectory set: accuracy "
