@@ -16,7 +16,8 @@ TRUNK = (128, 128, 64)
 
 class Dropout(nn.Dropout):
     """`nn.Dropout` whose mask comes from `torch.rand` (vectorised on the CPU) instead of `bernoulli_` (drawn one
-    element at a time there): the same distribution, 1.1× faster training steps (`bench/train.py`)."""
+    element at a time there): the same distribution; the mask of a 4096 × 128 layer costs 2.5 ms instead of 4.1, a
+    whole training step is within the machine's noise of `nn.Dropout` (0.90–1.10× in four paired runs, `bench/train.py`)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.training or self.p == 0.0:
