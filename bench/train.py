@@ -28,13 +28,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info  # noqa: E402
 
 
+def _step(model, opt, pose, corners, meta, target, weights) -> None:
+    """One training step as `wgp.train.train_model` takes it: class-weighted loss, backward, clip at 2.0, AdamW."""
+    import torch
+
+    from wgp.train import _loss
+
+    loss = _loss(model(pose, corners, meta), target, weights)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 2.0)
+    opt.step()
+
+
 def reference_rate(blocks, y, train_rows, epochs: int, batch: int) -> float:
     """Samples/s of the same model + AdamW + loss fed by a shuffling DataLoader."""
     import torch
     from torch.utils.data import DataLoader, TensorDataset
 
     from wgp.model import FeasibilityMLP
-    from wgp.train import _class_weights, _loss
+    from wgp.train import _class_weights
 
     torch.manual_seed(0)
     dims = {"pose": blocks["pose"].shape[1], "corners": blocks["corners"].shape[1], "meta": blocks["meta"].shape[1]}
@@ -47,11 +60,7 @@ def reference_rate(blocks, y, train_rows, epochs: int, batch: int) -> float:
     t0 = time.perf_counter()
     for _ in range(epochs):
         for pose, corners, meta, target in loader:
-            loss = _loss(model(pose, corners, meta), target, w)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 2.0)
-            opt.step()
+            _step(model, opt, pose, corners, meta, target, w)
     return epochs * len(train_rows) / (time.perf_counter() - t0)
 
 
@@ -60,7 +69,7 @@ def dropout_step_ms(blocks, y, train_rows, batch: int, rounds: int = 7, steps: i
     import torch
 
     from wgp.model import Dropout, FeasibilityMLP
-    from wgp.train import _class_weights, _loss
+    from wgp.train import _class_weights
 
     dims = {k: blocks[k].shape[1] for k in ("pose", "corners", "meta")}
     w = _class_weights(y[train_rows])
@@ -78,11 +87,7 @@ def dropout_step_ms(blocks, y, train_rows, batch: int, rounds: int = 7, steps: i
             t0 = time.perf_counter()
             for k in range(steps):
                 b = rows[((r * steps + k) * batch) % max(len(rows) - batch, 1):][:batch]
-                loss = _loss(model(blocks["pose"][b], blocks["corners"][b], blocks["meta"][b]), y_t[b], w)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), 2.0)
-                opt.step()
+                _step(model, opt, blocks["pose"][b], blocks["corners"][b], blocks["meta"][b], y_t[b], w)
             times.append((time.perf_counter() - t0) / steps * 1e3)
     return {name: statistics.median(times) for name, (_, _, times) in runs.items()}
 
@@ -110,7 +115,7 @@ def main():
         cfg = TrainConfig(max_epochs=args.epochs, patience=args.epochs, warmup_epochs=1)
         info = train_model(data, Path(tmp) / "run", cfg)
         ours = info["split_rows"]["train"] * len(info["history"]) / sum(h["seconds"] for h in info["history"])
-        blocks, y, routes, _, _, _, _ = _load(data, feature_spec("main", "6d"), "paper")
+        blocks, y, routes = _load(data, feature_spec("main", "6d"), "paper")[:3]
         ref = reference_rate(blocks, y, route_split(routes, cfg.split, cfg.seed)["train"], args.epochs, cfg.batch_size)
         print(f"training (main-6d, batch {cfg.batch_size}): {ours:,.0f} samples/s; DataLoader reference {ref:,.0f} samples/s; "
               f"ratio {ours / ref:.2f}x; goal >= 100,000/s: {'met' if ours >= 1e5 else 'not met'} ({ours / 1e5:.2f}x); "

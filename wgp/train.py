@@ -388,6 +388,7 @@ def _train_record(config: TrainConfig) -> dict:
 def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, keys, norm, identity, inputs = _load(data, spec, config.target)
+    inputs = inputs if config.base_turn else None  # only the base turn re-encodes them
     split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
         if rows.size == 0:
@@ -569,7 +570,7 @@ def evaluate(run, data, *, split: str = "test") -> dict:
     (`split_overlap` with the training rows) and "lookup" (`lookup_baseline`'s metrics on the same rows)."""
     model, info = load_model(run)
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    blocks, y, routes, keys, _, _, _ = _load(data, spec, info["target"], _normalization(info))
+    blocks, y, routes, keys = _load(data, spec, info["target"], _normalization(info))[:4]  # not the inputs (~150 MB per 10⁶ rows)
     train_cfg = info["train"]
     kind = train_cfg.get("split_kind", "route")
     if split == "all":
