@@ -265,6 +265,49 @@ def test_ik_negatives_have_no_branch_and_the_waypoint_chain_is_real(ctx, scene, 
     assert 0 < out["y_ik_gt"].mean() < 1
 
 
+def test_the_chain_keeps_the_converged_start_nearest_the_previous_configuration(ctx, scene, grasps, robot):
+    """The ground-truth chain's first two choices against a brute force over its starts, one solve per start.
+
+    P(i) starts from the mid-range configuration: its solution where that start converges, else the converged one of
+    the `chain_seeds` generated starts nearest it (max-abs joint change). G(i): the warm start from the chain's P(i)
+    where it converges, else the converged generated start nearest that P(i). NaN where no start converges.
+    """
+    from warp_kernels.ik import IKConfig, solve_ik
+    from wgp.context import SALT_CHAIN, content_keys, seed_keys
+    from wgp.template import template_waypoints
+
+    T_W_Oi, T_O_G, T_W_Of = random_candidates(scene, grasps, 48, np.random.default_rng(21))
+    out = label(ctx, T_W_Oi, T_O_G, T_W_Of)
+    W = template_waypoints(T_W_Oi, None, T_O_G, TemplateConfig(), "pick")  # P(i), G(i), L(i)
+    lab = ctx.labels
+    base = dict(pos_tol=lab.ik_pos_tol, rot_tol=lab.ik_rot_tol, max_iters=lab.ik_max_iters, rng_seed=lab.ik_rng_seed)
+    tool = dict(link=robot.tool_link, offset=robot.tcp_offset)
+
+    def choice(target, q_prev, keys, salt):
+        warm = solve_ik(ctx.chain, target, seeds=q_prev, config=IKConfig(seed_count=0, **base), **tool).numpy()
+        best, change = np.where(warm["success"][:, None], warm["q"], np.nan), np.full(len(target), np.inf)
+        for k in range(lab.chain_seeds):  # generated start k alone (0 = mid-range), keyed as the chain keys it
+            res = solve_ik(ctx.chain, target, config=IKConfig(seed_count=1, seed_offset=k, **base),
+                           problem=seed_keys(keys, salt), **tool).numpy()
+            d = np.abs(res["q"] - q_prev).max(axis=1)
+            take = res["success"] & ~warm["success"] & (d < change)
+            best[take], change[take] = res["q"][take], d[take]
+        return best
+
+    keys = content_keys(T_W_Oi, T_O_G)
+    mid = np.tile(0.5 * (robot.q_lower + robot.q_upper), (len(W), 1)).astype(np.float32)
+    q_P = choice(W[:, 0], mid, keys, SALT_CHAIN)
+    solved = ~np.isnan(q_P[:, 0])
+    q_G = choice(W[solved, 1], q_P[solved].astype(np.float32), keys[solved], SALT_CHAIN + 1)
+    q_wp = out["q_waypoints"]
+    np.testing.assert_allclose(q_wp[:, 0], q_P, atol=1e-6)
+    np.testing.assert_allclose(q_wp[solved, 1], q_G, atol=1e-6)
+    assert 0 < solved.mean() < 1 and (~np.isnan(q_G[:, 0])).sum() > 10
+    # The mid-range start alone does not converge on some P(i) that another start solves: the rule is exercised
+    alone = solve_ik(ctx.chain, W[:, 0], seeds=mid, config=IKConfig(seed_count=0, **base), **tool).numpy()["success"]
+    assert (solved & ~alone).sum() >= 3
+
+
 def test_bad_inputs_and_config_are_clear_errors(ctx):
     with pytest.raises(InputError, match="needs column 'T_W_Of'"):
         label_shard(ctx, {"pick_id": [0], "T_W_Oi": np.zeros((1, 7)), "T_O_G": np.zeros((1, 7))},

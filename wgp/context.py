@@ -56,6 +56,10 @@ class LabelConfig:
     ik_starts: int = 32
     """Distinct branches tried on the place sweep before ik = 0, in [1, 64]: each is the first converged
     of the next `ik_seeds` starts at G(f), tracked to P(f); tried only while the row still fails."""
+    chain_seeds: int = 128
+    """IK starts of each choice of the ground-truth chain, in [1, 1024]: its P(i) is the converged solution nearest
+    the mid-range configuration, and a later waypoint whose warm start does not converge keeps the converged solution
+    nearest the previous one. More starts find the nearest one more surely (`bench/label_noise.py`)."""
     ik_rng_seed: int = 0
     """Seed of the IK seed generator, in [0, 2**31)."""
     max_joint_jump: float = 0.5
@@ -85,7 +89,7 @@ class LabelConfig:
         for name, hi, text in (("max_joint_jump", math.pi + 1e-12, "(0, π] rad"), ("ik_rot_tol", 0.1, "(0, 0.1] rad"),
                                ("gt_joint_step", 0.5, "(0, 0.5] rad")):
             object.__setattr__(self, name, number(f"labels.{name}", getattr(self, name), 0.0, hi, open_lo=True, text=text))
-        for name, lo, hi in (("ik_seeds", 1, 1024), ("ik_starts", 1, 64), ("ik_max_iters", 1, 1000),
+        for name, lo, hi in (("ik_seeds", 1, 1024), ("chain_seeds", 1, 1024), ("ik_starts", 1, 64), ("ik_max_iters", 1, 1000),
                              ("ik_track_iters", 1, 1000), ("ik_rng_seed", 0, 2**31 - 1)):
             object.__setattr__(self, name, integer(f"labels.{name}", getattr(self, name), lo, hi))
         if self.clearance_cutoff <= self.clearance:
@@ -99,7 +103,7 @@ def ik_configs(labels: LabelConfig) -> dict:
     return {
         "fresh": IKConfig(seed_count=labels.ik_seeds, **common),
         "track": IKConfig(seed_count=0, **common),
-        "chain": IKConfig(seed_count=labels.ik_seeds, select="nearest", **common),
+        "chain": IKConfig(seed_count=labels.chain_seeds, select="nearest", **common),
     }
 
 

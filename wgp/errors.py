@@ -10,7 +10,7 @@ One rule picks the type of a bad value:
 
 `warp_kernels.ik.IKConfig` is a launcher argument, so a bad option raises the kernel-level
 `InputError`. wgp never passes it a value the user chose unchecked: every `[labels]` field it is
-built from (`ik_pos_tol`, `ik_rot_tol`, `ik_max_iters`, `ik_track_iters`, `ik_seeds`, `ik_rng_seed`,
+built from (`ik_pos_tol`, `ik_rot_tol`, `ik_max_iters`, `ik_track_iters`, `ik_seeds`, `chain_seeds`, `ik_rng_seed`,
 `max_joint_jump`) is range-checked by `wgp.context.LabelConfig` first, as a `ConfigError`, within
 the ranges IKConfig accepts.
 

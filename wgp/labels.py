@@ -16,9 +16,10 @@ The paper's "Labels" section (raw flags, place sweep S = P(f)→G(f) sampled in 
     y_ik  = ik
     y_col = not ((ik and pt_collision) or (not ik and col_collision)); -1 where that is unknown.
 The paper's "Ground Truth Labels" section (one fixed branch, chained over the six waypoints):
-    q_waypoints    the chain: P(i) from seeds (the first that converges, in the fixed seed order), each
-                   later waypoint warm-started from the previous solution, falling back to the converged
-                   solution of `ik_seeds` starts nearest (max-abs joint change) to it; NaN where unsolved.
+    q_waypoints    the chain: P(i) = the converged solution of `chain_seeds` starts nearest (max-abs joint
+                   change) the mid-range configuration, which is tried first; each later waypoint warm-started
+                   from the previous solution, falling back to the converged solution of `chain_seeds` starts
+                   nearest to it; NaN where unsolved.
     y_ik_gt        IK solutions at all six waypoints (joint-space segments between in-limit solutions
                    are within the (convex, box) limits).
     y_col_gt       1 = the joint-space segments L(i)→L(f)→P(f)→G(f) of the chain, sampled at
@@ -79,7 +80,7 @@ from .template import SEGMENTS, template_path, template_waypoints
 
 __all__ = ["LABELLER_VERSION", "make_label_context", "label_definition", "label_shard", "pick_side", "pick_feasible"]
 
-LABELLER_VERSION = 3
+LABELLER_VERSION = 4
 """Bumped whenever the label definition changes in a way no config field expresses; part of a run's identity."""
 make_label_context = make_robot_context
 """The labeller's per-worker context (the `wgp.pipeline` labeller protocol): `wgp.context.make_robot_context`."""
@@ -198,8 +199,8 @@ def _check_inputs(picks: dict, pairs: dict):
 def _chain(ctx: RobotContext, targets: np.ndarray, q_prev: np.ndarray, keys: np.ndarray, salt: int) -> tuple:
     """Chain IK through waypoints (batch, K, 7) from q_prev (batch, dof), NaN where a row has no start.
 
-    Each waypoint is warm-started from the previous solution; where that does not converge, the converged
-    solution of `ik_seeds` starts nearest to the previous one is kept. A row stops at its first unsolved
+    Each waypoint is warm-started from the previous solution (q_prev for the first); where that does not converge,
+    the converged solution of `chain_seeds` starts nearest to the previous one is kept. A row stops at its first unsolved
     waypoint, or before a certified unreachable one (not solved: it would fail). Returns q (batch, K, dof)
     (NaN where unsolved) and ok (batch, K).
     """
@@ -431,13 +432,12 @@ def label_shard(ctx: RobotContext, picks: dict, pairs: dict) -> dict:
     W_place = template_waypoints(T_W_Oi[r], T_W_Of, T_O_G[r], tcfg, "collision")[:, 1:]  # L(f), P(f), G(f)
     ctx.timings["template"] += time.perf_counter() - t0
 
-    # The ground-truth chain: P(i) = the pick track's first sample (a fresh solve), then G(i), L(i) per pick,
-    # then L(f), P(f), G(f) per pair.
-    q_P_i = np.where(ik_p["success"][:, :1], ik_p["q"][:, 0], np.nan).astype(np.float32)
-    q_pick, _ = _chain(ctx, W_pick[:, 1:], q_P_i, key_pick, SALT_CHAIN)
-    q_L_i = q_pick[r, -1]
-    q_place, _ = _chain(ctx, W_place, q_L_i, key_pair, SALT_CHAIN + 2)
-    q_wp = np.concatenate([np.broadcast_to(q_P_i[r, None], (m, 1, 7)), q_pick[r], q_place], axis=1)  # (m, 6, 7)
+    # The ground-truth chain from the mid-range configuration: P(i) (the converged solution nearest it), G(i), L(i)
+    # per pick, then L(f), P(f), G(f) per pair.
+    q_mid = np.tile(0.5 * (ctx.robot.q_lower + ctx.robot.q_upper), (len(T_W_Oi), 1)).astype(np.float32)
+    q_pick, _ = _chain(ctx, W_pick, q_mid, key_pick, SALT_CHAIN)
+    q_place, _ = _chain(ctx, W_place, q_pick[r, -1], key_pair, SALT_CHAIN + 3)
+    q_wp = np.concatenate([q_pick[r], q_place], axis=1)  # (m, 6, 7)
     ok_wp = ~np.isnan(q_wp[..., 0])
     q_gt, row_gt, seg_gt = _joint_segments(q_wp[:, 2:], lcfg.gt_joint_step)  # L(i) -> L(f) -> P(f) -> G(f)
     tol_gt = np.where(seg_gt == 2, lcfg.support_tol, 0.0).astype(np.float32)  # P(f) -> G(f): slides onto its support
