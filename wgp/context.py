@@ -51,8 +51,9 @@ class LabelConfig:
     ik_track_iters: int = 30
     """LM iterations per warm-started sample (path tracking and chained waypoints), in [1, 1000]."""
     ik_seeds: int = 16
-    """IK starts per fresh solve (at P(i), at G(f), and a chain's fallback), in [1, 1024]. 16 solve 99.9 %
-    of random reachable targets (32: 99.99 %) at half the cost on unreachable ones, which try every seed."""
+    """IK starts per fresh solve (the pick track at P(i), the place search at G(f) and P(f)), in [1, 1024].
+    16 solve 99.9 % of random reachable targets (32: 99.99 %) at half the cost on unreachable ones, which try
+    every seed."""
     ik_starts: int = 32
     """Distinct branches tried on the place sweep before ik = 0, in [1, 64]: each is the first converged
     of the next `ik_seeds` starts at G(f), tracked to P(f); tried only while the row still fails."""
