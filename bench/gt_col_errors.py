@@ -5,7 +5,10 @@
 On a seeded sample of the run's test rows with a known `y_col_gt`, the stored branch `q_waypoints` is re-swept one
 segment at a time (L(i)→L(f), L(f)→P(f), P(f)→G(f); the labeller's joint step, sweep and support tolerance), and the
 model's COL head (threshold 0.5) is read against the first segment that collides. The re-swept label must agree with
-the stored one on ≥ 99 % of the rows (it is the same sweep, split into segments), else the script stops.
+the stored one on ≥ 99 % of the rows (it is the same sweep, split into segments), else the script stops. Last, the
+accuracy on the rows whose whole template is IK-feasible in Cartesian space (`ik_full`: one branch tracks every 1 cm /
+5° sample of P(i) → … → G(f), the paper's "straight-line Cartesian interpolation") and on the rest, whose six
+waypoints the chain solves but whose straight-line path no branch tracks.
 """
 
 import argparse
@@ -48,7 +51,7 @@ def main(argv=None) -> int:
     pred = _predict(model, blocks, rows)[:, 1] >= 0.5
 
     ds = open_dataset(args.data)
-    cols = ds.to_numpy(["q_waypoints", "T_Oi_G"])
+    cols = ds.to_numpy(["q_waypoints", "T_Oi_G", "ik_full"])
     config = run_config_from_dict(ds.manifest["config"])
     ctx = make_label_context(plan_run(config).scene, template=config.template, labels=config.labels)
     q, row, seg = _joint_segments(cols["q_waypoints"][rows, 2:], config.labels.gt_joint_step)  # L(i) .. G(f)
@@ -71,6 +74,9 @@ def main(argv=None) -> int:
     r = first == -1
     print(f"collision-free: {r.mean():.3f} of the rows; predicted colliding on {np.mean(~pred[r]):.3f} of them "
           f"({np.sum(~pred[r])} rows, {np.sum(~pred[r]) / max(errors, 1):.0%} of the errors)")
+    cartesian = cols["ik_full"][rows]
+    for name, r in (("whole template IK-feasible in Cartesian space", cartesian), ("the rest", ~cartesian)):
+        print(f"{name}: {r.mean():.3f} of the rows (collision-free {free[r].mean():.3f}); accuracy {np.mean(pred[r] == free[r]):.4f}")
     return 0
 
 

@@ -1,0 +1,92 @@
+"""An experiment (issue 20, item 5): which inputs does the Ground Truth COL head lack? Trains main with more inputs
+appended to its pose block, in this process only:
+
+    python bench/extra_inputs.py --inputs gripper --data runs/paper4 --out runs/main_gt_gripper --epochs 40
+    python bench/extra_inputs.py --inputs branch --data runs/paper4 --out runs/main_gt_branch --epochs 40
+
+- `gripper` (18 more inputs): the gripper's world pose at pick and at place (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position
+  normalised like the object's, and the rotation encoding), which the three pose blocks imply but only through a
+  product of transforms.
+- `branch` (28 more inputs): the stored chain's joint configurations at L(i), L(f), P(f), G(f) (`q_waypoints`, each
+  joint scaled from its limits to [−1, 1]; 0 where unsolved). Not a model: the labeller computes them, no model is
+  given them. It bounds what knowing the branch is worth. Its IK figure means nothing (an unsolved waypoint shows).
+
+The run it writes can be scored only here; it is a measurement, not a variant. Compare its test metrics with
+`wgp train --target gt --epochs 40` on the same data.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import wgp.features as features  # noqa: E402
+import wgp.train as train  # noqa: E402
+from wgp.dataset import open_dataset  # noqa: E402
+from wgp.robot import load_robot  # noqa: E402
+from wgp.transforms import pose_mul, quat_to_matrix  # noqa: E402
+
+_encode, _dims = features.encode, features.FeatureSpec.dims
+
+
+def gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
+    """(n, 2 (3 + rot_dim)): the gripper's world pose at pick and at place, encoded like the object poses."""
+    grasp = np.asarray(T_Oi_G, np.float64).reshape(-1, 7)
+    extra = []
+    for T_W_O in (T_W_Oi, T_W_Of):
+        T_W_G = pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp)
+        extra += [(T_W_G[:, :3] - norm.world_centre) / norm.world_scale,
+                  features.rotation_encode(quat_to_matrix(T_W_G[:, 3:]), spec.rotation)]
+    return np.concatenate(extra, axis=1)
+
+
+def branch_configurations(data) -> np.ndarray:
+    """(n, 28): the chain's configurations at L(i), L(f), P(f), G(f), scaled from the joint limits to [−1, 1], 0 where
+    unsolved."""
+    robot = load_robot()
+    q = open_dataset(data).to_numpy(["q_waypoints"])["q_waypoints"][:, 2:]  # (n, 4, 7)
+    scaled = 2 * (q - robot.q_lower) / (robot.q_upper - robot.q_lower) - 1
+    return np.nan_to_num(scaled, nan=0.0).reshape(len(q), -1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--inputs", required=True, choices=["gripper", "branch"])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--target", default="gt", choices=["paper", "gt", "exec"])
+    ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    branch = branch_configurations(args.data) if args.inputs == "branch" else None
+    width = branch.shape[1] if branch is not None else None
+
+    def dims(spec) -> dict:
+        d = dict(_dims.fget(spec))
+        d["pose"] += width if width is not None else 2 * (3 + spec.rot_dim)
+        return d
+
+    def encode(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict:
+        out = _encode(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta)
+        if branch is not None:
+            if len(out["pose"]) != len(branch):  # train encodes the whole dataset, in its row order, once
+                raise RuntimeError("the branch inputs are known for the dataset's rows only")
+            extra = branch
+        else:
+            extra = gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of)
+        out["pose"] = np.concatenate([out["pose"], extra], axis=1).astype(np.float32)
+        return out
+
+    features.FeatureSpec.dims = property(dims)
+    train.encode = encode
+    info = train.train_model(args.data, args.out, train.TrainConfig(target=args.target, max_epochs=args.epochs, threads=args.threads))
+    for head, m in info["test_metrics"].items():
+        print(f"{head}: accuracy {m['accuracy']:.4f}, balanced {m['balanced_accuracy']:.4f}, AUROC {m['auroc']:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
