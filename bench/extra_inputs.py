@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     ap.add_argument("--target", default="gt", choices=["paper", "gt", "exec"])
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--split", default="route", choices=list(train.SPLITS), help="as `wgp train --split`")
+    ap.add_argument("--stop-on", default="loss", choices=list(train.STOP_ON), help="as `wgp train --stop-on`")
+    ap.add_argument("--base-turn", type=float, default=0.0, help="as `wgp train --base-turn` (gripper inputs only)")
     args = ap.parse_args(argv)
     branch = branch_configurations(args.data) if args.inputs == "branch" else None
     width = branch.shape[1] if branch is not None else None
@@ -82,7 +85,9 @@ def main(argv=None) -> int:
 
     features.FeatureSpec.dims = property(dims)
     train.encode = encode
-    info = train.train_model(args.data, args.out, train.TrainConfig(target=args.target, max_epochs=args.epochs, threads=args.threads))
+    info = train.train_model(args.data, args.out, train.TrainConfig(
+        target=args.target, max_epochs=args.epochs, threads=args.threads, split_kind=args.split, stop_on=args.stop_on,
+        base_turn=args.base_turn))
     for head, m in info["test_metrics"].items():
         print(f"{head}: accuracy {m['accuracy']:.4f}, balanced {m['balanced_accuracy']:.4f}, AUROC {m['auroc']:.4f}")
     return 0
