@@ -4,18 +4,20 @@ appended to its pose block, in this process only:
     python bench/extra_inputs.py --inputs gripper --data runs/paper4 --out runs/main_gt_gripper --epochs 40
     python bench/extra_inputs.py --inputs branch --data runs/paper4 --out runs/main_gt_branch --epochs 40
 
-- `gripper` (18 more inputs): the gripper's world pose at pick and at place (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position
+- `gripper` (18 more inputs with the 6d rotation, 14 with quat): the gripper's world pose at pick and at place (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position
   normalised like the object's, and the rotation encoding), which the three pose blocks imply but only through a
   product of transforms.
 - `branch` (28 more inputs): the stored chain's joint configurations at L(i), L(f), P(f), G(f) (`q_waypoints`, each
   joint scaled from its limits to [−1, 1]; 0 where unsolved). Not a model: the labeller computes them, no model is
   given them. It bounds what knowing the branch is worth. Its IK figure means nothing (an unsolved waypoint shows).
 
-The run it writes can be scored only here; it is a measurement, not a variant. Compare its test metrics with
-`wgp train --target gt --epochs 40` on the same data.
+The run it writes can be scored only here (its run.json does not know the extra inputs; `extra_inputs.json` in --out
+marks it, and an --out that other commands wrote is refused); it is a measurement, not a variant. Compare its test
+metrics with `wgp train --target gt --epochs 40` on the same data.
 """
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -25,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import wgp.features as features  # noqa: E402
 import wgp.train as train  # noqa: E402
-from wgp.dataset import open_dataset  # noqa: E402
+from wgp.dataset import TARGET_SETS, open_dataset  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
 from wgp.transforms import pose_mul, quat_to_matrix  # noqa: E402
 
@@ -57,13 +59,20 @@ def main(argv=None) -> int:
     ap.add_argument("--inputs", required=True, choices=["gripper", "branch"])
     ap.add_argument("--data", required=True)
     ap.add_argument("--out", required=True)
-    ap.add_argument("--target", default="gt", choices=["paper", "gt", "exec"])
+    ap.add_argument("--target", default="gt", choices=list(TARGET_SETS))
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--split", default="route", choices=list(train.SPLITS), help="as `wgp train --split`")
     ap.add_argument("--stop-on", default="loss", choices=list(train.STOP_ON), help="as `wgp train --stop-on`")
     ap.add_argument("--base-turn", type=float, default=0.0, help="as `wgp train --base-turn` (gripper inputs only)")
     args = ap.parse_args(argv)
+    if args.inputs == "branch" and args.base_turn:
+        ap.error("--base-turn turns the poses, not the branch's configurations: use it with --inputs gripper only")
+    out, marker = Path(args.out), Path(args.out) / "extra_inputs.json"
+    if out.exists() and any(out.iterdir()) and not marker.exists():
+        ap.error(f"{out} holds a run this script did not write; choose a new --out")
+    if marker.exists() and json.loads(marker.read_text())["inputs"] != args.inputs:
+        ap.error(f"{out} was trained with --inputs {json.loads(marker.read_text())['inputs']}; choose a new --out")
     branch = branch_configurations(args.data) if args.inputs == "branch" else None
     width = branch.shape[1] if branch is not None else None
 
@@ -83,11 +92,15 @@ def main(argv=None) -> int:
         out["pose"] = np.concatenate([out["pose"], extra], axis=1).astype(np.float32)
         return out
 
-    features.FeatureSpec.dims = property(dims)
-    train.encode = encode
-    info = train.train_model(args.data, args.out, train.TrainConfig(
-        target=args.target, max_epochs=args.epochs, threads=args.threads, split_kind=args.split, stop_on=args.stop_on,
-        base_turn=args.base_turn))
+    out.mkdir(parents=True, exist_ok=True)
+    marker.write_text(json.dumps({"inputs": args.inputs}) + "\n")
+    features.FeatureSpec.dims, train.encode = property(dims), encode
+    try:
+        info = train.train_model(args.data, args.out, train.TrainConfig(
+            target=args.target, max_epochs=args.epochs, threads=args.threads, split_kind=args.split, stop_on=args.stop_on,
+            base_turn=args.base_turn))
+    finally:
+        features.FeatureSpec.dims, train.encode = _dims, _encode
     for head, m in info["test_metrics"].items():
         print(f"{head}: accuracy {m['accuracy']:.4f}, balanced {m['balanced_accuracy']:.4f}, AUROC {m['auroc']:.4f}")
     return 0

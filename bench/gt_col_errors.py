@@ -6,9 +6,10 @@ On a seeded sample of the run's test rows with a known `y_col_gt`, the stored br
 segment at a time (L(i)→L(f), L(f)→P(f), P(f)→G(f); the labeller's joint step, sweep and support tolerance), and the
 model's COL head (threshold 0.5) is read against the first segment that collides. The re-swept label must agree with
 the stored one on ≥ 99 % of the rows (it is the same sweep, split into segments), else the script stops. Last, the
-accuracy on the rows whose whole template is IK-feasible in Cartesian space (`ik_full`: one branch tracks every 1 cm /
-5° sample of P(i) → … → G(f), the paper's "straight-line Cartesian interpolation") and on the rest, whose six
-waypoints the chain solves but whose straight-line path no branch tracks.
+accuracy on the rows whose whole template is IK-feasible in Cartesian space (`ik_full`: the labeller's one branch
+tracks every 1 cm / 5° sample of P(i) → … → G(f), the paper's "straight-line Cartesian interpolation") and on the
+rest, whose waypoints L(i) … G(f) the chain solves (as every known y_col_gt needs) but whose straight-line path the
+labeller's branch does not track.
 """
 
 import argparse
@@ -26,25 +27,25 @@ from wgp.dataset import open_dataset  # noqa: E402
 from wgp.features import feature_spec  # noqa: E402
 from wgp.labels import _joint_segments, _path_hits, make_label_context  # noqa: E402
 from wgp.pipeline import plan_run  # noqa: E402
-from wgp.train import _load, _normalization, _predict, load_model  # noqa: E402
+from wgp.train import _load, _normalization, _predict, load_model, run_split  # noqa: E402
 
 SEGMENTS = ("L(i)->L(f)", "L(f)->P(f)", "P(f)->G(f)")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ckpt", required=True, help="a `wgp train --target gt` run (route split)")
+    ap.add_argument("--ckpt", required=True, help="a `wgp train --target gt` run")
     ap.add_argument("--data", required=True, help="its label dataset")
     ap.add_argument("--rows", type=int, default=20000, help="test rows sampled")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     print(machine_info())
     model, info = load_model(args.ckpt)
-    if info["target"] != "gt" or info["train"].get("split_kind", "route") != "route":
-        ap.error(f"--ckpt must be a route-split run on --target gt, got target {info['target']!r}")
+    if info["target"] != "gt":
+        ap.error(f"--ckpt must be a `wgp train --target gt` run, got target {info['target']!r}")
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    blocks, y, routes = _load(args.data, spec, "gt", _normalization(info))[:3]
-    test = np.flatnonzero(np.isin(routes, info["split_routes"]["test"]))
+    blocks, y, routes, keys = _load(args.data, spec, "gt", _normalization(info))[:4]
+    test = run_split(info, routes, keys)["test"]
     known = test[y[test, 1] >= 0]
     rows = np.sort(np.random.default_rng(args.seed).choice(known, min(args.rows, known.size), replace=False))
     free = y[rows, 1] == 1
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
     r = first == -1
     print(f"collision-free: {r.mean():.3f} of the rows; predicted colliding on {np.mean(~pred[r]):.3f} of them "
           f"({np.sum(~pred[r])} rows, {np.sum(~pred[r]) / max(errors, 1):.0%} of the errors)")
-    cartesian = cols["ik_full"][rows]
+    cartesian = cols["ik_full"][rows] == 1  # a missing flag counts as not tracked
     for name, r in (("whole template IK-feasible in Cartesian space", cartesian), ("the rest", ~cartesian)):
         print(f"{name}: {r.mean():.3f} of the rows (collision-free {free[r].mean():.3f}); accuracy {np.mean(pred[r] == free[r]):.4f}")
     return 0

@@ -3,8 +3,8 @@ G(f) poses the reach certificate rules out.
 
     python bench/ik_errors.py --ckpt runs/table2_pose_turn/main-6d --data runs/paper
 
-The run's own test split (route or pose) is rebuilt from its run.json; the IK head is read at threshold 0.5 against
-the run's IK target. G(f) = ᵂT_Of ᴼⁱT_G in the robot base frame; `wgp.robot.ReachBound` with the labeller's
+The run's own test split (route or pose) is read from its run.json (`wgp.train.run_split`); the IK head is read at
+threshold 0.5 against the run's IK target. G(f) = ᵂT_Of ᴼⁱT_G in the robot base frame; `wgp.robot.ReachBound` with the labeller's
 tolerances certifies the poses no configuration reaches.
 """
 
@@ -22,14 +22,15 @@ from wgp.config import run_config_from_dict  # noqa: E402
 from wgp.dataset import open_dataset  # noqa: E402
 from wgp.features import feature_spec  # noqa: E402
 from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.train import _load, _normalization, _predict, load_model, make_split  # noqa: E402
+from wgp.train import _load, _normalization, _predict, load_model, run_split  # noqa: E402
 from wgp.transforms import pose_mul  # noqa: E402
 
 RADII = (0.0, 0.3, 0.5, 0.7, np.inf)  # m, from the base's z axis
 HEIGHTS = (-np.inf, 0.15, 0.20, np.inf)  # m
 
 
-def _rows(name: str, mask: np.ndarray, y: np.ndarray, wrong: np.ndarray) -> str:
+def _breakdown_line(name: str, mask: np.ndarray, y: np.ndarray, wrong: np.ndarray) -> str:
+    """One line on the rows `mask` of the (n,) test rows: their share, positive rate `y`, error rate `wrong`."""
     if not mask.any():
         return f"{name}: no rows"
     return (f"{name}: {mask.sum():,} rows ({mask.mean():.3f}), positives {y[mask].mean():.3f}, error rate "
@@ -45,9 +46,8 @@ def main(argv=None) -> int:
     model, info = load_model(args.ckpt)
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
     blocks, y, routes, keys, _, _, inputs = _load(args.data, spec, info["target"], _normalization(info))
-    t = info["train"]
-    kind = t.get("split_kind", "route")  # runs from before the pose split have none
-    test = make_split(kind, routes, keys, t["split"], t["seed"])["test"]
+    kind = info["train"].get("split_kind", "route")
+    test = run_split(info, routes, keys)["test"]
     y_ik = y[test, 0] == 1
     wrong = (_predict(model, blocks, test)[:, 0] >= 0.5) != y_ik
     print(f"{args.ckpt}: {kind} split, {test.size:,} test rows, IK accuracy {1 - wrong.mean():.4f} "
@@ -55,12 +55,12 @@ def main(argv=None) -> int:
     G_f = pose_mul(inputs["T_W_Of"][test].astype(np.float64), inputs["T_Oi_G"][test].astype(np.float64))
     labels = run_config_from_dict(open_dataset(args.data).manifest["config"]).labels
     ruled_out = reach_bound(load_robot()).unreachable(G_f, pos_tol=labels.ik_pos_tol, rot_tol=labels.ik_rot_tol)
-    print(_rows("G(f) ruled out by the reach certificate", ruled_out, y_ik, wrong))
+    print(_breakdown_line("G(f) ruled out by the reach certificate", ruled_out, y_ik, wrong))
     radius = np.linalg.norm(G_f[:, :2], axis=1)
     for lo, hi in zip(RADII[:-1], RADII[1:]):
-        print(_rows(f"G(f) {lo:.1f}-{hi:.1f} m from the base axis", (radius >= lo) & (radius < hi), y_ik, wrong))
+        print(_breakdown_line(f"G(f) {lo:.1f}-{hi:.1f} m from the base axis", (radius >= lo) & (radius < hi), y_ik, wrong))
     for lo, hi in zip(HEIGHTS[:-1], HEIGHTS[1:]):
-        print(_rows(f"G(f) at height {lo:.2f}-{hi:.2f} m", (G_f[:, 2] >= lo) & (G_f[:, 2] < hi), y_ik, wrong))
+        print(_breakdown_line(f"G(f) at height {lo:.2f}-{hi:.2f} m", (G_f[:, 2] >= lo) & (G_f[:, 2] < hi), y_ik, wrong))
     return 0
 
 

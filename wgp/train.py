@@ -185,6 +185,15 @@ def make_split(kind: str, routes: np.ndarray, keys: dict, fractions, seed: int) 
     return route_split(routes, fractions, seed) if kind == "route" else pose_split(keys, fractions, seed)
 
 
+def run_split(info: dict, routes: np.ndarray, keys: dict) -> dict[str, np.ndarray]:
+    """The rows of each split of the trained run whose run.json is `info`, on the (n,) `routes` and `keys` of
+    its dataset: the routes it stored (route split), or the pose split made again from its seed."""
+    train_cfg = info["train"]
+    if train_cfg.get("split_kind", "route") == "route":  # runs from before the pose split have no split_kind
+        return {k: np.flatnonzero(np.isin(routes, v)) for k, v in info["split_routes"].items()}
+    return pose_split(keys, train_cfg["split"], train_cfg["seed"])
+
+
 def _episode_ids(keys: dict, columns) -> np.ndarray:
     """(n,) int id of each row's combination of `columns` (equal combinations, equal ids)."""
     return np.unique(np.stack([np.asarray(keys[c], np.float64) for c in columns], axis=1), axis=0, return_inverse=True)[1].reshape(-1)
@@ -571,15 +580,11 @@ def evaluate(run, data, *, split: str = "test") -> dict:
     model, info = load_model(run)
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
     blocks, y, routes, keys = _load(data, spec, info["target"], _normalization(info))[:4]  # not the inputs (~150 MB per 10⁶ rows)
-    train_cfg = info["train"]
-    kind = train_cfg.get("split_kind", "route")
+    kind = info["train"].get("split_kind", "route")
     if split == "all":
         rows, parts = np.arange(len(y)), None
     elif split in ("train", "val", "test"):
-        if kind == "route":
-            parts = {k: np.flatnonzero(np.isin(routes, v)) for k, v in info["split_routes"].items()}
-        else:
-            parts = pose_split(keys, train_cfg["split"], train_cfg["seed"])
+        parts = run_split(info, routes, keys)
         rows = parts[split]
     else:
         raise CheckpointError(f"split must be one of all, train, val, test, got {split!r}")
