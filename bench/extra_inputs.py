@@ -4,9 +4,9 @@ appended to its pose block, in this process only:
     python bench/extra_inputs.py --inputs gripper --data runs/paper4 --out runs/main_gt_gripper --epochs 40
     python bench/extra_inputs.py --inputs branch --data runs/paper4 --out runs/main_gt_branch --epochs 40
 
-- `gripper` (18 more inputs with the 6d rotation, 14 with quat): the gripper's world pose at pick and at place (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position
-  normalised like the object's, and the rotation encoding), which the three pose blocks imply but only through a
-  product of transforms.
+- `gripper` (18 more inputs with the 6d rotation, 14 with quat): the gripper's world pose at pick and at place
+  (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position normalised like the object's, and the rotation encoding), which the three
+  pose blocks imply but only through a product of transforms.
 - `branch` (28 more inputs): the stored chain's joint configurations at L(i), L(f), P(f), G(f) (`q_waypoints`, each
   joint scaled from its limits to [−1, 1]; 0 where unsolved). Not a model: the labeller computes them, no model is
   given them. It bounds what knowing the branch is worth. Its IK figure means nothing (an unsolved waypoint shows).
@@ -71,8 +71,9 @@ def main(argv=None) -> int:
     out, marker = Path(args.out), Path(args.out) / "extra_inputs.json"
     if out.exists() and any(out.iterdir()) and not marker.exists():
         ap.error(f"{out} holds a run this script did not write; choose a new --out")
-    if marker.exists() and json.loads(marker.read_text())["inputs"] != args.inputs:
-        ap.error(f"{out} was trained with --inputs {json.loads(marker.read_text())['inputs']}; choose a new --out")
+    trained_with = json.loads(marker.read_text())["inputs"] if marker.exists() else args.inputs
+    if trained_with != args.inputs:
+        ap.error(f"{out} was trained with --inputs {trained_with}; choose a new --out")
     branch = branch_configurations(args.data) if args.inputs == "branch" else None
     width = branch.shape[1] if branch is not None else None
 

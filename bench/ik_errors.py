@@ -4,8 +4,8 @@ G(f) poses the reach certificate rules out.
     python bench/ik_errors.py --ckpt runs/table2_pose_turn/main-6d --data runs/paper
 
 The run's own test split (route or pose) is read from its run.json (`wgp.train.run_split`); the IK head is read at
-threshold 0.5 against the run's IK target. G(f) = ᵂT_Of ᴼⁱT_G in the robot base frame; `wgp.robot.ReachBound` with the labeller's
-tolerances certifies the poses no configuration reaches.
+threshold 0.5 against the run's IK target. G(f) = ᵂT_Of ᴼⁱT_G in the robot base frame; `wgp.robot.ReachBound` with
+the labeller's tolerances certifies the poses no configuration reaches.
 """
 
 import argparse
