@@ -107,7 +107,7 @@ def train(
     stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
     base_turn: float = typer.Option(0.0, help=_TURN_HELP),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
-    epochs: int = typer.Option(200, min=1, help="Epoch budget (early stopping usually ends sooner)."),
+    epochs: int = typer.Option(80, min=1, help="Epoch budget (early stopping usually ends sooner)."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
     trunk: str = typer.Option(None, help="Trunk widths, comma-separated (default 128,128,64; a wider one such as 256,256,128 is ours, "
@@ -171,7 +171,7 @@ def ablate(
     stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
     base_turn: float = typer.Option(0.0, help=_TURN_HELP),
     seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
-    epochs: int = typer.Option(200, min=1, help="Epoch budget per run."),
+    epochs: int = typer.Option(80, min=1, help="Epoch budget per run."),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
     overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Retrain every run in --out (without it, a rerun "

@@ -192,6 +192,21 @@ def test_bad_config_and_checkpoints(run, data, tmp_path):
     assert evaluate(out, data)["ik"]["accuracy"] > 0.95
 
 
+def test_cli_defaults_build_the_library_defaults():
+    """`wgp train` and `wgp ablate` with no options train what `TrainConfig()` names (the CLI writes its defaults
+    again so that it need not import torch: this keeps the two copies equal)."""
+    import inspect
+
+    from cli import learn
+
+    for command in (learn.train, learn.ablate):
+        given = {name: p.default.default for name, p in inspect.signature(command).parameters.items()}
+        cfg = learn._config(given.get("variant", learn.Variant.main), given.get("rot", learn.Rot.sixd), given["target"],
+                            given["seed"], given["epochs"], given["batch_size"], given["threads"], given["split"],
+                            given["stop_on"], given["base_turn"], given.get("trunk"))
+        assert cfg == TrainConfig(), command.__name__
+
+
 def test_cli_ablate_on_a_quick_preset_dataset_writes_table2(tmp_path):
     """`wgp label --preset quick`, `wgp exec-sim` of 3 candidates, then `wgp ablate` in CI size: six runs and
     Table 2 (md + csv); rerun with `--exec`, it adds the trajectory half without retraining; with other settings, it

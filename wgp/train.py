@@ -88,8 +88,9 @@ class TrainConfig:
     """Global gradient-norm clip, in (0, 100]."""
     warmup_epochs: int = 5
     """Linear warm-up epochs, in [0, 1000]."""
-    max_epochs: int = 200
-    """Epoch budget (the cosine decay reaches 0 here), in [1, 10000]."""
+    max_epochs: int = 80
+    """Epoch budget (the cosine decay reaches 0 here), in [1, 10000]. 80 (ours: the paper gives none) scores as 200
+    do on the paper's targets and keeps main on 10⁶ rows within 15 min up to 10.6 s an epoch (docs/model.md)."""
     patience: int = 10
     """Early stopping: epochs without a better validation loss, in [1, 1000]."""
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
