@@ -7,6 +7,11 @@ appended to its pose block, in this process only:
 - `gripper` (18 more inputs with the 6d rotation, 14 with quat): the gripper's world pose at pick and at place
   (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position normalised like the object's, and the rotation encoding), which the three
   pose blocks imply but only through a product of transforms.
+- `gripper_cyl` (16 more with 6d, 12 with quat): the same two gripper poses seen from the robot base's z axis: their
+  distance from it and height (over the workspace's scale), and the rotation turned back by the azimuth of the
+  position (ᴿz(−φ) ᵂR_G). Joint 1 is that axis, so these inputs do not change when the task turns about it, nor does
+  IK feasibility; a nearest-neighbour lookup on them scores the pose split's IK far above the model
+  (`bench/ik_errors.py`).
 - `branch` (28 more inputs): the stored chain's joint configurations at L(i), L(f), P(f), G(f) (`q_waypoints`, each
   joint scaled from its limits to [−1, 1]; 0 where unsolved). Not a model: the labeller computes them, no model is
   given them. It bounds what knowing the branch is worth. Its IK figure means nothing (an unsolved waypoint shows).
@@ -45,6 +50,31 @@ def gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
     return np.concatenate(extra, axis=1)
 
 
+def about_base_axis(T_W_G) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 2) distance from the base's z axis and height (m), and (n, 3, 3) rotation turned back about that axis by
+    the position's azimuth φ (ᴿz(−φ) ᵂR_G), of (n, 7) world poses: neither changes when the pose turns about the axis."""
+    T_W_G = np.asarray(T_W_G, np.float64).reshape(-1, 7)
+    phi = np.arctan2(T_W_G[:, 1], T_W_G[:, 0])
+    c, s = np.cos(phi), np.sin(phi)
+    R_back = np.zeros((len(phi), 3, 3))
+    R_back[:, 0, 0], R_back[:, 0, 1], R_back[:, 1, 0], R_back[:, 1, 1], R_back[:, 2, 2] = c, s, -s, c, 1.0
+    return np.stack([np.hypot(T_W_G[:, 0], T_W_G[:, 1]), T_W_G[:, 2]], axis=1), R_back @ quat_to_matrix(T_W_G[:, 3:])
+
+
+def gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
+    """(n, 2 (2 + rot_dim)): the gripper's pose at pick and at place seen from the base's z axis (`about_base_axis`,
+    distance and height over `norm.world_scale`): unchanged by a turn about that axis."""
+    grasp = np.asarray(T_Oi_G, np.float64).reshape(-1, 7)
+    extra = []
+    for T_W_O in (T_W_Oi, T_W_Of):
+        radius_height, R = about_base_axis(pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp))
+        extra += [radius_height / norm.world_scale[2], features.rotation_encode(R, spec.rotation)]
+    return np.concatenate(extra, axis=1)
+
+
+INPUTS = {"gripper": gripper_poses, "gripper_cyl": gripper_poses_about_base}  # the pose-derived inputs
+
+
 def branch_configurations(data) -> np.ndarray:
     """(n, 28): the chain's configurations at L(i), L(f), P(f), G(f), scaled from the joint limits to [−1, 1], 0 where
     unsolved."""
@@ -56,7 +86,7 @@ def branch_configurations(data) -> np.ndarray:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--inputs", required=True, choices=["gripper", "branch"])
+    ap.add_argument("--inputs", required=True, choices=[*INPUTS, "branch"])
     ap.add_argument("--data", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--target", default="gt", choices=list(TARGET_SETS))
@@ -67,7 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--base-turn", type=float, default=0.0, help="as `wgp train --base-turn` (gripper inputs only)")
     args = ap.parse_args(argv)
     if args.inputs == "branch" and args.base_turn:
-        ap.error("--base-turn turns the poses, not the branch's configurations: use it with --inputs gripper only")
+        ap.error("--base-turn turns the poses, not the branch's configurations: use it with --inputs gripper or gripper_cyl")
     out, marker = Path(args.out), Path(args.out) / "extra_inputs.json"
     if out.exists() and any(out.iterdir()) and not marker.exists():
         ap.error(f"{out} holds a run this script did not write; choose a new --out")
@@ -79,7 +109,7 @@ def main(argv=None) -> int:
 
     def dims(spec) -> dict:
         d = dict(_dims.fget(spec))
-        d["pose"] += width if width is not None else 2 * (3 + spec.rot_dim)
+        d["pose"] += width if width is not None else 2 * ({"gripper": 3, "gripper_cyl": 2}[args.inputs] + spec.rot_dim)
         return d
 
     def encode(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict:
@@ -89,7 +119,7 @@ def main(argv=None) -> int:
                 raise RuntimeError("the branch inputs are known for the dataset's rows only")
             extra = branch
         else:
-            extra = gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of)
+            extra = INPUTS[args.inputs](spec, norm, T_W_Oi, T_Oi_G, T_W_Of)
         out["pose"] = np.concatenate([out["pose"], extra], axis=1).astype(np.float32)
         return out
 
