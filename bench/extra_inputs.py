@@ -34,7 +34,7 @@ import wgp.features as features  # noqa: E402
 import wgp.train as train  # noqa: E402
 from wgp.dataset import TARGET_SETS, open_dataset  # noqa: E402
 from wgp.robot import load_robot  # noqa: E402
-from wgp.transforms import pose_mul, quat_to_matrix  # noqa: E402
+from wgp.transforms import about_z_axis, pose_mul, quat_to_matrix  # noqa: E402
 
 _encode, _dims = features.encode, features.FeatureSpec.dims
 
@@ -50,24 +50,13 @@ def gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
     return np.concatenate(extra, axis=1)
 
 
-def about_base_axis(T_W_G) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 2) distance from the base's z axis and height (m), and (n, 3, 3) rotation turned back about that axis by
-    the position's azimuth φ (ᴿz(−φ) ᵂR_G), of (n, 7) world poses: neither changes when the pose turns about the axis."""
-    T_W_G = np.asarray(T_W_G, np.float64).reshape(-1, 7)
-    phi = np.arctan2(T_W_G[:, 1], T_W_G[:, 0])
-    c, s = np.cos(phi), np.sin(phi)
-    R_back = np.zeros((len(phi), 3, 3))
-    R_back[:, 0, 0], R_back[:, 0, 1], R_back[:, 1, 0], R_back[:, 1, 1], R_back[:, 2, 2] = c, s, -s, c, 1.0
-    return np.stack([np.hypot(T_W_G[:, 0], T_W_G[:, 1]), T_W_G[:, 2]], axis=1), R_back @ quat_to_matrix(T_W_G[:, 3:])
-
-
 def gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
-    """(n, 2 (2 + rot_dim)): the gripper's pose at pick and at place seen from the base's z axis (`about_base_axis`,
-    distance and height over `norm.world_scale`): unchanged by a turn about that axis."""
+    """(n, 2 (2 + rot_dim)): the gripper's pose at pick and at place seen from the base's z axis
+    (`wgp.transforms.about_z_axis`, distance and height over `norm.world_scale`): unchanged by a turn about that axis."""
     grasp = np.asarray(T_Oi_G, np.float64).reshape(-1, 7)
     extra = []
     for T_W_O in (T_W_Oi, T_W_Of):
-        radius_height, R = about_base_axis(pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp))
+        radius_height, R = about_z_axis(pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp))
         extra += [radius_height / norm.world_scale[2], features.rotation_encode(R, spec.rotation)]
     return np.concatenate(extra, axis=1)
 

@@ -8,8 +8,8 @@ threshold 0.5 against the run's IK target. G(f) = ᵂT_Of ᴼⁱT_G in the robot
 the labeller's tolerances certifies the poses no configuration reaches.
 
 Beside the model, a lookup (ours) that could explain it: each test row takes the IK target of the training row whose
-G(f) is nearest once both are seen from the base's z axis (distance from it, height, and the rotation turned back by
-the azimuth, `extra_inputs.about_base_axis`; 1 cm weighs as 0.1 of a rotation-matrix entry). Joint 1 is that axis, so
+G(f) is nearest once both are seen from the base's z axis (`wgp.train.nearest_ik_scores`: distance from it, height,
+and the rotation turned back by the azimuth; 1 cm weighs as 0.1 of a rotation-matrix entry). Joint 1 is that axis, so
 IK feasibility does not change under the turn this view forgets.
 """
 
@@ -23,27 +23,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine_info  # noqa: E402
-from extra_inputs import about_base_axis  # noqa: E402
-from scipy.spatial import cKDTree  # noqa: E402
 from wgp.config import run_config_from_dict  # noqa: E402
 from wgp.dataset import open_dataset  # noqa: E402
 from wgp.features import feature_spec  # noqa: E402
 from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.train import _load, _normalization, _predict, load_model, run_split  # noqa: E402
+from wgp.train import _load, _normalization, _predict, gripper_about_base, load_model, nearest_ik_scores, run_split  # noqa: E402
 from wgp.transforms import pose_mul  # noqa: E402
 
 RADII = (0.0, 0.3, 0.5, 0.7, np.inf)  # m, from the base's z axis
 HEIGHTS = (-np.inf, 0.15, 0.20, np.inf)  # m
-POSITION_WEIGHT = 10.0  # rotation-matrix units per metre in the nearest-row lookup (1 cm weighs as 0.1)
-
-
-def _about_base_features(G: np.ndarray) -> np.ndarray:
-    """(n, 8): distance from the base axis and height (× `POSITION_WEIGHT`) and the first two columns of the rotation
-    turned back by the azimuth, of (n, 7) gripper poses: unchanged by a turn about the base's z axis."""
-    radius_height, R = about_base_axis(G)
-    return np.concatenate([POSITION_WEIGHT * radius_height, R[:, :, 0], R[:, :, 1]], axis=1)
-
-
 def _balanced(wrong: np.ndarray, y: np.ndarray) -> float:
     return 0.5 * (1 - wrong[y].mean() + 1 - wrong[~y].mean())
 
@@ -67,18 +55,16 @@ def main(argv=None) -> int:
     blocks, y, routes, keys, _, _, inputs = _load(args.data, spec, info["target"], _normalization(info))
     kind = info["train"].get("split_kind", "route")
     split = run_split(info, routes, keys)
-    test, train = split["test"], split["train"][y[split["train"], 0] >= 0]
+    test = split["test"]
     y_ik = y[test, 0] == 1
     wrong = (_predict(model, blocks, test)[:, 0] >= 0.5) != y_ik
     print(f"{args.ckpt}: {kind} split, {test.size:,} test rows, IK accuracy {1 - wrong.mean():.4f}, balanced "
           f"{_balanced(wrong, y_ik):.4f} ({wrong.sum()} errors: {np.sum(wrong & ~y_ik)} false feasible, "
           f"{np.sum(wrong & y_ik)} false infeasible)")
-    G = pose_mul(inputs["T_W_Of"].astype(np.float64), inputs["T_Oi_G"].astype(np.float64))
-    G_f = G[test]
-    nearest = cKDTree(_about_base_features(G[train])).query(_about_base_features(G_f), k=1)[1]
-    lookup_wrong = (y[train[nearest], 0] == 1) != y_ik
+    lookup_wrong = (nearest_ik_scores(gripper_about_base(inputs), y, split["train"], test) >= 0.5) != y_ik
     print(f"lookup (ours): the IK target of the training row whose G(f), seen from the base axis, is nearest: "
           f"accuracy {1 - lookup_wrong.mean():.4f}, balanced {_balanced(lookup_wrong, y_ik):.4f}")
+    G_f = pose_mul(inputs["T_W_Of"][test].astype(np.float64), inputs["T_Oi_G"][test].astype(np.float64))
     labels = run_config_from_dict(open_dataset(args.data).manifest["config"]).labels
     ruled_out = reach_bound(load_robot()).unreachable(G_f, pos_tol=labels.ik_pos_tol, rot_tol=labels.ik_rot_tol)
     print(_breakdown_line("G(f) ruled out by the reach certificate", ruled_out, y_ik, wrong))

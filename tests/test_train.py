@@ -17,8 +17,11 @@ from wgp.train import (
     _loss,
     evaluate,
     load_model,
+    gripper_about_base,
     lookup_baseline,
     lookup_scores,
+    nearest_ik_lookup,
+    nearest_ik_scores,
     pose_split,
     route_split,
     split_overlap,
@@ -377,6 +380,55 @@ def test_lookup_baseline_reads_the_finest_level_training_saw():
     np.testing.assert_allclose(lookup_scores(keys, y, train, test), [[2 / 3, 1 / 2], [2 / 4, 1 / 3], [3 / 5, 2 / 4]])
     m = lookup_baseline(keys, y, train, test)
     assert m["ik"]["n"] == 3 and m["col"]["n"] == 3
+
+
+def _z_turn(angle) -> np.ndarray:
+    return np.array([0.0, 0.0, 0.0, 0.0, 0.0, np.sin(angle / 2), np.cos(angle / 2)])
+
+
+def test_about_z_axis_forgets_the_azimuth_and_nothing_else():
+    from wgp.transforms import about_z_axis, pose_mul, quat_to_matrix
+
+    # (0, 0.5, 0.2) turned a quarter about z from (0.5, 0, 0.2): both read (0.5, 0.2) and the same rotation
+    a = np.array([0.5, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0])
+    b = pose_mul(_z_turn(np.pi / 2), a)
+    np.testing.assert_allclose(b[:3], [0.0, 0.5, 0.2], atol=1e-12)
+    (rh_a, R_a), (rh_b, R_b) = about_z_axis(a), about_z_axis(b)
+    np.testing.assert_allclose([rh_a, rh_b], [[0.5, 0.2], [0.5, 0.2]], atol=1e-12)
+    np.testing.assert_allclose(R_a, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(R_b, np.eye(3), atol=1e-12)
+    rng = np.random.default_rng(2)
+    q = rng.normal(size=(50, 4))
+    poses = np.concatenate([rng.uniform(-0.8, 0.8, (50, 3)), q / np.linalg.norm(q, axis=1, keepdims=True)], axis=1)
+    turned = pose_mul(np.stack([_z_turn(t) for t in rng.uniform(-np.pi, np.pi, 50)]), poses)
+    for x, y in zip(about_z_axis(poses), about_z_axis(turned)):
+        np.testing.assert_allclose(x, y, atol=1e-9)
+    tilted = pose_mul(poses, np.array([0.0, 0.0, 0.0, np.sin(0.1), 0.0, 0.0, np.cos(0.1)]))  # a turn about the pose's own x
+    assert np.all(np.abs(about_z_axis(tilted)[1] - about_z_axis(poses)[1]).max(axis=(1, 2)) > 0.05)
+    on_x = poses.copy()
+    on_x[:, 0], on_x[:, 1] = np.hypot(poses[:, 0], poses[:, 1]), 0.0  # azimuth 0: the rotation is read as it is
+    np.testing.assert_allclose(about_z_axis(on_x)[1], quat_to_matrix(on_x[:, 3:]), atol=1e-12)
+
+
+def test_nearest_ik_lookup_takes_the_nearest_training_row_seen_from_the_base():
+    from wgp.transforms import pose_mul
+
+    far = np.array([0.5, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0])
+    spun = pose_mul(pose_mul(_z_turn(np.pi / 2), far), _z_turn(0.3))  # at (0, 0.5, 0.2), spun 0.3 rad more
+    # training rows 0-2 (row 2: IK unknown, at test row 3's very pose); test row 3: row 0 turned a quarter about the
+    # base, whose world rotation lies nearer row 1's; test row 4: row 1 turned by -2 rad, 1 cm farther out
+    T_W_Of = np.stack([far, spun, pose_mul(_z_turn(np.pi / 2), far), pose_mul(_z_turn(np.pi / 2), far),
+                       pose_mul(_z_turn(-2.0), spun * [1.02, 1.02, 1, 1, 1, 1, 1])])
+    inputs = {"T_W_Of": T_W_Of, "T_Oi_G": np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (5, 1))}
+    y = np.array([[1, 1], [0, 1], [-1, 1], [1, 0], [0, 0]], np.int8)
+    train, test = np.array([0, 1, 2]), np.array([3, 4])
+    gripper = gripper_about_base(inputs)
+    np.testing.assert_allclose(nearest_ik_scores(gripper, y, train, test), [1.0, 0.0])
+    m = nearest_ik_lookup(gripper, y, train, test)
+    assert m["n"] == 2 and m["accuracy"] == 1.0
+    y_flipped = y.copy()
+    y_flipped[[0, 1], 0] = 1 - y_flipped[[0, 1], 0]
+    np.testing.assert_allclose(nearest_ik_scores(gripper, y_flipped, train, test), [0.0, 1.0])
 
 
 def test_early_stopping_on_balanced_accuracy_keeps_the_epoch_it_names(tmp_path):

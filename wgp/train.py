@@ -45,10 +45,10 @@ from .features import Normalization, encode, feature_spec
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
-from .transforms import pose_mul
+from .transforms import about_z_axis, pose_mul
 
 __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
-           "lookup_scores", "lookup_baseline", "train_model", "load_model", "evaluate",
+           "lookup_scores", "lookup_baseline", "gripper_about_base", "nearest_ik_scores", "nearest_ik_lookup", "train_model", "load_model", "evaluate",
            "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 HEADS = ("ik", "col")
@@ -236,6 +236,37 @@ def lookup_baseline(keys: dict, y: np.ndarray, train: np.ndarray, test: np.ndarr
     return {head: head_metrics(prob[:, k], y[test, k]) for k, head in enumerate(HEADS)}
 
 
+NEAREST_POSITION_WEIGHT = 10.0
+"""In `gripper_about_base`, what 1 m of distance or height weighs against one rotation-matrix entry (1 cm: 0.1)."""
+
+
+def gripper_about_base(inputs: dict) -> np.ndarray:
+    """(n, 8) float32: the gripper's pose at G(f), ᵂT_Of ᴼⁱT_G, seen from the robot base's z axis
+    (`wgp.transforms.about_z_axis`: distance and height × `NEAREST_POSITION_WEIGHT`, the rotation's first two
+    columns). inputs: {"T_W_Of", "T_Oi_G": (n, 7)}."""
+    radius_height, R = about_z_axis(pose_mul(inputs["T_W_Of"].astype(np.float64), inputs["T_Oi_G"].astype(np.float64)))
+    return np.concatenate([NEAREST_POSITION_WEIGHT * radius_height, R[:, :, 0], R[:, :, 1]], axis=1).astype(np.float32)
+
+
+def nearest_ik_scores(gripper: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray) -> np.ndarray:
+    """(len(test),) IK scores of a lookup (ours): the IK target of the training row whose `gripper_about_base`
+    coordinates are nearest (0.5 where no training row has one). Joint 1 is the base's z axis, so IK feasibility does
+    not depend on the azimuth these coordinates forget; on unseen poses (the pose split) this lookup beats the model
+    (docs/model.md). gripper: (n, 8) of all rows; y: (n, 2) targets."""
+    from scipy.spatial import cKDTree  # only here: `wgp rank` and the Ranker load this module too
+
+    known = train[y[train, 0] != UNKNOWN]
+    if len(known) == 0:
+        return np.full(len(test), 0.5)
+    nearest = cKDTree(gripper[known]).query(gripper[test], k=1)[1]
+    return (y[known[nearest], 0] == 1).astype(np.float64)
+
+
+def nearest_ik_lookup(gripper: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray) -> dict:
+    """IK `head_metrics` of `nearest_ik_scores` on the `test` rows."""
+    return head_metrics(nearest_ik_scores(gripper, y, train, test), y[test, 0])
+
+
 def head_metrics(prob: np.ndarray, y: np.ndarray) -> dict:
     """Metrics of one head at threshold 0.5 over the known rows (y in {0, 1}; UNKNOWN left out).
 
@@ -398,6 +429,7 @@ def _train_record(config: TrainConfig) -> dict:
 def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, keys, norm, identity, inputs = _load(data, spec, config.target)
+    gripper = gripper_about_base(inputs)
     inputs = inputs if config.base_turn else None  # only the base turn re-encodes them
     split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
@@ -487,6 +519,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         "test_metrics": {h: head_metrics(p_test[:, k], y[split["test"], k]) for k, h in enumerate(HEADS)},
         "test_overlap": split_overlap(keys, split["train"], split["test"]),
         "test_lookup": lookup_baseline(keys, y, split["train"], split["test"]),
+        "test_nearest_ik": nearest_ik_lookup(gripper, y, split["train"], split["test"]),
     }
     _save(model.state_dict(), out / "model.pt")
     write_json_atomic(out / MODEL_MANIFEST, info)
@@ -577,10 +610,11 @@ def evaluate(run, data, *, split: str = "test") -> dict:
     """Metrics per head ("ik", "col") of the run `run` on the dataset `data`: its `split` ("test", "val",
     "train": the run's stored routes, or the pose split made again from its seed), or "all" rows; the data's
     scene must match the run's normalisation. Also "split_kind"; and, on a split, "overlap"
-    (`split_overlap` with the training rows) and "lookup" (`lookup_baseline`'s metrics on the same rows)."""
+    (`split_overlap` with the training rows), "lookup" (`lookup_baseline`'s metrics on the same rows) and
+    "nearest_ik" (`nearest_ik_lookup`'s)."""
     model, info = load_model(run)
     spec = feature_spec(info["feature"]["variant"], info["feature"]["rotation"])
-    blocks, y, routes, keys = _load(data, spec, info["target"], _normalization(info))[:4]  # not the inputs (~150 MB per 10⁶ rows)
+    blocks, y, routes, keys, _, _, inputs = _load(data, spec, info["target"], _normalization(info))
     kind = info["train"].get("split_kind", "route")
     if split == "all":
         rows, parts = np.arange(len(y)), None
@@ -597,6 +631,7 @@ def evaluate(run, data, *, split: str = "test") -> dict:
     if parts is not None:
         out["overlap"] = split_overlap(keys, parts["train"], rows)
         out["lookup"] = lookup_baseline(keys, y, parts["train"], rows)
+        out["nearest_ik"] = nearest_ik_lookup(gripper_about_base(inputs), y, parts["train"], rows)
     return out
 
 
@@ -674,7 +709,7 @@ def _ablate(data, out: Path, config: TrainConfig, progress, overwrite: bool, tra
         if trajectory is not None:
             acc = trajectory(out / name)
             rows[-1].update(trajectory_ik=acc["ik"], trajectory_col=acc["col"])
-    return rows, info["test_lookup"]  # the same split for every run
+    return rows, {**info["test_lookup"], "nearest_ik": info.get("test_nearest_ik")}  # the same split for every run
 
 
 def _trained(run: Path, data, config: TrainConfig) -> dict | None:
@@ -707,7 +742,12 @@ def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict)
              f"{f'; rows turned about the base by up to ±{config.base_turn:g} rad, ours' if config.base_turn else ''}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
              "rows' positive rate of the same place episode (`wgp.train.lookup_baseline`), the simplest model of what "
              f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
-             f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f}). Trajectory set: accuracy "
+             f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f})."
+             + ("" if lookup.get("nearest_ik") is None else
+                f" The IK target of the training row whose G(f), seen from the base axis, is nearest (`wgp.train."
+                f"nearest_ik_lookup`, ours): IK {lookup['nearest_ik']['accuracy']:.3f} (balanced "
+                f"{lookup['nearest_ik']['balanced_accuracy']:.3f}).")
+             + " Trajectory set: accuracy "
              "on executed candidates (`wgp ablate --exec`; IK = gate and planner success, COL = no executed collision), "
              "– where not run.", "",
              "| run | Frms | Meta | Crn | Gpose | dims | IK | COL | paper IK | paper COL | IK AUROC | COL AUROC "

@@ -18,6 +18,7 @@ __all__ = [
     "quat_angle",
     "slerp",
     "pose_mul",
+    "about_z_axis",
     "pose_inv",
     "pose_apply",
     "pose_from_matrix",
@@ -151,6 +152,16 @@ def pose_mul(a, b) -> np.ndarray:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     p = a[..., :3] + quat_rotate(a[..., 3:], b[..., :3])
     return np.concatenate([p, quat_mul(a[..., 3:], b[..., 3:])], axis=-1)
+
+
+def about_z_axis(a) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 7) poses seen from the world z axis: (..., 2) distance from the axis and height (m), and (..., 3, 3)
+    rotation turned back by the position's azimuth φ, Rz(−φ) R. Neither changes when a pose turns about the axis."""
+    a = np.asarray(a, dtype=np.float64)
+    phi = np.arctan2(a[..., 1], a[..., 0])
+    c, s, zero, one = np.cos(phi), np.sin(phi), np.zeros_like(phi), np.ones_like(phi)
+    R_back = np.stack([np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)], -2)
+    return np.stack([np.hypot(a[..., 0], a[..., 1]), a[..., 2]], -1), R_back @ quat_to_matrix(a[..., 3:])
 
 
 def pose_inv(a) -> np.ndarray:
