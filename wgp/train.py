@@ -48,8 +48,8 @@ from .scene import build_scene
 from .transforms import about_z_axis, pose_mul
 
 __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
-           "lookup_scores", "lookup_baseline", "gripper_about_base", "nearest_ik_scores", "nearest_ik_lookup", "train_model", "load_model", "evaluate",
-           "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
+           "lookup_scores", "lookup_baseline", "gripper_about_base", "nearest_ik_scores", "nearest_ik_lookup",
+           "train_model", "load_model", "evaluate", "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 HEADS = ("ik", "col")
 SPLITS = ("route", "pose")
