@@ -8,7 +8,8 @@ targets: joint 1 is that axis, so turning both object poses by one angle only ad
 stays inside its limits. The labeller says so or not: the same candidates are labelled by `wgp.labels` as they are,
 under a second IK seed stream (`labels.ik_rng_seed` = 1), and turned (each pick and its places by one angle uniform
 in [-angle, angle]). A turned candidate has other content keys, so other random IK starts: its labels differ from
-the originals by at least the seed stream's share. Per label it prints both disagreements, on rows known in both.
+the originals by at least the seed stream's share. Per label it prints both disagreements, on rows known in both, and
+for the IK labels again next to the base axis (G(f) within `NEAR_AXIS`) and farther.
 The collision labels are not expected to survive (the pedestal grid does not turn), which is why the COL targets of
 turned rows are masked in training.
 """
@@ -25,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine_info  # noqa: E402
+from ik_errors import NEAR_AXIS  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
 from wgp.labels import label_shard, make_label_context  # noqa: E402
 from wgp.pipeline import plan_run, shard_inputs  # noqa: E402
@@ -71,6 +73,15 @@ def main(argv=None) -> int:
         for name in ("seed stream 1", "turned"):
             known = (base[k] >= 0) & (out[name][k] >= 0)
             line.append(f"{name}: disagreement {(base[k][known] != out[name][k][known]).mean():.4f} on {known.sum():,} rows")
+        print("; ".join(line))
+    radius = np.concatenate([np.linalg.norm(pose_mul(pairs["T_W_Of"], picks["T_O_G"][pairs["pick_row"]])[:, :2], axis=1)
+                             for picks, pairs in inputs])  # G(f)'s distance from the axis: the turn keeps it
+    for k in ("y_ik", "y_ik_gt"):
+        line = [f"{k:8s}"]
+        for where, ring in ((f"G(f) within {NEAR_AXIS} m of the base axis", radius < NEAR_AXIS), ("farther", radius >= NEAR_AXIS)):
+            for name in ("seed stream 1", "turned"):
+                known = ring & (base[k] >= 0) & (out[name][k] >= 0)
+                line.append(f"{where}, {name}: {(base[k][known] != out[name][k][known]).mean():.4f} on {known.sum():,} rows")
         print("; ".join(line))
     return 0
 

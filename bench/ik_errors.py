@@ -8,9 +8,14 @@ threshold 0.5 against the run's IK target. G(f) = ᵂT_Of ᴼⁱT_G in the robot
 the labeller's tolerances certifies the poses no configuration reaches.
 
 Beside the model, a lookup (ours) that could explain it: each test row takes the IK target of the training row whose
-G(f) is nearest once both are seen from the base's z axis (`wgp.train.nearest_ik_scores`: distance from it, height,
-and the rotation turned back by the azimuth; 1 cm weighs as 0.1 of a rotation-matrix entry). Joint 1 is that axis, so
-IK feasibility does not change under the turn this view forgets.
+G(f) is nearest once both are seen from the base's z axis at the wrist centre (`wgp.train.nearest_ik_scores`: its
+distance, height, and the rotation turned back by its azimuth; 1 cm weighs as 0.1 of a rotation-matrix entry). Joint 1
+is that axis, so IK feasibility does not change under the turn this view forgets.
+
+`--pose-shares 0.125,0.25,0.5,1` (pose split) asks whether more training poses would help: the lookup again, its
+training rows cut to those whose target pose is among a seeded share of the training target poses, on the test rows
+next to the base axis (G(f) within `NEAR_AXIS`) and farther. `--split-seeds 10` asks how much the figure owes to which
+poses were drawn for test: the lookup on the pose splits of seeds 0-9, seen at the wrist centre and at the TCP.
 """
 
 import argparse
@@ -27,11 +32,14 @@ from wgp.config import run_config_from_dict  # noqa: E402
 from wgp.dataset import open_dataset  # noqa: E402
 from wgp.features import feature_spec  # noqa: E402
 from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.train import _load, _normalization, _predict, gripper_about_base, load_model, nearest_ik_scores, run_split  # noqa: E402
+from wgp.train import _POSE_F, _episode_ids, _load, _normalization, _predict, gripper_about_base, load_model, nearest_ik_scores, pose_split, run_split  # noqa: E402
 from wgp.transforms import pose_mul  # noqa: E402
 
 RADII = (0.0, 0.3, 0.5, 0.7, np.inf)  # m, from the base's z axis
 HEIGHTS = (-np.inf, 0.15, 0.20, np.inf)  # m
+NEAR_AXIS = RADII[1]  # m: where the pose split's IK errors gather
+
+
 def _balanced(wrong: np.ndarray, y: np.ndarray) -> float:
     return 0.5 * (1 - wrong[y].mean() + 1 - wrong[~y].mean())
 
@@ -48,6 +56,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ckpt", required=True, help="a `wgp train` run")
     ap.add_argument("--data", required=True, help="its label dataset")
+    ap.add_argument("--pose-shares", default="", help="comma-separated shares of the training target poses for the lookup")
+    ap.add_argument("--split-seeds", type=int, default=0, help="the lookup on the pose splits of this many seeds")
     args = ap.parse_args(argv)
     print(machine_info())
     model, info = load_model(args.ckpt)
@@ -61,8 +71,9 @@ def main(argv=None) -> int:
     print(f"{args.ckpt}: {kind} split, {test.size:,} test rows, IK accuracy {1 - wrong.mean():.4f}, balanced "
           f"{_balanced(wrong, y_ik):.4f} ({wrong.sum()} errors: {np.sum(wrong & ~y_ik)} false feasible, "
           f"{np.sum(wrong & y_ik)} false infeasible)")
-    lookup_wrong = (nearest_ik_scores(gripper_about_base(inputs), y, split["train"], test) >= 0.5) != y_ik
-    print(f"lookup (ours): the IK target of the training row whose G(f), seen from the base axis, is nearest: "
+    gripper = gripper_about_base(inputs)
+    lookup_wrong = (nearest_ik_scores(gripper, y, split["train"], test) >= 0.5) != y_ik
+    print(f"lookup (ours): the IK target of the training row whose G(f), seen from the base axis at the wrist centre, is nearest: "
           f"accuracy {1 - lookup_wrong.mean():.4f}, balanced {_balanced(lookup_wrong, y_ik):.4f}")
     G_f = pose_mul(inputs["T_W_Of"][test].astype(np.float64), inputs["T_Oi_G"][test].astype(np.float64))
     labels = run_config_from_dict(open_dataset(args.data).manifest["config"]).labels
@@ -75,6 +86,25 @@ def main(argv=None) -> int:
               + (f"; the lookup's error rate {lookup_wrong[ring].mean():.3f}" if ring.any() else ""))
     for lo, hi in zip(HEIGHTS[:-1], HEIGHTS[1:]):
         print(_breakdown_line(f"G(f) at height {lo:.2f}-{hi:.2f} m", (G_f[:, 2] >= lo) & (G_f[:, 2] < hi), y_ik, wrong))
+    near = radius < NEAR_AXIS
+    target_pose = _episode_ids(keys, _POSE_F)
+    train_poses = np.unique(target_pose[split["train"]])
+    for share in [float(s) for s in args.pose_shares.split(",") if s]:
+        kept = np.random.default_rng(0).permutation(train_poses)[:max(1, round(share * len(train_poses)))]
+        train = split["train"][np.isin(target_pose[split["train"]], kept)]
+        miss = (nearest_ik_scores(gripper, y, train, test) >= 0.5) != y_ik
+        print(f"lookup on {share:.3f} of the training target poses ({len(kept)} poses, {len(train):,} rows): balanced "
+              f"{_balanced(miss, y_ik):.4f}; error rate within {NEAR_AXIS} m of the base axis {miss[near].mean():.3f}, "
+              f"farther {miss[~near].mean():.3f}")
+    for view, point in (("the wrist centre", None), ("the TCP", (0.0, 0.0, 0.0))):
+        coords, figures = gripper_about_base(inputs, point), []
+        for seed in range(args.split_seeds):
+            part = pose_split(keys, info["train"]["split"], seed)
+            y_test = y[part["test"], 0] == 1
+            figures.append(_balanced((nearest_ik_scores(coords, y, part["train"], part["test"]) >= 0.5) != y_test, y_test))
+        if figures:
+            print(f"lookup seen at {view}, pose splits of seeds 0-{args.split_seeds - 1}: balanced median "
+                  f"{np.median(figures):.4f}, min {min(figures):.4f}, max {max(figures):.4f} ({' '.join(f'{f:.4f}' for f in figures)})")
     return 0
 
 

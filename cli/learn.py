@@ -132,7 +132,7 @@ def train(
                   f"{o['place_episodes_seen']:.1%} / {o['pick_episodes_seen']:.1%}; a lookup of the place episode in the "
                   f"training rows scores balanced accuracy IK {info['test_lookup']['ik']['balanced_accuracy']:.4f}, "
                   f"COL {info['test_lookup']['col']['balanced_accuracy']:.4f}; the IK target of the training row whose "
-                  f"G(f), seen from the base axis, is nearest (ours): IK {info['test_nearest_ik']['balanced_accuracy']:.4f}")
+                  f"G(f), seen from the base axis at the wrist centre, is nearest (ours): IK {info['test_nearest_ik']['balanced_accuracy']:.4f}")
 
 
 def evaluate(
@@ -157,8 +157,8 @@ def evaluate(
                       f"{o['place_episodes_seen']:.1%} / {o['pick_episodes_seen']:.1%}")
         console.print(_metrics_table("lookup baseline: the training rows' positive rate of the same place episode, else "
                                      "(pedestal, support face, grasp face), else overall", metrics["lookup"]))
-        console.print(_metrics_table("lookup (ours): the IK target of the training row whose G(f), seen from the base "
-                                     "axis, is nearest", {"ik": metrics["nearest_ik"]}))
+        console.print(_metrics_table("lookup (ours): the IK target of the training row whose G(f), seen from the base axis at the wrist "
+                                     "centre, is nearest", {"ik": metrics["nearest_ik"]}))
     text = json.dumps(metrics, indent=1)
     if json_out is not None:
         json_out.write_text(text + "\n")

@@ -17,6 +17,7 @@ from wgp.train import (
     _loss,
     evaluate,
     load_model,
+    NEAREST_POSITION_WEIGHT,
     gripper_about_base,
     lookup_baseline,
     lookup_scores,
@@ -408,6 +409,26 @@ def test_about_z_axis_forgets_the_azimuth_and_nothing_else():
     on_x = poses.copy()
     on_x[:, 0], on_x[:, 1] = np.hypot(poses[:, 0], poses[:, 1]), 0.0  # azimuth 0: the rotation is read as it is
     np.testing.assert_allclose(about_z_axis(on_x)[1], quat_to_matrix(on_x[:, 3:]), atol=1e-12)
+    # seen at a point of the pose's own frame: 0.2 m along its x, which points along world +y at (0.5, 0, 0.2), is
+    # (0.5, 0.2, 0.2), at distance √0.29 and azimuth atan(0.4); the rotation turns back by that azimuth, not zero
+    along_y = np.array([0.5, 0.0, 0.2, 0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
+    (rh,), (R,) = about_z_axis(along_y[None], point=(0.2, 0.0, 0.0))
+    np.testing.assert_allclose(rh, [np.sqrt(0.29), 0.2], atol=1e-12)
+    np.testing.assert_allclose(R, quat_to_matrix(_z_turn(np.pi / 2 - np.arctan(0.4))[3:]), atol=1e-12)
+
+
+def test_gripper_about_base_sees_the_wrist_centre_of_the_panda():
+    """A gripper at (0.5, 0, 0.2) approaching along world +x has its wrist centre 0.2104 m behind it (the hand's
+    0.1034 m to the TCP and the flange's 0.107 m, panda.urdf): 0.2896 m from the base axis. Approaching along +y,
+    the wrist sits at (0.5, −0.2104), √(0.5² + 0.2104²) out."""
+    from wgp.transforms import quat_from_axis_angle
+
+    along_x = np.array([0.5, 0.0, 0.2, *quat_from_axis_angle([0.0, 1.0, 0.0], np.pi / 2)])  # TCP z (approach) → +x
+    along_y = np.array([0.5, 0.0, 0.2, *quat_from_axis_angle([1.0, 0.0, 0.0], -np.pi / 2)])  # TCP z → +y
+    inputs = {"T_W_Of": np.stack([along_x, along_y]), "T_Oi_G": np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (2, 1))}
+    coords = gripper_about_base(inputs)
+    np.testing.assert_allclose(coords[:, :2] / NEAREST_POSITION_WEIGHT, [[0.2896, 0.2], [np.hypot(0.5, 0.2104), 0.2]],
+                               atol=1e-6)
 
 
 def test_nearest_ik_lookup_takes_the_nearest_training_row_seen_from_the_base():

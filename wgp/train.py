@@ -44,6 +44,7 @@ from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
+from .robot import load_robot, reach_bound
 from .scene import build_scene
 from .transforms import about_z_axis, pose_mul
 
@@ -240,11 +241,13 @@ NEAREST_POSITION_WEIGHT = 10.0
 """In `gripper_about_base`, what 1 m of distance or height weighs against one rotation-matrix entry (1 cm: 0.1)."""
 
 
-def gripper_about_base(inputs: dict) -> np.ndarray:
-    """(n, 8) float32: the gripper's pose at G(f), ᵂT_Of ᴼⁱT_G, seen from the robot base's z axis
-    (`wgp.transforms.about_z_axis`: distance and height × `NEAREST_POSITION_WEIGHT`, the rotation's first two
-    columns). inputs: {"T_W_Of", "T_Oi_G": (n, 7)}."""
-    radius_height, R = about_z_axis(pose_mul(inputs["T_W_Of"].astype(np.float64), inputs["T_Oi_G"].astype(np.float64)))
+def gripper_about_base(inputs: dict, point=None) -> np.ndarray:
+    """(n, 8) float32: the gripper's pose at G(f), ᵂT_Of ᴼⁱT_G, seen from the robot base's z axis at the (3,) `point`
+    of the TCP frame (m; default the Panda's wrist centre, `ReachBound.wrist_centre`, 0.21 m behind the TCP: joint 1
+    turns the arm towards the wrist): `wgp.transforms.about_z_axis`'s distance and height × `NEAREST_POSITION_WEIGHT`,
+    and the rotation's first two columns. inputs: {"T_W_Of", "T_Oi_G": (n, 7)}."""
+    point = reach_bound(load_robot()).wrist_centre if point is None else point
+    radius_height, R = about_z_axis(pose_mul(inputs["T_W_Of"].astype(np.float64), inputs["T_Oi_G"].astype(np.float64)), point)
     return np.concatenate([NEAREST_POSITION_WEIGHT * radius_height, R[:, :, 0], R[:, :, 1]], axis=1).astype(np.float32)
 
 
@@ -744,7 +747,7 @@ def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict)
              f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
              f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f})."
              + ("" if lookup.get("nearest_ik") is None else
-                f" The IK target of the training row whose G(f), seen from the base axis, is nearest (`wgp.train."
+                f" The IK target of the training row whose G(f), seen from the base axis at the wrist centre, is nearest (`wgp.train."
                 f"nearest_ik_lookup`, ours): IK {lookup['nearest_ik']['accuracy']:.3f} (balanced "
                 f"{lookup['nearest_ik']['balanced_accuracy']:.3f}).")
              + " Trajectory set: accuracy "

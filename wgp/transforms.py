@@ -154,14 +154,16 @@ def pose_mul(a, b) -> np.ndarray:
     return np.concatenate([p, quat_mul(a[..., 3:], b[..., 3:])], axis=-1)
 
 
-def about_z_axis(a) -> tuple[np.ndarray, np.ndarray]:
-    """(..., 7) poses seen from the world z axis: (..., 2) distance from the axis and height (m), and (..., 3, 3)
-    rotation turned back by the position's azimuth φ, Rz(−φ) R. Neither changes when a pose turns about the axis."""
+def about_z_axis(a, point=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 7) poses seen from the world z axis at the (3,) `point` of their own frame (m): (..., 2) that point's
+    distance from the axis and height (m), and (..., 3, 3) rotation turned back by its azimuth φ, Rz(−φ) R. Neither
+    changes when a pose turns about the axis."""
     a = np.asarray(a, dtype=np.float64)
-    phi = np.arctan2(a[..., 1], a[..., 0])
+    p = pose_apply(a, np.broadcast_to(np.asarray(point, np.float64), a.shape[:-1] + (3,)))
+    phi = np.arctan2(p[..., 1], p[..., 0])
     c, s, zero, one = np.cos(phi), np.sin(phi), np.zeros_like(phi), np.ones_like(phi)
     R_back = np.stack([np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)], -2)
-    return np.stack([np.hypot(a[..., 0], a[..., 1]), a[..., 2]], -1), R_back @ quat_to_matrix(a[..., 3:])
+    return np.stack([np.hypot(p[..., 0], p[..., 1]), p[..., 2]], -1), R_back @ quat_to_matrix(a[..., 3:])
 
 
 def pose_inv(a) -> np.ndarray:
