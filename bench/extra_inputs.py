@@ -8,7 +8,7 @@ appended to its pose block, in this process only:
   (ᵂT_Oi ᴼⁱT_G and ᵂT_Of ᴼⁱT_G: position normalised like the object's, and the rotation encoding), which the three
   pose blocks imply but only through a product of transforms.
 - `gripper_cyl` (16 more with 6d, 12 with quat): the same two gripper poses seen from the robot base's z axis at the
-  Panda's wrist centre (`wgp.train.gripper_about_base`'s view): its distance from the axis and height (over the
+  Panda's wrist centre (`wgp.features.gripper_about_base`): its distance from the axis and height (over the
   workspace's scale), and the rotation turned back by its azimuth (ᴿz(−φ) ᵂR_G). Joint 1 is that axis, so these
   inputs do not change when the task turns about it, nor does IK feasibility; a nearest-neighbour lookup on them
   scores the pose split's IK far above the model (`bench/ik_errors.py`).
@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import wgp.features as features  # noqa: E402
 import wgp.train as train  # noqa: E402
 from wgp.dataset import TARGET_SETS, open_dataset  # noqa: E402
-from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.transforms import about_z_axis, pose_mul, quat_to_matrix  # noqa: E402
+from wgp.robot import load_robot  # noqa: E402
+from wgp.transforms import pose_mul, quat_to_matrix  # noqa: E402
 
 _encode, _dims = features.encode, features.FeatureSpec.dims
 
@@ -52,14 +52,14 @@ def gripper_poses(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
 
 def gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
     """(n, 2 (2 + rot_dim)): the gripper's pose at pick and at place seen from the base's z axis
-    at the wrist centre (`wgp.transforms.about_z_axis`, distance and height over `norm.world_scale`): unchanged by a
-    turn about that axis."""
+    at the wrist centre (`wgp.features.gripper_about_base`, distance and height over `norm.world_scale`): unchanged by
+    a turn about that axis."""
     grasp = np.asarray(T_Oi_G, np.float64).reshape(-1, 7)
-    wrist = reach_bound(load_robot()).wrist_centre
     extra = []
     for T_W_O in (T_W_Oi, T_W_Of):
-        radius_height, R = about_z_axis(pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp), wrist)
-        extra += [radius_height / norm.world_scale[2], features.rotation_encode(R, spec.rotation)]
+        view = features.gripper_about_base(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp)
+        R = np.stack([view[:, 2:5], view[:, 5:8], np.cross(view[:, 2:5], view[:, 5:8])], axis=2)
+        extra += [view[:, :2] / norm.world_scale[2], features.rotation_encode(R, spec.rotation)]
     return np.concatenate(extra, axis=1)
 
 

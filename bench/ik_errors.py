@@ -32,7 +32,7 @@ from wgp.config import run_config_from_dict  # noqa: E402
 from wgp.dataset import open_dataset  # noqa: E402
 from wgp.features import feature_spec  # noqa: E402
 from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.train import _POSE_F, _episode_ids, _load, _normalization, _predict, gripper_about_base, load_model, nearest_ik_scores, pose_split, run_split  # noqa: E402
+from wgp.train import _POSE_F, _episode_ids, _load, _normalization, _predict, nearest_ik_coordinates, load_model, nearest_ik_scores, pose_split, run_split  # noqa: E402
 from wgp.transforms import pose_mul  # noqa: E402
 
 RADII = (0.0, 0.3, 0.5, 0.7, np.inf)  # m, from the base's z axis
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     print(f"{args.ckpt}: {kind} split, {test.size:,} test rows, IK accuracy {1 - wrong.mean():.4f}, balanced "
           f"{_balanced(wrong, y_ik):.4f} ({wrong.sum()} errors: {np.sum(wrong & ~y_ik)} false feasible, "
           f"{np.sum(wrong & y_ik)} false infeasible)")
-    gripper = gripper_about_base(inputs)
+    gripper = nearest_ik_coordinates(inputs)
     lookup_wrong = (nearest_ik_scores(gripper, y, split["train"], test) >= 0.5) != y_ik
     print(f"lookup (ours): the IK target of the training row whose G(f), seen from the base axis at the wrist centre, is nearest: "
           f"accuracy {1 - lookup_wrong.mean():.4f}, balanced {_balanced(lookup_wrong, y_ik):.4f}")
@@ -97,7 +97,7 @@ def main(argv=None) -> int:
               f"{_balanced(miss, y_ik):.4f}; error rate within {NEAR_AXIS} m of the base axis {miss[near].mean():.3f}, "
               f"farther {miss[~near].mean():.3f}")
     for view, point in (("the wrist centre", None), ("the TCP", (0.0, 0.0, 0.0))):
-        coords, figures = gripper_about_base(inputs, point), []
+        coords, figures = nearest_ik_coordinates(inputs, point), []
         for seed in range(args.split_seeds):
             part = pose_split(keys, info["train"]["split"], seed)
             y_test = y[part["test"], 0] == 1

@@ -18,6 +18,7 @@ class Variant(str, enum.Enum):
     a2 = "a2"
     a3 = "a3"
     a4 = "a4"
+    ik_wrist = "ik_wrist"
 
 
 class Rot(str, enum.Enum):
@@ -100,7 +101,7 @@ def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop
 def train(
     data: Path = typer.Option(..., "--data", help="Label dataset directory (from `wgp label`)."),
     out: Path = typer.Option(..., "--out", help="Run directory for model.pt and run.json (rerun the same command to resume an interrupted training)."),
-    variant: Variant = typer.Option(Variant.main, help="Feature variant (the paper's Table 2 rows)."),
+    variant: Variant = typer.Option(Variant.main, help="Feature variant: the paper's Table 2 rows, or ik_wrist (ours: main whose IK head is its own MLP on G(f) seen from the base axis at the wrist centre; for unseen poses, docs/model.md)."),
     rot: Rot = typer.Option(Rot.sixd, "--rot", help="Rotation encoding."),
     target: Target = typer.Option(Target.paper, help="Target set: paper (y_ik, y_col), gt (y_ik_gt, y_col_gt) or exec (y_ik_gt, y_col_exec: gt plus the pick-side collisions)."),
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),

@@ -11,7 +11,8 @@ from wgp.transforms import quat_from_axis_angle, quat_to_matrix
 
 NORM = Normalization(cuboid_size=(0.143, 0.0915, 0.051), workspace=(0.0, 0.8, -0.6, 0.6))
 # the paper's Table 2 dims (quat) and ours with the 6D rotations
-DIMS = {"quat": {"main": 53, "a1": 29, "a2": 46, "a3": 45, "a4": 53}, "6d": {"main": 59, "a1": 35, "a2": 50, "a3": 51, "a4": 59}}
+DIMS = {"quat": {"main": 53, "a1": 29, "a2": 46, "a3": 45, "a4": 53, "ik_wrist": 61},
+        "6d": {"main": 59, "a1": 35, "a2": 50, "a3": 51, "a4": 59, "ik_wrist": 67}}  # ik_wrist: ours, main + 8
 
 
 def _random_poses(rng, n):
@@ -28,7 +29,8 @@ def test_dims_of_every_variant(variant, rotation):
     rng = np.random.default_rng(0)
     out = encode(spec, NORM, _random_poses(rng, 5), _random_poses(rng, 5), _random_poses(rng, 5), rng.uniform(0, 1, (5, 8)))
     assert sum(v.shape[1] for v in out.values()) == spec.dim and all(v.dtype == np.float32 for v in out.values())
-    assert set(out) == {"pose"} | ({"corners"} if spec.corners else set()) | ({"meta"} if spec.meta else set())
+    assert set(out) == ({"pose"} | ({"corners"} if spec.corners else set()) | ({"meta"} if spec.meta else set())
+                        | ({"ik_wrist"} if spec.ik_wrist else set()))
 
 
 @pytest.mark.parametrize("rotation", list(Rotation))
@@ -66,6 +68,20 @@ def test_rel_and_gpose_place_against_hand_computed_poses():
     # corner e = (-,-,+) of the turned cuboid: Rz(90°) (-sx/2, -sy/2, sz/2) = (sy/2, -sx/2, sz/2)
     e = np.array([0.5 + 0.0915 / 2, 0.2 - 0.143 / 2, 0.15 + 0.051 / 2])
     np.testing.assert_allclose(main["corners"][0, :3], (e - NORM.world_centre) / s, atol=1e-6)
+
+
+def test_ik_wrist_block_against_a_hand_computed_pose():
+    """O_f at (0.5, 0.2, 0.15) turned 90° about z, the grasp 5 cm above its centre pointing down: G(f) at
+    (0.5, 0.2, 0.2), approach −z, so the wrist centre (0.2104 m behind the TCP, panda.urdf) is at (0.5, 0.2, 0.4104),
+    √0.29 m from the base axis at azimuth φ = atan2(0.2, 0.5). The rotation's columns (0, 1, 0), (1, 0, 0) turned
+    back by φ: (sin φ, cos φ, 0), (cos φ, −sin φ, 0). Distance and height over the workspace's z scale (0.6)."""
+    T_W_Oi = np.array([[0.3, -0.2, 0.15, 0, 0, 0, 1]])
+    T_W_Of = np.array([[0.5, 0.2, 0.15, *quat_from_axis_angle([0, 0, 1], math.pi / 2)]])
+    T_Oi_G = np.array([[0.0, 0.0, 0.05, 1, 0, 0, 0]])
+    block = encode(feature_spec("ik_wrist", "6d"), NORM, T_W_Oi, T_Oi_G, T_W_Of, np.zeros((1, 8)))["ik_wrist"][0]
+    r = math.hypot(0.5, 0.2)
+    sin, cos = 0.2 / r, 0.5 / r
+    np.testing.assert_allclose(block, [r / 0.6, 0.4104 / 0.6, sin, cos, 0, cos, -sin, 0], atol=1e-6)
 
 
 def test_bad_inputs():

@@ -18,7 +18,7 @@ from wgp.train import (
     evaluate,
     load_model,
     NEAREST_POSITION_WEIGHT,
-    gripper_about_base,
+    nearest_ik_coordinates,
     lookup_baseline,
     lookup_scores,
     nearest_ik_lookup,
@@ -109,6 +109,56 @@ def test_same_seed_same_weights_and_reloaded_scores_are_identical(run, data, tmp
     assert np.array_equal(s1[0], s2[0]) and np.array_equal(s1[1], s2[1])
     other = train_model(data, tmp_path / "other", TrainConfig(**FAST, seed=1))
     assert other["split_routes"] != info["split_routes"]
+
+
+def test_ik_wrist_variant_reads_ik_from_g_f_seen_from_the_base_alone():
+    """Variant ik_wrist (ours): its IK logit is the same for any pick pose, meta, and any turn of the place pose and
+    G(f) about the base's z axis (joint 1); its COL logit, and main's IK logit, change with the pick pose."""
+    from wgp.features import Normalization, encode, feature_spec
+    from wgp.model import FeasibilityMLP
+    from wgp.transforms import pose_mul
+
+    norm = Normalization(cuboid_size=(0.143, 0.0915, 0.051), workspace=(0.0, 0.8, -0.6, 0.6))
+    rng = np.random.default_rng(3)
+
+    def poses(n, lo, hi):
+        q = rng.normal(size=(n, 4))
+        return np.concatenate([rng.uniform(lo, hi, (n, 3)), q / np.linalg.norm(q, axis=1, keepdims=True)], axis=1)
+
+    T_W_Oi, T_Oi_G, T_W_Of = poses(64, [0.2, -0.5, 0.1], [0.7, 0.5, 0.2]), poses(64, -0.07, 0.07), poses(64, [0.2, -0.5, 0.1], [0.7, 0.5, 0.2])
+    meta = np.concatenate([rng.uniform(0, 1, (64, 2)), np.eye(6)[rng.integers(0, 6, 64)]], axis=1)
+    turned = pose_mul(np.stack([_z_turn(a) for a in rng.uniform(-np.pi, np.pi, 64)]), T_W_Of)
+    other_pick, other_meta = poses(64, [0.2, -0.5, 0.1], [0.7, 0.5, 0.2]), meta[::-1].copy()
+
+    def logits(variant, *candidate):
+        spec = feature_spec(variant, "6d")
+        torch.manual_seed(0)
+        model = FeasibilityMLP(spec.dims).eval()
+        blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, *candidate).items()}
+        with torch.no_grad():
+            return model(blocks["pose"], blocks["corners"], blocks["meta"], blocks.get("ik_wrist")).numpy()
+
+    base = logits("ik_wrist", T_W_Oi, T_Oi_G, T_W_Of, meta)
+    moved = logits("ik_wrist", other_pick, T_Oi_G, turned, other_meta)
+    np.testing.assert_allclose(moved[:, 0], base[:, 0], atol=1e-5)
+    assert np.abs(logits("ik_wrist", other_pick, T_Oi_G, T_W_Of, meta)[:, 1] - base[:, 1]).max() > 1e-3
+    main = logits("main", T_W_Oi, T_Oi_G, T_W_Of, meta)
+    assert np.abs(logits("main", other_pick, T_Oi_G, T_W_Of, meta)[:, 0] - main[:, 0]).max() > 1e-3
+    assert np.abs(logits("ik_wrist", T_W_Oi, poses(64, -0.07, 0.07), T_W_Of, meta)[:, 0] - base[:, 0]).max() > 1e-3
+
+
+def test_the_ik_wrist_variant_is_trained_saved_and_reloaded(data, tmp_path):
+    info = train_model(data, tmp_path / "w", TrainConfig(**{**FAST, "max_epochs": 3}, variant="ik_wrist"))
+    model, info2 = load_model(tmp_path / "w")
+    assert info2["feature"]["variant"] == "ik_wrist" and model.ik_tower is not None and model.heads.out_features == 1
+    assert info["test_metrics"]["col"]["accuracy"] > 0.8  # the trunk still learns COL (the grasp face's parity)
+    with pytest.raises(ConfigError, match="variant ik_wrist predicts IK from G\\(f\\) alone.*target 'gt'"):
+        TrainConfig(variant="ik_wrist", target="gt")
+    rng = np.random.default_rng(5)
+    poses = [np.concatenate([rng.uniform(0, 0.5, (50, 3)), np.tile([0, 0, 0, 1.0], (50, 1))], axis=1) for _ in range(3)]
+    meta = np.concatenate([np.full((50, 2), 0.5), np.eye(6)[rng.integers(0, 4, 50)]], axis=1)
+    s1, s2 = score(model, info2, *poses, meta), score(*load_model(tmp_path / "w"), *poses, meta)
+    assert np.array_equal(s1[0], s2[0]) and np.array_equal(s1[1], s2[1])
 
 
 def test_a_named_trunk_is_trained_recorded_and_rebuilt(run, data, tmp_path):
@@ -417,7 +467,7 @@ def test_about_z_axis_forgets_the_azimuth_and_nothing_else():
     np.testing.assert_allclose(R, quat_to_matrix(_z_turn(np.pi / 2 - np.arctan(0.4))[3:]), atol=1e-12)
 
 
-def test_gripper_about_base_sees_the_wrist_centre_of_the_panda():
+def test_nearest_ik_coordinates_see_the_wrist_centre_of_the_panda():
     """A gripper at (0.5, 0, 0.2) approaching along world +x has its wrist centre 0.2104 m behind it (the hand's
     0.1034 m to the TCP and the flange's 0.107 m, panda.urdf): 0.2896 m from the base axis. Approaching along +y,
     the wrist sits at (0.5, −0.2104), √(0.5² + 0.2104²) out."""
@@ -426,7 +476,7 @@ def test_gripper_about_base_sees_the_wrist_centre_of_the_panda():
     along_x = np.array([0.5, 0.0, 0.2, *quat_from_axis_angle([0.0, 1.0, 0.0], np.pi / 2)])  # TCP z (approach) → +x
     along_y = np.array([0.5, 0.0, 0.2, *quat_from_axis_angle([1.0, 0.0, 0.0], -np.pi / 2)])  # TCP z → +y
     inputs = {"T_W_Of": np.stack([along_x, along_y]), "T_Oi_G": np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (2, 1))}
-    coords = gripper_about_base(inputs)
+    coords = nearest_ik_coordinates(inputs)
     np.testing.assert_allclose(coords[:, :2] / NEAREST_POSITION_WEIGHT, [[0.2896, 0.2], [np.hypot(0.5, 0.2104), 0.2]],
                                atol=1e-6)
 
@@ -443,7 +493,7 @@ def test_nearest_ik_lookup_takes_the_nearest_training_row_seen_from_the_base():
     inputs = {"T_W_Of": T_W_Of, "T_Oi_G": np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], (5, 1))}
     y = np.array([[1, 1], [0, 1], [-1, 1], [1, 0], [0, 0]], np.int8)
     train, test = np.array([0, 1, 2]), np.array([3, 4])
-    gripper = gripper_about_base(inputs)
+    gripper = nearest_ik_coordinates(inputs)
     np.testing.assert_allclose(nearest_ik_scores(gripper, y, train, test), [1.0, 0.0])
     m = nearest_ik_lookup(gripper, y, train, test)
     assert m["n"] == 2 and m["accuracy"] == 1.0

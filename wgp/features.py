@@ -7,7 +7,10 @@ A candidate (ᵂT_Oi, ᴼⁱT_G, ᵂT_Of) becomes three blocks, each a batch of 
   replaces both object blocks);
 - ``corners`` (Crn on): the 8 × 3 world corners of the cuboid at ᵂT_Of, order e a d h f b c g
   (`wgp.scene.cuboid_corners`), flattened to 24;
-- ``meta`` (Meta on): the dataset's [u_frac, v_frac, onehot(face)] (8).
+- ``meta`` (Meta on): the dataset's [u_frac, v_frac, onehot(face)] (8);
+- ``ik_wrist`` (variant ik_wrist only, ours): the gripper's pose at G(f), ᵂT_Of ᴼⁱT_G, seen from the robot
+  base's z axis at the Panda's wrist centre (`gripper_about_base`: distance and height over the workspace
+  scale, the turned-back rotation's first two columns; 8), read by the model's IK tower alone.
 
 Rotations r(·): ``6d`` = the first two columns of R (Zhou et al., the paper's text; the default), or
 ``quat`` = [qx, qy, qz, qw] with qw ≥ 0 (the dims of the paper's table). Gpose Pick uses ᴼⁱT_G;
@@ -21,7 +24,9 @@ transport-sized vectors t_Δ and the Gpose-Place grasp by s alone.
 
 Variants (the paper's Table 2): main = Abs, Meta, Crn, Pick; a1 = main without Crn; a2 = Rel;
 a3 = main without Meta; a4 = Gpose Place. Dims (`FeatureSpec.dims`): quat 53, 29, 46, 45, 53; 6d 59,
-35, 50, 51, 59.
+35, 50, 51, 59. Not in the paper: ik_wrist = main whose IK head is a separate MLP on the ``ik_wrist`` block
+(joint 1 is the base axis, so IK feasibility does not depend on the azimuth that block forgets; on unseen
+poses the trunk's IK head keys on the poses it has seen, docs/model.md).
 """
 
 import enum
@@ -31,10 +36,10 @@ import numpy as np
 
 from .errors import InputError
 from .scene import cuboid_corners
-from .transforms import check_poses, matrix_to_quat, pose_inv, pose_mul, quat_to_matrix
+from .transforms import about_z_axis, check_poses, matrix_to_quat, pose_inv, pose_mul, quat_to_matrix
 
-__all__ = ["Rotation", "VARIANTS", "FeatureSpec", "Normalization", "feature_spec", "encode", "rotation_encode",
-           "rotation_decode"]
+__all__ = ["Rotation", "VARIANTS", "FeatureSpec", "Normalization", "feature_spec", "encode", "gripper_about_base",
+           "rotation_encode", "rotation_decode"]
 
 
 class Rotation(str, enum.Enum):
@@ -50,8 +55,9 @@ VARIANTS = {
     "a2": dict(frames="rel", meta=True, corners=True, gpose="pick"),
     "a3": dict(frames="abs", meta=False, corners=True, gpose="pick"),
     "a4": dict(frames="abs", meta=True, corners=True, gpose="place"),
+    "ik_wrist": dict(frames="abs", meta=True, corners=True, gpose="pick", ik_wrist=True),
 }
-"""Variant name -> its Frms / Meta / Crn / Gpose settings (the paper's Table 2 rows)."""
+"""Variant name -> its Frms / Meta / Crn / Gpose settings (the paper's Table 2 rows; ik_wrist is ours)."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,7 @@ class FeatureSpec:
     meta: bool
     corners: bool
     gpose: str  # "pick" | "place"
+    ik_wrist: bool = False  # an IK tower on G(f) seen from the base axis at the wrist centre (ours)
 
     @property
     def rot_dim(self) -> int:
@@ -71,9 +78,10 @@ class FeatureSpec:
 
     @property
     def dims(self) -> dict:
-        """Width of each block: {"pose": ..., "corners": 24 or 0, "meta": 8 or 0}."""
+        """Width of each block: {"pose": ..., "corners": 24 or 0, "meta": 8 or 0, "ik_wrist": 8 or 0}."""
         blocks = 2 if self.frames == "rel" else 3
-        return {"pose": blocks * (3 + self.rot_dim), "corners": 24 * self.corners, "meta": 8 * self.meta}
+        return {"pose": blocks * (3 + self.rot_dim), "corners": 24 * self.corners, "meta": 8 * self.meta,
+                "ik_wrist": 8 * self.ik_wrist}
 
     @property
     def dim(self) -> int:
@@ -85,7 +93,8 @@ class FeatureSpec:
 
 
 def feature_spec(variant: str = "main", rotation: str = "6d") -> FeatureSpec:
-    """The FeatureSpec of a Table 2 variant ("main", "a1" … "a4") and rotation encoding ("6d" or "quat")."""
+    """The FeatureSpec of a Table 2 variant ("main", "a1" … "a4"; or ours, "ik_wrist") and rotation encoding ("6d" or
+    "quat")."""
     if variant not in VARIANTS:
         raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
     try:
@@ -140,6 +149,19 @@ def rotation_decode(r: np.ndarray, rotation: Rotation) -> np.ndarray:
     return np.stack([b1, b2, np.cross(b1, b2)], axis=2)
 
 
+def gripper_about_base(T_W_O, T_O_G, point=None) -> np.ndarray:
+    """(n, 8) float64: the gripper's pose ᵂT_O ᴼT_G ((n, 7) each) seen from the robot base's z axis at the (3,)
+    `point` of the TCP frame (m; default the Panda's wrist centre, `wgp.robot.ReachBound.wrist_centre`, 0.21 m
+    behind the TCP: joint 1 turns the arm towards the wrist): that point's distance from the axis and height (m),
+    then the first two columns of the rotation turned back by its azimuth (`wgp.transforms.about_z_axis`)."""
+    if point is None:
+        from .robot import load_robot, reach_bound  # only here: the robot model imports Warp
+
+        point = reach_bound(load_robot()).wrist_centre
+    radius_height, R = about_z_axis(pose_mul(np.asarray(T_W_O, np.float64), np.asarray(T_O_G, np.float64)), point)
+    return np.concatenate([radius_height, R[:, :, 0], R[:, :, 1]], axis=1)
+
+
 def _block(t: np.ndarray, R: np.ndarray, rotation: Rotation) -> np.ndarray:
     return np.concatenate([t, rotation_encode(R, rotation)], axis=1)
 
@@ -154,7 +176,8 @@ def encode(spec: FeatureSpec, norm: Normalization, T_W_Oi, T_Oi_G, T_W_Of, meta=
         meta: (n, 8) grasp meta, needed when `spec.meta`.
 
     Returns:
-        {"pose": (n, dims["pose"]), "corners": (n, 24), "meta": (n, 8)} float32; absent blocks are left out.
+        {"pose": (n, dims["pose"]), "corners": (n, 24), "meta": (n, 8), "ik_wrist": (n, 8)} float32; absent
+        blocks are left out.
     """
     T_W_Oi, T_Oi_G, T_W_Of = (check_poses(k, v).reshape(-1, 7) for k, v in
                               (("T_W_Oi", T_W_Oi), ("T_Oi_G", T_Oi_G), ("T_W_Of", T_W_Of)))
@@ -184,4 +207,8 @@ def encode(spec: FeatureSpec, norm: Normalization, T_W_Oi, T_Oi_G, T_W_Of, meta=
         if meta.shape != (n, 8) or not np.isfinite(meta).all():
             raise InputError(f"meta must be ({n}, 8) finite values, got shape {meta.shape}")
         out["meta"] = meta
+    if spec.ik_wrist:
+        wrist = gripper_about_base(T_W_Of, T_Oi_G)
+        wrist[:, :2] /= s[2]
+        out["ik_wrist"] = wrist.astype(np.float32)
     return out

@@ -2,16 +2,20 @@
 
 z = concat(pose block, [φ_C = LayerNorm(MLP(corners))], [φ_m = MLP(meta)]) → trunk 128–128–64 (ReLU,
 dropout; `TRUNK`, or the widths a run names) → two logits (s_IK, s_COL). Higher = more feasible (DESIGN.md
-"Label polarity").
+"Label polarity"). Variant ik_wrist (ours): s_IK comes instead from its own MLP (`IK_TOWER`, ReLU, no dropout) on
+the ``ik_wrist`` block alone, and the trunk gives s_COL only.
 """
 
 import torch
 from torch import nn
 
-__all__ = ["TRUNK", "Dropout", "FeasibilityMLP"]
+__all__ = ["TRUNK", "IK_TOWER", "Dropout", "FeasibilityMLP"]
 
 TRUNK = (128, 128, 64)
 """The default trunk widths (`TrainConfig.trunk`)."""
+
+IK_TOWER = (256, 256, 256)
+"""Widths of the IK tower of variant ik_wrist (`bench/ik_from_wrist.py`'s network)."""
 
 
 class Dropout(nn.Dropout):
@@ -29,7 +33,7 @@ class FeasibilityMLP(nn.Module):
     """Dual-head MLP over the blocks of a `wgp.features.FeatureSpec`.
 
     Args:
-        dims: block widths, `FeatureSpec.dims` ({"pose", "corners", "meta"}; 0 = block absent).
+        dims: block widths, `FeatureSpec.dims` ({"pose", "corners", "meta", "ik_wrist"}; 0 = block absent).
         hidden: trunk widths.
         dropout: dropout after each trunk layer, in [0, 1).
         corner_width, meta_width: output widths of the corner and meta sub-MLPs.
@@ -46,13 +50,22 @@ class FeasibilityMLP(nn.Module):
             layers += [nn.Linear(width, h), nn.ReLU(), Dropout(dropout)]
             width = h
         self.trunk = nn.Sequential(*layers)
-        self.heads = nn.Linear(width, 2)  # column 0: IK, column 1: COL
+        self.ik_tower = None
+        if dims.get("ik_wrist", 0):
+            tower, w = [], dims["ik_wrist"]
+            for h in IK_TOWER:
+                tower += [nn.Linear(w, h), nn.ReLU()]
+                w = h
+            self.ik_tower = nn.Sequential(*tower, nn.Linear(w, 1))
+        self.heads = nn.Linear(width, 2 if self.ik_tower is None else 1)  # columns IK, COL; COL alone beside a tower
 
-    def forward(self, pose: torch.Tensor, corners: torch.Tensor | None = None, meta: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, pose: torch.Tensor, corners: torch.Tensor | None = None, meta: torch.Tensor | None = None,
+                ik_wrist: torch.Tensor | None = None) -> torch.Tensor:
         """(n, 2) logits (IK, COL) from the blocks (n, dims[...])."""
         z = [pose]
         if self.corners is not None:
             z.append(self.corners(corners))
         if self.meta is not None:
             z.append(self.meta(meta))
-        return self.heads(self.trunk(torch.cat(z, dim=1)))
+        out = self.heads(self.trunk(torch.cat(z, dim=1)))
+        return out if self.ik_tower is None else torch.cat([self.ik_tower(ik_wrist), out], dim=1)

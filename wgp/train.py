@@ -41,15 +41,14 @@ from .versions import package_versions
 from .config import run_config_from_dict
 from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, open_dataset
 from .errors import ConfigError, DatasetError, WgpError
-from .features import Normalization, encode, feature_spec
+from .features import Normalization, encode, feature_spec, gripper_about_base
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
-from .robot import load_robot, reach_bound
 from .scene import build_scene
-from .transforms import about_z_axis, pose_mul
+from .transforms import pose_mul
 
 __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
-           "lookup_scores", "lookup_baseline", "gripper_about_base", "nearest_ik_scores", "nearest_ik_lookup",
+           "lookup_scores", "lookup_baseline", "nearest_ik_coordinates", "nearest_ik_scores", "nearest_ik_lookup",
            "train_model", "load_model", "evaluate", "score", "score_pool", "head_metrics", "PAPER_TABLE2", "ABLATIONS", "ablate"]
 
 HEADS = ("ik", "col")
@@ -122,6 +121,9 @@ class TrainConfig:
         feature_spec(self.variant, self.rotation)  # validates both
         if self.target not in TARGET_SETS:
             raise ConfigError(f"target must be one of {', '.join(TARGET_SETS)}, got {self.target!r}")
+        if feature_spec(self.variant).ik_wrist and self.target != "paper":
+            raise ConfigError(f"variant {self.variant} predicts IK from G(f) alone, the paper's y_ik; target {self.target!r} "
+                              "includes the pick waypoints: use target paper or another variant")
         if self.split_kind not in SPLITS:
             raise ConfigError(f"split_kind must be one of {', '.join(SPLITS)}, got {self.split_kind!r}")
         if self.stop_on not in STOP_ON:
@@ -238,22 +240,21 @@ def lookup_baseline(keys: dict, y: np.ndarray, train: np.ndarray, test: np.ndarr
 
 
 NEAREST_POSITION_WEIGHT = 10.0
-"""In `gripper_about_base`, what 1 m of distance or height weighs against one rotation-matrix entry (1 cm: 0.1)."""
+"""In `nearest_ik_coordinates`, what 1 m of distance or height weighs against one rotation-matrix entry (1 cm: 0.1)."""
 
 
-def gripper_about_base(inputs: dict, point=None) -> np.ndarray:
-    """(n, 8) float32: the gripper's pose at G(f), ᵂT_Of ᴼⁱT_G, seen from the robot base's z axis at the (3,) `point`
-    of the TCP frame (m; default the Panda's wrist centre, `ReachBound.wrist_centre`, 0.21 m behind the TCP: joint 1
-    turns the arm towards the wrist): `wgp.transforms.about_z_axis`'s distance and height × `NEAREST_POSITION_WEIGHT`,
-    and the rotation's first two columns. inputs: {"T_W_Of", "T_Oi_G": (n, 7)}."""
-    point = reach_bound(load_robot()).wrist_centre if point is None else point
-    radius_height, R = about_z_axis(pose_mul(inputs["T_W_Of"].astype(np.float64), inputs["T_Oi_G"].astype(np.float64)), point)
-    return np.concatenate([NEAREST_POSITION_WEIGHT * radius_height, R[:, :, 0], R[:, :, 1]], axis=1).astype(np.float32)
+def nearest_ik_coordinates(inputs: dict, point=None) -> np.ndarray:
+    """(n, 8) float32: the gripper's pose at G(f) seen from the base axis (`wgp.features.gripper_about_base`, at the
+    wrist centre unless `point`), its distance and height × `NEAREST_POSITION_WEIGHT`. inputs: {"T_W_Of", "T_Oi_G":
+    (n, 7)}."""
+    coords = gripper_about_base(inputs["T_W_Of"], inputs["T_Oi_G"], point)
+    coords[:, :2] *= NEAREST_POSITION_WEIGHT
+    return coords.astype(np.float32)
 
 
 def nearest_ik_scores(gripper: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray) -> np.ndarray:
-    """(len(test),) IK scores of a lookup (ours): the IK target of the training row whose `gripper_about_base`
-    coordinates are nearest (0.5 where no training row has one). Joint 1 is the base's z axis, so IK feasibility does
+    """(len(test),) IK scores of a lookup (ours): the IK target of the training row whose `nearest_ik_coordinates`
+    are nearest (0.5 where no training row has one). Joint 1 is the base's z axis, so IK feasibility does
     not depend on the azimuth these coordinates forget; on unseen poses (the pose split) this lookup beats the model
     (docs/model.md). gripper: (n, 8) of all rows; y: (n, 2) targets."""
     from scipy.spatial import cKDTree  # only here: `wgp rank` and the Ranker load this module too
@@ -354,7 +355,7 @@ def _loss(logits: torch.Tensor, y: torch.Tensor, weights: torch.Tensor) -> torch
 
 def _forward(model, blocks: dict, rows) -> torch.Tensor:
     """(len(rows), 2) logits of the model on those rows of the blocks."""
-    return model(blocks["pose"][rows], *(blocks[k][rows] if k in blocks else None for k in ("corners", "meta")))
+    return model(blocks["pose"][rows], *(blocks[k][rows] if k in blocks else None for k in ("corners", "meta", "ik_wrist")))
 
 
 def _turned_about_base(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torch.Tensor, y: torch.Tensor,
@@ -432,7 +433,7 @@ def _train_record(config: TrainConfig) -> dict:
 def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict:
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, keys, norm, identity, inputs = _load(data, spec, config.target)
-    gripper = gripper_about_base(inputs)
+    gripper = nearest_ik_coordinates(inputs)
     inputs = inputs if config.base_turn else None  # only the base turn re-encodes them
     split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
@@ -634,7 +635,7 @@ def evaluate(run, data, *, split: str = "test") -> dict:
     if parts is not None:
         out["overlap"] = split_overlap(keys, parts["train"], rows)
         out["lookup"] = lookup_baseline(keys, y, parts["train"], rows)
-        out["nearest_ik"] = nearest_ik_lookup(gripper_about_base(inputs), y, parts["train"], rows)
+        out["nearest_ik"] = nearest_ik_lookup(nearest_ik_coordinates(inputs), y, parts["train"], rows)
     return out
 
 
