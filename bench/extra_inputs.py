@@ -58,7 +58,7 @@ def gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
     extra = []
     for T_W_O in (T_W_Oi, T_W_Of):
         view = features.gripper_about_base(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp)
-        R = np.stack([view[:, 2:5], view[:, 5:8], np.cross(view[:, 2:5], view[:, 5:8])], axis=2)
+        R = features.rotation_decode(view[:, 2:], features.Rotation.SIXD)
         extra += [view[:, :2] / norm.world_scale[2], features.rotation_encode(R, spec.rotation)]
     return np.concatenate(extra, axis=1)
 

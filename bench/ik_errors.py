@@ -32,7 +32,7 @@ from wgp.config import run_config_from_dict  # noqa: E402
 from wgp.dataset import open_dataset  # noqa: E402
 from wgp.features import feature_spec  # noqa: E402
 from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.train import _POSE_F, _episode_ids, _load, _normalization, _predict, nearest_ik_coordinates, load_model, nearest_ik_scores, pose_split, run_split  # noqa: E402
+from wgp.train import _POSE_F, _episode_ids, _load, _normalization, _predict, head_metrics, nearest_ik_coordinates, load_model, nearest_ik_scores, pose_split, run_split  # noqa: E402
 from wgp.transforms import pose_mul  # noqa: E402
 
 RADII = (0.0, 0.3, 0.5, 0.7, np.inf)  # m, from the base's z axis
@@ -40,8 +40,9 @@ HEIGHTS = (-np.inf, 0.15, 0.20, np.inf)  # m
 NEAR_AXIS = RADII[1]  # m: where the pose split's IK errors gather
 
 
-def _balanced(wrong: np.ndarray, y: np.ndarray) -> float:
-    return 0.5 * (1 - wrong[y].mean() + 1 - wrong[~y].mean())
+def _balanced(prob: np.ndarray, y: np.ndarray) -> float:
+    """Balanced accuracy at 0.5 of (n,) IK scores against (n,) int targets (`wgp.train.head_metrics`)."""
+    return head_metrics(prob, y)["balanced_accuracy"]
 
 
 def _breakdown_line(name: str, mask: np.ndarray, y: np.ndarray, wrong: np.ndarray) -> str:
@@ -67,14 +68,16 @@ def main(argv=None) -> int:
     split = run_split(info, routes, keys)
     test = split["test"]
     y_ik = y[test, 0] == 1
-    wrong = (_predict(model, blocks, test)[:, 0] >= 0.5) != y_ik
+    p_ik = _predict(model, blocks, test)[:, 0]
+    wrong = (p_ik >= 0.5) != y_ik
     print(f"{args.ckpt}: {kind} split, {test.size:,} test rows, IK accuracy {1 - wrong.mean():.4f}, balanced "
-          f"{_balanced(wrong, y_ik):.4f} ({wrong.sum()} errors: {np.sum(wrong & ~y_ik)} false feasible, "
+          f"{_balanced(p_ik, y[test, 0]):.4f} ({wrong.sum()} errors: {np.sum(wrong & ~y_ik)} false feasible, "
           f"{np.sum(wrong & y_ik)} false infeasible)")
     gripper = nearest_ik_coordinates(inputs)
-    lookup_wrong = (nearest_ik_scores(gripper, y, split["train"], test) >= 0.5) != y_ik
+    lookup = nearest_ik_scores(gripper, y, split["train"], test)
+    lookup_wrong = (lookup >= 0.5) != y_ik
     print(f"lookup (ours): the IK target of the training row whose G(f), seen from the base axis at the wrist centre, is nearest: "
-          f"accuracy {1 - lookup_wrong.mean():.4f}, balanced {_balanced(lookup_wrong, y_ik):.4f}")
+          f"accuracy {1 - lookup_wrong.mean():.4f}, balanced {_balanced(lookup, y[test, 0]):.4f}")
     G_f = pose_mul(inputs["T_W_Of"][test].astype(np.float64), inputs["T_Oi_G"][test].astype(np.float64))
     labels = run_config_from_dict(open_dataset(args.data).manifest["config"]).labels
     ruled_out = reach_bound(load_robot()).unreachable(G_f, pos_tol=labels.ik_pos_tol, rot_tol=labels.ik_rot_tol)
@@ -92,16 +95,16 @@ def main(argv=None) -> int:
     for share in [float(s) for s in args.pose_shares.split(",") if s]:
         kept = np.random.default_rng(0).permutation(train_poses)[:max(1, round(share * len(train_poses)))]
         train = split["train"][np.isin(target_pose[split["train"]], kept)]
-        miss = (nearest_ik_scores(gripper, y, train, test) >= 0.5) != y_ik
+        cut = nearest_ik_scores(gripper, y, train, test)
+        miss = (cut >= 0.5) != y_ik
         print(f"lookup on {share:.3f} of the training target poses ({len(kept)} poses, {len(train):,} rows): balanced "
-              f"{_balanced(miss, y_ik):.4f}; error rate within {NEAR_AXIS} m of the base axis {miss[near].mean():.3f}, "
+              f"{_balanced(cut, y[test, 0]):.4f}; error rate within {NEAR_AXIS} m of the base axis {miss[near].mean():.3f}, "
               f"farther {miss[~near].mean():.3f}")
     for view, point in (("the wrist centre", None), ("the TCP", (0.0, 0.0, 0.0))):
         coords, figures = nearest_ik_coordinates(inputs, point), []
         for seed in range(args.split_seeds):
             part = pose_split(keys, info["train"]["split"], seed)
-            y_test = y[part["test"], 0] == 1
-            figures.append(_balanced((nearest_ik_scores(coords, y, part["train"], part["test"]) >= 0.5) != y_test, y_test))
+            figures.append(_balanced(nearest_ik_scores(coords, y, part["train"], part["test"]), y[part["test"], 0]))
         if figures:
             print(f"lookup seen at {view}, pose splits of seeds 0-{args.split_seeds - 1}: balanced median "
                   f"{np.median(figures):.4f}, min {min(figures):.4f}, max {max(figures):.4f} ({' '.join(f'{f:.4f}' for f in figures)})")

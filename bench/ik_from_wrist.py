@@ -24,11 +24,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine_info  # noqa: E402
 from wgp.dataset import open_dataset  # noqa: E402
-from wgp.train import _KEY_COLUMNS, TrainConfig, nearest_ik_coordinates, nearest_ik_scores, pose_split  # noqa: E402
+from wgp.train import _KEY_COLUMNS, TrainConfig, head_metrics, nearest_ik_coordinates, nearest_ik_scores, pose_split  # noqa: E402
 
 
 def _balanced(predicted: np.ndarray, y: np.ndarray) -> float:
-    return 0.5 * (predicted[y].mean() + (~predicted[~y]).mean())
+    """Balanced accuracy of (n,) bool predictions against (n,) bool targets (`wgp.train.head_metrics`)."""
+    return head_metrics(predicted.astype(np.float64), y.astype(np.int8))["balanced_accuracy"]
 
 
 def main(argv=None) -> int:

@@ -30,6 +30,7 @@ poses the trunk's IK head keys on the poses it has seen, docs/model.md).
 """
 
 import enum
+import functools
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -149,15 +150,20 @@ def rotation_decode(r: np.ndarray, rotation: Rotation) -> np.ndarray:
     return np.stack([b1, b2, np.cross(b1, b2)], axis=2)
 
 
+@functools.cache
+def _panda_wrist_centre() -> np.ndarray:
+    """(3,) the Panda's wrist centre in its TCP frame (m), read once: `encode` runs it on every batch it encodes."""
+    from .robot import load_robot, reach_bound  # only here: the robot model imports Warp
+
+    return reach_bound(load_robot()).wrist_centre
+
+
 def gripper_about_base(T_W_O, T_O_G, point=None) -> np.ndarray:
     """(n, 8) float64: the gripper's pose ᵂT_O ᴼT_G ((n, 7) each) seen from the robot base's z axis at the (3,)
     `point` of the TCP frame (m; default the Panda's wrist centre, `wgp.robot.ReachBound.wrist_centre`, 0.21 m
     behind the TCP: joint 1 turns the arm towards the wrist): that point's distance from the axis and height (m),
     then the first two columns of the rotation turned back by its azimuth (`wgp.transforms.about_z_axis`)."""
-    if point is None:
-        from .robot import load_robot, reach_bound  # only here: the robot model imports Warp
-
-        point = reach_bound(load_robot()).wrist_centre
+    point = _panda_wrist_centre() if point is None else point
     radius_height, R = about_z_axis(pose_mul(np.asarray(T_W_O, np.float64), np.asarray(T_O_G, np.float64)), point)
     return np.concatenate([radius_height, R[:, :, 0], R[:, :, 1]], axis=1)
 
