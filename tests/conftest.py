@@ -2,15 +2,41 @@
 pytorch-kinematics reference (for the FK, Jacobian and IK tests)."""
 
 import contextlib
+import os
+
+# On pytest-xdist workers (pyproject's addopts), each worker's torch and warp_kernels CPU launches get its share of
+# the cores, as wgp.parallel gives its pool workers, so that the workers' threads do not fight over the same cores.
+# Set before anything imports torch; the tests' subprocesses inherit it.
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    from warp_kernels._launch import cpu_thread_count
+
+    _share = str(max(1, cpu_thread_count() // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
+    os.environ.setdefault("OMP_NUM_THREADS", _share)
+    os.environ.setdefault("WARP_KERNELS_THREADS", _share)
 
 import numpy as np
 import pytest
 import warp as wp
 
-wp.config.quiet = True
-wp.init()
+from wgp import init_warp
+
+init_warp()  # as every wgp process does: no banner, no no-CUDA-driver line (the xdist controller does not catch them)
 
 DEVICES = [d.alias for d in wp.get_devices()]
+
+# The suite runs on pytest-xdist workers (pyproject: `-n auto --dist loadgroup`), one test file per worker at a
+# time, so that each module fixture is built once. Files that share something machine-wide run on one worker,
+# one after the other: a Ray cluster (one per machine), and the meshcat servers that tests/test_viewer.py
+# counts (every live one on the machine).
+_SHARED_GROUPS = {
+    "test_ray.py": "ray", "test_faults.py": "ray",
+    "test_viewer.py": "meshcat", "test_browser.py": "meshcat", "test_examples.py": "meshcat", "test_readme.py": "meshcat",
+}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_SHARED_GROUPS.get(item.path.name, item.path.name)))
 
 
 @pytest.fixture(params=DEVICES)

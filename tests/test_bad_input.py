@@ -1,10 +1,15 @@
 """The bad-input corpus (issue 13) through the real `wgp` CLI, and the security basics.
 
-Every corpus case runs `wgp ...` in a subprocess and must give exactly one line on stderr naming the
-problem, exit code 2, no traceback, no Warp "CUDA driver" text anywhere, nothing on stdout but
+Every corpus case runs `wgp ...` in a process of its own and must give exactly one line on stderr naming
+the problem, exit code 2, no traceback, no Warp "CUDA driver" text anywhere, nothing on stdout but
 blank lines (no progress bar drawn first), and write nothing: the case's folder (inputs, any
 pre-existing output) and the shared fixtures keep every file and byte. The cases run
-in one module fixture (three at a time); each test checks one case's result.
+in one module fixture (three at a time); each test checks one case's result. Each case's process is forked
+from a multiprocessing forkserver that has imported the CLI and its commands' modules once (not initialised
+Warp: each case starts Warp itself, as `wgp` does) and runs the CLI's `app` with stdout and stderr on files
+(file descriptors 1 and 2, so text written below Python is caught too): about 100 cases then cost their
+work, not 100 interpreter starts. The console script itself runs in
+test_a_run_with_worker_processes_prints_no_cuda_driver_warning and in tests/test_readme.py.
 
 The robot model of `wgp label` / `exec-sim` is the installed Panda, not a user setting; the one
 command that takes a user's URDF is `wgp robot --urdf`, so the URDF and mesh cases run there.
@@ -18,12 +23,14 @@ The meshcat and Ray bindings to 127.0.0.1 are checked by tests/test_viewer.py an
 """
 
 import json
+import multiprocessing
 import os
 import pickle
 import re
 import shutil
 import subprocess
 import sys
+import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -437,32 +444,62 @@ def _tree(path: Path) -> dict:
     return {str(p.relative_to(path)): None if p.is_dir() else p.read_bytes() for p in sorted(path.rglob("*"))}
 
 
-def _cli(args) -> subprocess.CompletedProcess:
-    wgp = Path(sys.executable).with_name("wgp")
-    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
-    return subprocess.run([*cmd, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300, check=False)
+# What `wgp`'s commands import when they run (cli.main imports them lazily); none of them initialises Warp.
+_COMMAND_MODULES = ["cli.main", "wgp.train", "wgp.ranker", "wgp.pipeline", "wgp.robot", "wgp.reach", "sims.exec_sim",
+                    "sims.compare", "present.viewer", "present.server", "present.report"]
+
+
+def _wgp_main(args: list[str], stdout: str, stderr: str) -> None:
+    """A case's process: `wgp ARGS` from the repository root, file descriptors 1 and 2 on the files `stdout`, `stderr`."""
+    os.chdir(REPO)
+    for fd, path in ((1, stdout), (2, stderr)):
+        f = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        os.dup2(f, fd)
+        os.close(f)
+    from cli.main import app
+
+    app(args=args, prog_name="wgp")  # exits; multiprocessing makes SystemExit's code the process's exit code
 
 
 @pytest.fixture(scope="module")
-def results(base, tmp_path_factory):
-    """case id -> (completed process, tree of its folder before, after; tree of `base` before, after)."""
+def cli(tmp_path_factory):
+    """`cli(args)` runs `wgp ARGS` in a process forked from a forkserver with the commands' modules imported."""
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(_COMMAND_MODULES)
+    logs = tmp_path_factory.mktemp("cli-logs")
+
+    def run(args) -> subprocess.CompletedProcess:
+        out, err = (logs / f"{uuid.uuid4().hex}.{name}" for name in ("out", "err"))
+        p = context.Process(target=_wgp_main, args=(list(args), str(out), str(err)))
+        p.start()
+        p.join(300)
+        if p.exitcode is None:
+            p.kill()
+            p.join()
+        return subprocess.CompletedProcess(args, p.exitcode, out.read_text(), err.read_text())
+
+    return run
+
+
+@pytest.fixture(scope="module")
+def results(base, cli, tmp_path_factory):
+    """(case id -> (completed process, tree of its folder before, after); tree of `base` before, after; case id -> folder)."""
     base_before = _tree(base)
     roots = {name: tmp_path_factory.mktemp(name) for name in CASES}
 
     def run(name):
         args = CASES[name][0](base, roots[name])
         before = _tree(roots[name])
-        return name, (_cli(args), before, _tree(roots[name]))
+        return name, (cli(args), before, _tree(roots[name]))
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         out = dict(pool.map(run, CASES))
-    return out, base_before, _tree(base)
+    return out, base_before, _tree(base), roots
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(name, results):
-    by_case, _, _ = results
+    by_case, _, _, _ = results
     r, before, after = by_case[name]
     phrase = CASES[name][1]
     lines = r.stderr.strip().splitlines()
@@ -476,7 +513,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(name, results):
 
 
 def test_shared_inputs_are_untouched(results):
-    _, base_before, base_after = results
+    _, base_before, base_after, _ = results
     assert base_after == base_before
 
 
@@ -529,8 +566,25 @@ def test_the_scan_finds_what_it_looks_for():
         assert _unsafe(text) == [], text
 
 
+def _console_script(args) -> subprocess.CompletedProcess:
+    """`wgp ARGS` through the installed console script, in a fresh interpreter."""
+    wgp = Path(sys.executable).with_name("wgp")
+    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    return subprocess.run([*cmd, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300, check=False)
+
+
+@pytest.mark.parametrize("name", ["label-malformed-toml", "label-device-cuda", "train-corrupt-shard", "unknown-command"])
+def test_the_console_script_gives_what_the_forked_case_gave(name, base, results, tmp_path):
+    """The corpus harness against the real thing: the same case through `wgp` in a fresh interpreter."""
+    by_case, _, _, roots = results
+    r = _console_script(CASES[name][0](base, tmp_path))
+    seen = lambda p, root: (p.returncode, p.stdout, p.stderr.replace(str(root), "ROOT"))  # noqa: E731
+    assert seen(r, tmp_path) == seen(by_case[name][0], roots[name])
+
+
 def test_a_run_with_worker_processes_prints_no_cuda_driver_warning(base, tmp_path):
     """Warp's native no-driver line is kept from the CLI process and from each label worker process."""
-    r = _cli(["label", "--out", str(tmp_path / "out"), "--preset", "tiny", "--workers", "2"])
+    r = _console_script(["label", "--out", str(tmp_path / "out"), "--preset", "tiny", "--workers", "2"])
     assert r.returncode == 0, r.stderr
     assert r.stderr == "" and "CUDA" not in r.stdout, r.stderr

@@ -307,8 +307,11 @@ def test_cli_serves_on_localhost_until_ctrl_c(tiny):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO), os.environ.get("PYTHONPATH", "")])}
     wgp = Path(sys.executable).with_name("wgp")
     cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
+    # Ctrl-C as in a terminal: SIGINT handled by default in `wgp view`, even where this test runs with it ignored (a
+    # background job, `nohup pytest &`, hands SIG_IGN down to every child; an ignored SIGINT stays ignored in Python)
     p = subprocess.Popen([*cmd, "view", "--data", str(data), "--candidate", str(cid), "--no-open"], cwd=REPO, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline, url = time.monotonic() + 120, None
         while url is None and time.monotonic() < deadline:
