@@ -24,12 +24,14 @@ The meshcat and Ray bindings to 127.0.0.1 are checked by tests/test_viewer.py an
 
 import json
 import multiprocessing
+import multiprocessing.connection
 import os
 import pickle
 import re
 import shutil
 import subprocess
 import sys
+import threading
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -467,16 +469,22 @@ def cli(tmp_path_factory):
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(_COMMAND_MODULES)
     logs = tmp_path_factory.mktemp("cli-logs")
+    # Process.start() polls every other child, and two threads polling one child both read its exit code off the
+    # forkserver's pipe: the second gets EOF, taken as 255. Start and poll under one lock; wait on sentinels outside.
+    lock = threading.Lock()
 
     def run(args) -> subprocess.CompletedProcess:
         out, err = (logs / f"{uuid.uuid4().hex}.{name}" for name in ("out", "err"))
         p = context.Process(target=_wgp_main, args=(list(args), str(out), str(err)))
-        p.start()
-        p.join(300)
-        if p.exitcode is None:
-            p.kill()
-            p.join()
-        return subprocess.CompletedProcess(args, p.exitcode, out.read_text(), err.read_text())
+        with lock:
+            p.start()
+        multiprocessing.connection.wait([p.sentinel], timeout=300)
+        with lock:
+            if p.exitcode is None:
+                p.kill()
+                p.join()
+            code = p.exitcode
+        return subprocess.CompletedProcess(args, code, out.read_text(), err.read_text())
 
     return run
 
