@@ -5,7 +5,8 @@ import contextlib
 import os
 
 # On pytest-xdist workers (pyproject's addopts), each worker's torch and warp_kernels CPU launches get its share of
-# the cores, as wgp.parallel gives its pool workers, so that the workers' threads do not fight over the same cores.
+# the cores (as wgp.parallel shares the kernel threads among its pool workers), so that the workers' threads do not
+# fight over the same cores.
 # Set before anything imports torch; the tests' subprocesses inherit it.
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
     from warp_kernels._launch import cpu_thread_count

@@ -5,10 +5,9 @@ the problem, exit code 2, no traceback, no Warp "CUDA driver" text anywhere, not
 blank lines (no progress bar drawn first), and write nothing: the case's folder (inputs, any
 pre-existing output) and the shared fixtures keep every file and byte. The cases run
 in one module fixture (three at a time); each test checks one case's result. Each case's process is forked
-from a multiprocessing forkserver that has imported the CLI and its commands' modules once (not initialised
-Warp: each case starts Warp itself, as `wgp` does) and runs the CLI's `app` with stdout and stderr on files
-(file descriptors 1 and 2, so text written below Python is caught too): about 100 cases then cost their
-work, not 100 interpreter starts. The console script itself runs in
+from a forkserver that imported the CLI's modules once (tests/forked_cli.py: the process sees what a fresh `wgp`
+would, Warp not yet started); four cases run again through the console script in a fresh interpreter and must
+give the same, and the console script itself runs in
 test_a_run_with_worker_processes_prints_no_cuda_driver_warning and in tests/test_readme.py.
 
 The robot model of `wgp label` / `exec-sim` is the installed Panda, not a user setting; the one
@@ -23,16 +22,12 @@ The meshcat and Ray bindings to 127.0.0.1 are checked by tests/test_viewer.py an
 """
 
 import json
-import multiprocessing
-import multiprocessing.connection
 import os
 import pickle
 import re
 import shutil
 import subprocess
 import sys
-import threading
-import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -49,6 +44,8 @@ from wgp.runs import file_sha256
 from wgp.pipeline import run_label
 from wgp.robot import panda_description_dir
 from wgp.train import TrainConfig, train_model
+
+from forked_cli import ForkedWgp
 
 REPO = Path(__file__).resolve().parent.parent
 NO_CUDA = "cuda" if not wp.is_cuda_available() else "cuda:99"  # a CUDA device this machine does not have
@@ -446,47 +443,10 @@ def _tree(path: Path) -> dict:
     return {str(p.relative_to(path)): None if p.is_dir() else p.read_bytes() for p in sorted(path.rglob("*"))}
 
 
-# What `wgp`'s commands import when they run (cli.main imports them lazily); none of them initialises Warp.
-_COMMAND_MODULES = ["cli.main", "wgp.train", "wgp.ranker", "wgp.pipeline", "wgp.robot", "wgp.reach", "sims.exec_sim",
-                    "sims.compare", "present.viewer", "present.server", "present.report"]
-
-
-def _wgp_main(args: list[str], stdout: str, stderr: str) -> None:
-    """A case's process: `wgp ARGS` from the repository root, file descriptors 1 and 2 on the files `stdout`, `stderr`."""
-    os.chdir(REPO)
-    for fd, path in ((1, stdout), (2, stderr)):
-        f = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
-        os.dup2(f, fd)
-        os.close(f)
-    from cli.main import app
-
-    app(args=args, prog_name="wgp")  # exits; multiprocessing makes SystemExit's code the process's exit code
-
-
 @pytest.fixture(scope="module")
 def cli(tmp_path_factory):
     """`cli(args)` runs `wgp ARGS` in a process forked from a forkserver with the commands' modules imported."""
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(_COMMAND_MODULES)
-    logs = tmp_path_factory.mktemp("cli-logs")
-    # Process.start() polls every other child, and two threads polling one child both read its exit code off the
-    # forkserver's pipe: the second gets EOF, taken as 255. Start and poll under one lock; wait on sentinels outside.
-    lock = threading.Lock()
-
-    def run(args) -> subprocess.CompletedProcess:
-        out, err = (logs / f"{uuid.uuid4().hex}.{name}" for name in ("out", "err"))
-        p = context.Process(target=_wgp_main, args=(list(args), str(out), str(err)))
-        with lock:
-            p.start()
-        multiprocessing.connection.wait([p.sentinel], timeout=300)
-        with lock:
-            if p.exitcode is None:
-                p.kill()
-                p.join()
-            code = p.exitcode
-        return subprocess.CompletedProcess(args, code, out.read_text(), err.read_text())
-
-    return run
+    return ForkedWgp(tmp_path_factory.mktemp("cli-logs"))
 
 
 @pytest.fixture(scope="module")
