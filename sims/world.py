@@ -214,7 +214,7 @@ class World:
         newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
         shape_cfg = newton.ModelBuilder.ShapeConfig(mu=config.friction, gap=config.contact_gap)
         builder.default_shape_cfg = shape_cfg
-        builder.add_urdf(str(robot.urdf_path), floating=False, hide_visuals=True, enable_self_collisions=True)
+        builder.add_urdf(robot.collision_urdf(), floating=False, enable_self_collisions=True)
         robot_bodies = builder.body_count
         link = {builder.body_label[b].rsplit("/", 1)[-1]: b for b in range(robot_bodies)}
         joint = {label.rsplit("/", 1)[-1]: j for j, label in enumerate(builder.joint_label)}

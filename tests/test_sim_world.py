@@ -4,6 +4,7 @@ Each case runs a second or two of simulated time on one `World` per device, rese
 """
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -233,3 +234,33 @@ def test_bad_inputs_raise(world, scene):
         world.run(_fingers(_HOME, _OPEN))
     with pytest.raises(InputError, match="NaN"):
         world.run(_hold(np.full(9, np.nan), 2))
+
+
+def test_the_collision_urdf_imports_the_robot_the_urdf_file_does(robot):
+    """`Robot.collision_urdf()` (what World imports: no `<visual>`, absolute mesh paths) against Newton's import of the
+    URDF file itself (visuals hidden): the same bodies, joints, masses and inertias, and the same colliding shapes on
+    the same bodies at the same poses with the same meshes; only the visual shapes are gone."""
+    import xml.etree.ElementTree as ET
+
+    import newton
+
+    def imported(source, **kw):
+        b = newton.ModelBuilder()
+        b.add_urdf(source, floating=False, enable_self_collisions=True, **kw)
+        return b
+
+    ref, ours = imported(str(robot.urdf_path), hide_visuals=True), imported(robot.collision_urdf())
+    root = ET.fromstring(robot.collision_urdf())
+    assert root.find(".//visual") is None and ET.parse(robot.urdf_path).getroot().find(".//visual") is not None
+    assert all(Path(m.get("filename")).is_absolute() and Path(m.get("filename")).is_file() for m in root.iter("mesh"))
+    assert ref.body_label == ours.body_label and ref.joint_label == ours.joint_label
+    for attr in ("body_mass", "body_com", "body_inertia", "joint_q_start", "joint_limit_lower", "joint_limit_upper"):
+        assert np.allclose(np.asarray(getattr(ref, attr), np.float64), np.asarray(getattr(ours, attr), np.float64)), attr
+
+    def colliders(b):
+        return [(b.shape_body[s], b.shape_type[s], tuple(np.round(b.shape_transform[s], 9)), tuple(b.shape_scale[s]),
+                 None if b.shape_source[s] is None else np.asarray(b.shape_source[s].vertices).tobytes())
+                for s in range(b.shape_count) if b.shape_flags[s] & newton.ShapeFlags.COLLIDE_SHAPES]
+
+    assert len(colliders(ours)) == ours.shape_count < ref.shape_count  # every shape left collides; the visuals are gone
+    assert colliders(ours) == colliders(ref)

@@ -211,6 +211,17 @@ class Robot:
                 meshes[link] = trimesh.util.concatenate(parts)
         return meshes
 
+    def collision_urdf(self) -> str:
+        """The URDF as XML text without its `<visual>` elements, each mesh named by its absolute path: what physics
+        needs. (Newton's importer loads every visual mesh even when it hides them: 1.3 s of the Panda's 1.4 s.)"""
+        root = ET.parse(self.urdf_path).getroot()
+        for link in root.iter("link"):
+            for visual in link.findall("visual"):
+                link.remove(visual)
+        for mesh in root.iter("mesh"):
+            mesh.set("filename", str(self._resolve(mesh.get("filename")).resolve()))
+        return ET.tostring(root, encoding="unicode")
+
     def _resolve(self, filename: str) -> Path:
         if filename.startswith("package://"):  # package://<pkg>/<rest>: <rest> below some folder above the URDF
             rest = filename[len("package://") :].split("/", 1)[-1]
