@@ -22,7 +22,8 @@ Warp launches and float32 state round trip per physics step: 12x faster on execu
 and lift (tests/test_sim_world.py; a friction grasp that slips can end millimetres apart). "newton" steps through `SolverMuJoCo.step` every physics step, the path
 MuJoCo-Warp takes on CUDA.
 
-- Robot: the URDF of `robot` (collision geometry, fixed base at the world origin, as in `wgp.robot`).
+- Robot: the URDF of `robot` without its visuals (`Robot.collision_urdf()`: collision geometry only, as Newton
+  would otherwise load every visual mesh; fixed base at the world origin, as in `wgp.robot`).
   Each arm and finger joint has MuJoCo position and velocity actuators (Newton's POSITION_VELOCITY
   target mode) with the config's gains ke, kd: torque = ke (q_target - q) + kd (qd_target - qd), the
   sum clamped to the joint's effort limit (the URDF's for the arm, `finger_effort` for the fingers).
