@@ -5,7 +5,7 @@ the problem, exit code 2, no traceback, no Warp "CUDA driver" text anywhere, not
 blank lines (no progress bar drawn first), and write nothing: the case's folder (inputs, any
 pre-existing output) and the shared fixtures keep every file and byte. The cases run
 in one module fixture (three at a time); each test checks one case's result. Each case's process is forked
-from a forkserver that imported the CLI's modules once (tests/forked_cli.py: the process sees what a fresh `wgp`
+from a forkserver that imported the CLI's modules once (tests/wgp_cli.py: the process sees what a fresh `wgp`
 would, Warp not yet started); four cases run again through the console script in a fresh interpreter and must
 give the same, and the console script itself runs in
 test_a_run_with_worker_processes_prints_no_cuda_driver_warning and in tests/test_readme.py.
@@ -26,8 +26,6 @@ import os
 import pickle
 import re
 import shutil
-import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -45,7 +43,7 @@ from wgp.pipeline import run_label
 from wgp.robot import panda_description_dir
 from wgp.train import TrainConfig, train_model
 
-from forked_cli import ForkedWgp
+from wgp_cli import ForkedWgp, console_script
 
 REPO = Path(__file__).resolve().parent.parent
 NO_CUDA = "cuda" if not wp.is_cuda_available() else "cuda:99"  # a CUDA device this machine does not have
@@ -534,25 +532,17 @@ def test_the_scan_finds_what_it_looks_for():
         assert _unsafe(text) == [], text
 
 
-def _console_script(args) -> subprocess.CompletedProcess:
-    """`wgp ARGS` through the installed console script, in a fresh interpreter."""
-    wgp = Path(sys.executable).with_name("wgp")
-    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
-    return subprocess.run([*cmd, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300, check=False)
-
-
 @pytest.mark.parametrize("name", ["label-malformed-toml", "label-device-cuda", "train-corrupt-shard", "unknown-command"])
 def test_the_console_script_gives_what_the_forked_case_gave(name, base, results, tmp_path):
     """The corpus harness against the real thing: the same case through `wgp` in a fresh interpreter."""
     by_case, _, _, roots = results
-    r = _console_script(CASES[name][0](base, tmp_path))
+    r = console_script(CASES[name][0](base, tmp_path))
     seen = lambda p, root: (p.returncode, p.stdout, p.stderr.replace(str(root), "ROOT"))  # noqa: E731
     assert seen(r, tmp_path) == seen(by_case[name][0], roots[name])
 
 
 def test_a_run_with_worker_processes_prints_no_cuda_driver_warning(base, tmp_path):
     """Warp's native no-driver line is kept from the CLI process and from each label worker process."""
-    r = _console_script(["label", "--out", str(tmp_path / "out"), "--preset", "tiny", "--workers", "2"])
+    r = console_script(["label", "--out", str(tmp_path / "out"), "--preset", "tiny", "--workers", "2"])
     assert r.returncode == 0, r.stderr
     assert r.stderr == "" and "CUDA" not in r.stdout, r.stderr

@@ -69,7 +69,7 @@ def test_a_cell_the_rule_drops_is_unreachable_for_the_pick_template(robot):
 
 
 def test_wgp_reach_prints_the_span_and_draws_the_map(tmp_path):
-    from test_bad_input import _console_script as _cli
+    from wgp_cli import console_script as _cli
 
     plot = tmp_path / "reach.png"
     # 3 x 2 cells of 0.2 m, the two at the base dropped: 4 pedestals out to 0.5 m, each within easy reach

@@ -1,10 +1,12 @@
-"""`wgp ARGS` in a process forked from a forkserver that imported the CLI's command modules once (the bad-input
-corpus of tests/test_bad_input.py: about 100 runs, each then costing its work, not an interpreter start with the CLI
-imported, about 1.7 s of CPU).
+"""`wgp ARGS` from the tests, two ways: `console_script`, the installed console script in a fresh interpreter (what a
+user runs), and `ForkedWgp`, a process forked from a forkserver that imported the CLI's command modules once (the
+bad-input corpus of tests/test_bad_input.py: about 100 runs, each then costing its work, not an interpreter start
+with the CLI imported, about 1.7 s of CPU).
 
-A case's process sees what a fresh `wgp` would: Warp not yet initialised (the command starts it, as `wgp` does;
-checked), file descriptors 1 and 2 on files (so text written below Python is caught too), the repository root as
-its folder, and the atexit handlers run at its end. Its children import this module, not the test file.
+A `ForkedWgp` case's process sees what a fresh `wgp` would: Warp not yet initialised (the command starts it, as
+`wgp` does; checked), file descriptors 1 and 2 on files (so text written below Python is caught too), the
+repository root as its folder, and the atexit handlers run at its end. Its children import this module, not the
+test file.
 """
 
 import atexit
@@ -12,6 +14,7 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import subprocess
+import sys
 import threading
 import uuid
 from pathlib import Path
@@ -20,6 +23,14 @@ REPO = Path(__file__).resolve().parent.parent
 COMMAND_MODULES = ["cli.main", "wgp.train", "wgp.ranker", "wgp.pipeline", "wgp.robot", "wgp.reach", "sims.exec_sim",
                    "sims.compare", "present.viewer", "present.server", "present.report"]
 """What `wgp`'s commands import when they run (cli.main imports them lazily); none of them initialises Warp."""
+
+
+def console_script(args) -> subprocess.CompletedProcess:
+    """`wgp ARGS` through the installed console script, in a fresh interpreter, from the repository root."""
+    wgp = Path(sys.executable).with_name("wgp")
+    cmd = [str(wgp)] if wgp.is_file() else [sys.executable, "-m", "cli.main"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    return subprocess.run([*cmd, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=300, check=False)
 
 
 def _wgp_main(args: list[str], stdout: str, stderr: str) -> None:
