@@ -1,4 +1,4 @@
-"""Does a candidate's IK label survive a turn of the whole task about the robot base's z axis? (`wgp train --base-turn`)
+"""Do a candidate's labels survive a turn of the task about the base axis, or another object frame? (`wgp train --base-turn`, `--cuboid-symmetry`)
 
     python bench/base_turn.py                   # 6 shards spread over the paper preset, turns up to ±π/4
     python bench/base_turn.py --shards 2 --preset quick --angle 1.0
@@ -12,6 +12,11 @@ the originals by at least the seed stream's share. Per label it prints both disa
 for the IK labels again next to the base axis (G(f) within `NEAR_AXIS`) and farther.
 The collision labels are not expected to survive (the pedestal grid does not turn), which is why the COL targets of
 turned rows are masked in training.
+
+`TrainConfig.cuboid_symmetry` (ours) trains on candidates described in another of the cuboid's four object frames
+(`wgp.grasps.in_half_turned_frame`: ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S) and keeps every target: the cuboid and the gripper are
+where they were. The same candidates are labelled so described too (each pick in a frame drawn uniformly from the
+three others), and every label should disagree no more than another seed stream does.
 """
 
 import argparse
@@ -28,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info  # noqa: E402
 from ik_errors import NEAR_AXIS  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
+from wgp.grasps import in_half_turned_frame  # noqa: E402
 from wgp.labels import label_shard, make_label_context  # noqa: E402
 from wgp.pipeline import plan_run, shard_inputs  # noqa: E402
 from wgp.transforms import pose_mul  # noqa: E402
@@ -59,8 +65,15 @@ def main(argv=None) -> int:
         angle = rng.uniform(-args.angle, args.angle, len(picks["T_W_Oi"]))
         turned.append(({**picks, "T_W_Oi": turn_about_base(picks["T_W_Oi"], angle)},
                        {**pairs, "T_W_Of": turn_about_base(pairs["T_W_Of"], angle[pairs["pick_row"]])}))
-    out = {}
-    for name, stream, sets in (("as they are", 0, inputs), ("seed stream 1", 1, inputs), ("turned", 0, turned)):
+    reframed = []
+    for picks, pairs in inputs:
+        frame = rng.integers(1, 4, len(picks["T_W_Oi"]))
+        S, T_O_G, _ = in_half_turned_frame(frame, picks["T_O_G"], plan.grasps.meta[picks["grasp"]], plan.scene.config.cuboid_size)
+        reframed.append(({**picks, "T_W_Oi": pose_mul(picks["T_W_Oi"], S), "T_O_G": T_O_G},
+                         {**pairs, "T_W_Of": pose_mul(pairs["T_W_Of"], S[pairs["pick_row"]])}))
+    out, others = {}, ("seed stream 1", "turned", "other object frame")
+    for name, stream, sets in (("as they are", 0, inputs), ("seed stream 1", 1, inputs), ("turned", 0, turned),
+                               ("other object frame", 0, reframed)):
         ctx = make_label_context(plan.scene, template=config.template,
                                  labels=dataclasses.replace(config.labels, ik_rng_seed=stream), device=args.device)
         t0 = time.perf_counter()
@@ -70,7 +83,7 @@ def main(argv=None) -> int:
     base = out["as they are"]
     for k in LABELS:
         line = [f"{k:8s}"]
-        for name in ("seed stream 1", "turned"):
+        for name in others:
             known = (base[k] >= 0) & (out[name][k] >= 0)
             line.append(f"{name}: disagreement {(base[k][known] != out[name][k][known]).mean():.4f} on {known.sum():,} rows")
         print("; ".join(line))
@@ -79,7 +92,7 @@ def main(argv=None) -> int:
     for k in ("y_ik", "y_ik_gt"):
         line = [f"{k:8s}"]
         for where, ring in ((f"G(f) within {NEAR_AXIS} m of the base axis", radius < NEAR_AXIS), ("farther", radius >= NEAR_AXIS)):
-            for name in ("seed stream 1", "turned"):
+            for name in others:
                 known = ring & (base[k] >= 0) & (out[name][k] >= 0)
                 line.append(f"{where}, {name}: {(base[k][known] != out[name][k][known]).mean():.4f} on {known.sum():,} rows")
         print("; ".join(line))

@@ -168,3 +168,34 @@ def test_depth_past_the_object_centre_raises():
         generate_grasps(GraspConfig(grasp_depth=0.046), SIZE)
     with pytest.raises(InputError, match="cuboid_size"):
         generate_grasps(GraspConfig(), (0.1, 0.1))
+
+
+@pytest.mark.parametrize("size", [SIZE, np.array([0.06, 0.05, 0.12])], ids=["default", "tall"])
+def test_half_turned_frames_describe_the_same_grasps(size):
+    """`in_half_turned_frame`: in each of the cuboid's four frames, every grasp of Algorithm 1's lattice (with tilts, so
+    that the tool rotation is not symmetric by itself) is again a grasp of the lattice, and the meta returned is that
+    grasp's meta as Algorithm 1 wrote it; the gripper's pose in the world (ᵂT_O S · T_O'_G) and the cuboid's corners
+    (as a set) are where they were."""
+    from wgp.grasps import HALF_TURNS, in_half_turned_frame
+    from wgp.scene import cuboid_corners
+
+    cfg = GraspConfig(rolls=(0.0, math.pi), tilts=(-0.2, 0.0, 0.2), max_opening=0.2)
+    g = generate_grasps(cfg, size)
+    q = np.array([0.1, -0.3, 0.5, 0.8])
+    T_W_O = np.tile([0.3, -0.2, 0.1, *q / np.linalg.norm(q)], (len(g), 1))
+    assert len(np.unique(g.face)) == 6 and len(np.unique(g.tilt)) == 3
+    for turn in range(len(HALF_TURNS)):
+        S, T_O2_G, meta = in_half_turned_frame(np.full(len(g), turn), g.T_O_G, g.meta, size)
+        d = np.linalg.norm(T_O2_G[:, None, :3] - g.T_O_G[None, :, :3], axis=-1) + np.minimum(
+            np.linalg.norm(T_O2_G[:, None, 3:] - g.T_O_G[None, :, 3:], axis=-1),
+            np.linalg.norm(T_O2_G[:, None, 3:] + g.T_O_G[None, :, 3:], axis=-1))
+        match = d.argmin(axis=1)
+        assert_close(d[np.arange(len(g)), match], 0.0, f"turn {turn}", tol=1e-9)
+        assert_close(meta, g.meta[match], f"turn {turn}", tol=1e-7)
+        assert (match == np.arange(len(g))).all() == (turn == 0)
+        T_W_O2 = pose_mul(T_W_O, S)
+        assert_close(pose_mul(T_W_O2, T_O2_G)[:, :3], pose_mul(T_W_O, g.T_O_G)[:, :3], tol=1e-12)
+        assert_close(quat_to_matrix(pose_mul(T_W_O2, T_O2_G)[:, 3:]), quat_to_matrix(pose_mul(T_W_O, g.T_O_G)[:, 3:]), tol=1e-12)
+        before, after = cuboid_corners(size, T_W_O[0]), cuboid_corners(size, T_W_O2[0])
+        assert_close(np.linalg.norm(after[:, None] - before[None], axis=-1).min(axis=1), 0.0, tol=1e-12)
+        assert (np.abs(after - before).max() > 0.01) == (turn > 0)

@@ -257,7 +257,7 @@ def test_cli_defaults_build_the_library_defaults():
         given = {name: p.default.default for name, p in inspect.signature(command).parameters.items()}
         cfg = learn._config(given.get("variant", learn.Variant.main), given.get("rot", learn.Rot.sixd), given["target"],
                             given["seed"], given["epochs"], given["batch_size"], given["threads"], given["split"],
-                            given["stop_on"], given["base_turn"], given.get("trunk"))
+                            given["stop_on"], given["base_turn"], given["cuboid_symmetry"], given.get("trunk"))
         assert cfg == TrainConfig(), command.__name__
 
 
@@ -523,14 +523,14 @@ def test_early_stopping_on_balanced_accuracy_keeps_the_epoch_it_names(tmp_path):
 
 
 def test_base_turn_turns_both_poses_by_one_angle_and_masks_col(tmp_path):
-    """`_turned_about_base` (TrainConfig.base_turn): about half the rows come back encoded at poses turned about the
+    """`_augmented` with TrainConfig.base_turn: about half the rows come back encoded at poses turned about the
     base's z axis. Checked from the encodings alone: at both ends the radius and height stay, the azimuth moves by the
     same angle (at most base_turn), and the object's rotation turns with it (scipy's rotations, not wgp.transforms);
     the other rows and every IK target are unchanged, the turned rows' COL target is unknown."""
     from scipy.spatial.transform import Rotation
 
     from wgp.features import Normalization, encode, feature_spec
-    from wgp.train import _turned_about_base
+    from wgp.train import _augmented
 
     rng = np.random.default_rng(3)
     n = 400
@@ -541,7 +541,7 @@ def test_base_turn_turns_both_poses_by_one_angle_and_masks_col(tmp_path):
     blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, *inputs.values()).items()}
     y = torch.from_numpy(rng.integers(0, 2, (n, 2)).astype(np.int8))
     rows = torch.from_numpy(rng.permutation(n)[:300])
-    batch, target = _turned_about_base(spec, norm, blocks, inputs, rows, y, 0.6, torch.Generator().manual_seed(0))
+    batch, target = _augmented(spec, norm, blocks, inputs, rows, y, TrainConfig(base_turn=0.6), torch.Generator().manual_seed(0))
     turned = (batch["pose"] != blocks["pose"][rows]).any(dim=1).numpy()
     assert 100 < turned.sum() < 200
     assert torch.equal(batch["pose"][~turned], blocks["pose"][rows][~turned])
@@ -562,17 +562,89 @@ def test_base_turn_turns_both_poses_by_one_angle_and_masks_col(tmp_path):
     assert np.abs(angles[0]).max() > 0.4  # the angles spread over the range
 
 
-def test_base_turn_training_repeats_and_is_recorded(data, tmp_path):
-    """A training with base_turn gives the same weights twice, other weights than without it, and run.json records it."""
+def test_cuboid_symmetry_moves_no_cuboid_and_no_gripper_and_keeps_every_target():
+    """`_augmented` with TrainConfig.cuboid_symmetry: about three rows in four come back described in another of the
+    cuboid's object frames. Checked from the encodings alone (scipy's rotations): each changed row's object rotation
+    is the old one times a half turn about one of its axes (all three occur), the gripper's world pose (object pose ∘
+    grasp, both decoded) is where it was, the corners are the same eight points, the grasped face (meta) has the same
+    world normal; the other rows and every target are unchanged."""
+    from scipy.spatial.transform import Rotation
+
+    from wgp.features import Normalization, encode, feature_spec
+    from wgp.grasps import generate_grasps
+    from wgp.train import _augmented
+
+    rng = np.random.default_rng(4)
+    n, size = 400, np.array([0.143, 0.0915, 0.051])
+    g = generate_grasps().take(rng.integers(0, 72, n))
+    inputs = {"T_W_Oi": np.concatenate([rng.uniform(0.1, 0.6, (n, 3)), Rotation.random(n, random_state=1).as_quat()], axis=1),
+              "T_Oi_G": np.array(g.T_O_G),
+              "T_W_Of": np.concatenate([rng.uniform(0.1, 0.6, (n, 3)), Rotation.random(n, random_state=2).as_quat()], axis=1),
+              "meta": np.array(g.meta, np.float32)}
+    spec, norm = feature_spec("main", "6d"), Normalization(tuple(size), (0.0, 0.6, -0.6, 0.6))
+    blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, *inputs.values()).items()}
+    y = torch.from_numpy(rng.integers(0, 2, (n, 2)).astype(np.int8))
+    rows = torch.from_numpy(rng.permutation(n)[:300])
+    batch, target = _augmented(spec, norm, blocks, inputs, rows, y, TrainConfig(cuboid_symmetry=True), torch.Generator().manual_seed(0))
+    assert torch.equal(target, y[rows])
+    changed = (batch["pose"] != blocks["pose"][rows]).any(dim=1).numpy()
+    assert 190 < changed.sum() < 260
+    for k in batch:
+        assert torch.equal(batch[k][~changed], blocks[k][rows][~changed])
+
+    def rotation(six):  # (m, 6) first two columns -> scipy rotation
+        c0, c1 = six[:, :3], six[:, 3:]
+        return Rotation.from_matrix(np.stack([c0, c1, np.cross(c0, c1)], axis=-1))
+
+    r = rows.numpy()
+    pose = batch["pose"].double().numpy()
+    t_G, R_G = pose[:, :3] * size, rotation(pose[:, 3:9])
+    half_turns = set()
+    for off, name in ((9, "T_W_Oi"), (18, "T_W_Of")):
+        t_O = pose[:, off:off + 3] * norm.world_scale + norm.world_centre
+        R_O, R_O0 = rotation(pose[:, off + 3:off + 9]), Rotation.from_quat(inputs[name][r, 3:])
+        turn = (R_O0.inv() * R_O).as_rotvec()
+        angle = np.linalg.norm(turn, axis=1)
+        assert np.allclose(angle[changed], np.pi, atol=1e-5) and np.allclose(angle[~changed], 0, atol=1e-5)
+        axis = np.abs(turn[changed]) / np.pi
+        assert np.allclose(axis.max(axis=1), 1, atol=1e-5)  # about one of the object's own axes
+        half_turns |= set(axis.argmax(axis=1).tolist())
+        G0 = Rotation.from_quat(inputs["T_Oi_G"][r, 3:])
+        assert np.allclose(t_O + R_O.apply(t_G), inputs[name][r, :3] + R_O0.apply(inputs["T_Oi_G"][r, :3]), atol=1e-6)
+        assert np.allclose((R_O * R_G).as_matrix(), (R_O0 * G0).as_matrix(), atol=1e-5)
+    assert half_turns == {0, 1, 2}
+    corners, corners0 = (b["corners"].double().numpy().reshape(-1, 8, 3) for b in (batch, {"corners": blocks["corners"][rows]}))
+    assert np.allclose(np.linalg.norm(corners[:, :, None] - corners0[:, None], axis=-1).min(axis=2), 0, atol=1e-6)
+    normals = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)  # +X -X +Y -Y +Z -Z
+    face, face0 = batch["meta"][:, 2:].numpy().argmax(1), inputs["meta"][r, 2:].argmax(1)
+    R_f, R_f0 = rotation(pose[:, 21:27]), Rotation.from_quat(inputs["T_W_Of"][r, 3:])
+    assert np.allclose(R_f.apply(normals[face]), R_f0.apply(normals[face0]), atol=1e-5)
+    assert (face != face0)[changed].mean() > 0.4
+    eye = np.eye(3)  # L, S of each face for this cuboid (Algorithm 1: the longer and the shorter in-plane axis)
+    L, S = eye[[1, 1, 0, 0, 0, 0]], eye[[2, 2, 2, 2, 1, 1]]
+
+    def contact(R, meta, face):  # the lattice point the meta names, in the world (rotation only)
+        c = 0.5 * size * normals[face] + ((meta[:, :1] - 0.5) * (L[face] @ size)[:, None] * L[face]
+                                          + (meta[:, 1:2] - 0.5) * (S[face] @ size)[:, None] * S[face])
+        return R.apply(c)
+    assert np.allclose(contact(R_f, batch["meta"].double().numpy(), face), contact(R_f0, inputs["meta"][r], face0), atol=1e-6)
+
+
+@pytest.mark.parametrize("setting,value", [("base_turn", 0.5), ("cuboid_symmetry", True)])
+def test_augmented_training_repeats_and_is_recorded(data, tmp_path, setting, value):
+    """A training with an augmentation gives the same weights twice, other weights than without it, and run.json
+    records it."""
     cfg = dict(FAST, max_epochs=4, threads=1)
     for k in range(2):
-        train_model(data, tmp_path / f"turn{k}", TrainConfig(**cfg, base_turn=0.5))
+        train_model(data, tmp_path / f"aug{k}", TrainConfig(**cfg, **{setting: value}))
     train_model(data, tmp_path / "plain", TrainConfig(**cfg))
-    a, b, c = (torch.load(tmp_path / r / "model.pt", weights_only=True) for r in ("turn0", "turn1", "plain"))
+    a, b, c = (torch.load(tmp_path / r / "model.pt", weights_only=True) for r in ("aug0", "aug1", "plain"))
     assert all(torch.equal(a[k], b[k]) for k in a) and not all(torch.equal(a[k], c[k]) for k in a)
-    assert json.loads((tmp_path / "turn0" / "run.json").read_text())["train"]["base_turn"] == 0.5
+    assert json.loads((tmp_path / "aug0" / "run.json").read_text())["train"][setting] == value
     with pytest.raises(ConfigError, match=r"base_turn must be in \[0, 3.14159\], got 4.0"):
         TrainConfig(base_turn=4.0)
+    with pytest.raises(ConfigError, match="cuboid_symmetry must be True or False, got 'yes'"):
+        TrainConfig(cuboid_symmetry="yes")
 
 
 def test_dropout_keeps_each_unit_with_probability_1_minus_p_and_scales_it():

@@ -39,7 +39,7 @@ from .robot import PANDA_MAX_OPENING, PANDA_TCP_OFFSET
 from .scene import FACE_NORMALS, SceneConfig
 from .transforms import matrix_to_quat, pose_mul, quat_from_axis_angle, quat_mul
 
-__all__ = ["GraspConfig", "GraspSet", "face_frames", "tool_rotations", "generate_grasps"]
+__all__ = ["GraspConfig", "GraspSet", "HALF_TURNS", "face_frames", "tool_rotations", "generate_grasps", "in_half_turned_frame"]
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -122,6 +122,42 @@ class GraspSet:
         if len(self) == 0 or np.any(self.grasp_id[pos] != ids):
             raise InputError(f"grasp ids not in this GraspSet: {np.setdiff1d(ids, self.grasp_id)[:10].tolist()}")
         return pos
+
+
+HALF_TURNS = np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+"""(4, 4) [qx, qy, qz, qw]: the turns about the cuboid's centre that map it onto itself, the identity and the half
+turns about O's x, y and z axes."""
+_HALF_TURN_SIGNS = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]])  # what each does to O's axes
+
+
+def in_half_turned_frame(turn, T_O_G, meta, cuboid_size) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same grasps described in the object frame O' = O · HALF_TURNS[turn], from which the cuboid looks the same.
+
+    An object pose ᵂT_O is ᵂT_O' = ᵂT_O S in that frame, so the candidate (ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S) puts the
+    cuboid and the gripper where (ᵂT_Oi, ᴼⁱT_G, ᵂT_Of) does: every label of it is the same.
+
+    Args:
+        turn: (n,) int in 0..3, rows of HALF_TURNS.
+        T_O_G: (n, 7) grasps in O; meta: (n, 8) their [u_frac, v_frac, onehot(face)].
+        cuboid_size: (3,) edge lengths, m (which in-plane axis of a face is L, which S).
+
+    Returns:
+        S: (n, 7) the turn as the pose ᴼT_O'; T_O'_G: (n, 7) = S⁻¹ ᴼT_G; meta: (n, 8) in O'.
+    """
+    turn = np.asarray(turn, dtype=np.int64)
+    meta = np.array(meta, dtype=np.float32)
+    S = np.zeros((len(turn), 7))
+    S[:, 3:] = HALF_TURNS[turn]
+    signs = _HALF_TURN_SIGNS[turn]  # (n, 3): a half turn is its own inverse, S⁻¹ n = signs · n
+    L, S_axis, normal = face_frames(cuboid_size)
+    face = meta[:, 2:].argmax(axis=1)
+    rows = np.arange(len(turn))
+    new_normal = signs * normal[face]
+    new_face = np.argmax(new_normal @ normal.T, axis=1)
+    meta[:, 0] = 0.5 + signs[rows, L[face].argmax(axis=1)] * (meta[:, 0] - 0.5)
+    meta[:, 1] = 0.5 + signs[rows, S_axis[face].argmax(axis=1)] * (meta[:, 1] - 0.5)
+    meta[:, 2:] = np.eye(6, dtype=np.float32)[new_face]
+    return S, pose_mul(S, np.asarray(T_O_G, dtype=np.float64)), meta
 
 
 def _ro(a) -> np.ndarray:

@@ -42,6 +42,7 @@ from .config import run_config_from_dict
 from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, open_dataset
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec, gripper_about_base
+from .grasps import HALF_TURNS, in_half_turned_frame
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
@@ -107,6 +108,12 @@ class TrainConfig:
     [−base_turn, base_turn]) and its COL target masked. IK feasibility does not change under that turn (joint 1 is
     the axis; `bench/base_turn.py` measures it), collisions do (the pedestal grid stays). It helps on unseen poses
     (the pose split, docs/model.md)."""
+    cuboid_symmetry: bool = False
+    """Augmentation (ours; off = the paper's recipe): at every step each training row is described in one of the
+    cuboid's four object frames (the identity and the half turns about its x, y, z axes, from which it looks the
+    same; `wgp.grasps.in_half_turned_frame`), drawn uniformly: ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S and the grasp meta of
+    that frame. The cuboid and the gripper are where they were, so every target is kept (`bench/base_turn.py`
+    measures it). It helps on unseen poses (the pose split) and costs a little on the route split (docs/model.md)."""
     min_steps: int = 32
     """Least optimiser steps per epoch, in [1, 10**6]: on a small training split the batch shrinks to
     ceil(train rows / min_steps), so an epoch budget cannot starve the model (run.json `resolved`)."""
@@ -132,6 +139,8 @@ class TrainConfig:
                              ("max_epochs", 1, 10000), ("patience", 1, 1000), ("min_steps", 1, 10**6),
                              ("threads", 0, 1024)):
             object.__setattr__(self, name, integer(name, getattr(self, name), lo, hi))
+        if not isinstance(self.cuboid_symmetry, bool):
+            raise ConfigError(f"cuboid_symmetry must be True or False, got {self.cuboid_symmetry!r}")
         for name, lo, hi, open_lo in (("lr", 0.0, 1.0, True), ("weight_decay", 0.0, 1.0, False), ("grad_clip", 0.0, 100.0, True),
                                       ("base_turn", 0.0, math.pi, False)):
             object.__setattr__(self, name, number(name, getattr(self, name), lo, hi, open_lo=open_lo))
@@ -358,23 +367,40 @@ def _forward(model, blocks: dict, rows) -> torch.Tensor:
     return model(blocks["pose"][rows], *(blocks[k][rows] if k in blocks else None for k in ("corners", "meta", "ik_wrist")))
 
 
-def _turned_about_base(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torch.Tensor, y: torch.Tensor,
-                       max_angle: float, gen: torch.Generator) -> tuple[dict, torch.Tensor]:
-    """(blocks, (len(rows), 2) targets) of the training batch `rows` with about half its rows turned about the base's
-    z axis (`TrainConfig.base_turn`): ᵂT_Oi and ᵂT_Of of a row by one angle, uniform in [−max_angle, max_angle] rad,
-    encoded again by `encode`, and their COL targets UNKNOWN. blocks, inputs, y: of all rows (`_load`)."""
-    turn = torch.rand(len(rows), generator=gen) < 0.5
-    angle = ((2 * torch.rand(len(rows), generator=gen, dtype=torch.float64) - 1) * max_angle)[turn].numpy()
-    picked = rows[turn].numpy()
-    T_z = np.zeros((len(picked), 7))
-    T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
-    turned = encode(spec, norm, pose_mul(T_z, inputs["T_W_Oi"][picked]), inputs["T_Oi_G"][picked],
-                    pose_mul(T_z, inputs["T_W_Of"][picked]), inputs["meta"][picked])
-    batch = {k: v[rows] for k, v in blocks.items()}
-    for k, v in turned.items():
-        batch[k][turn] = torch.from_numpy(v)
+def _augmented(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torch.Tensor, y: torch.Tensor,
+               config: "TrainConfig", gen: torch.Generator) -> tuple[dict, torch.Tensor]:
+    """(blocks, (len(rows), 2) targets) of the training batch `rows`, augmented (ours; blocks, inputs, y: of all rows,
+    `_load`):
+
+    - `TrainConfig.base_turn`: about half its rows turned about the base's z axis, ᵂT_Oi and ᵂT_Of of a row by one
+      angle uniform in [−base_turn, base_turn] rad, their COL targets UNKNOWN;
+    - `TrainConfig.cuboid_symmetry`: each row described in one of the cuboid's four object frames, drawn uniformly
+      (`wgp.grasps.in_half_turned_frame`), its targets kept.
+
+    The changed rows are encoded again by `encode`."""
+    n, picked = len(rows), rows.numpy()
+    T_W_Oi, T_Oi_G, T_W_Of = (inputs[k][picked].astype(np.float64) for k in ("T_W_Oi", "T_Oi_G", "T_W_Of"))
+    meta = inputs["meta"][picked]
     target = y[rows].clone()
-    target[turn, 1] = UNKNOWN
+    changed = np.zeros(n, dtype=bool)
+    if config.base_turn:
+        turn = torch.rand(n, generator=gen) < 0.5
+        angle = ((2 * torch.rand(n, generator=gen, dtype=torch.float64) - 1) * config.base_turn)[turn].numpy()
+        T_z = np.zeros((len(angle), 7))
+        T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
+        turn = turn.numpy()
+        T_W_Oi[turn], T_W_Of[turn] = pose_mul(T_z, T_W_Oi[turn]), pose_mul(T_z, T_W_Of[turn])
+        target[turn, 1] = UNKNOWN
+        changed |= turn
+    if config.cuboid_symmetry:
+        frame = torch.randint(0, len(HALF_TURNS), (n,), generator=gen).numpy()
+        S, T_Oi_G, meta = in_half_turned_frame(frame, T_Oi_G, meta, norm.cuboid_size)
+        T_W_Oi, T_W_Of = pose_mul(T_W_Oi, S), pose_mul(T_W_Of, S)
+        changed |= frame > 0
+    batch = {k: v[rows] for k, v in blocks.items()}
+    encoded = encode(spec, norm, T_W_Oi[changed], T_Oi_G[changed], T_W_Of[changed], meta[changed])
+    for k, v in encoded.items():
+        batch[k][torch.from_numpy(changed)] = torch.from_numpy(v)
     return batch, target
 
 
@@ -434,7 +460,8 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, keys, norm, identity, inputs = _load(data, spec, config.target)
     gripper = nearest_ik_coordinates(inputs)
-    inputs = inputs if config.base_turn else None  # only the base turn re-encodes them
+    augment = config.base_turn or config.cuboid_symmetry
+    inputs = inputs if augment else None  # only the augmentations re-encode them
     split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
         if rows.size == 0:
@@ -470,8 +497,8 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
         total, seen = 0.0, 0
         for a in range(0, len(order), batch_size):
             rows = order[a:a + batch_size]
-            if config.base_turn:
-                batch, target = _turned_about_base(spec, norm, blocks, inputs, rows, y_t, config.base_turn, gen)
+            if augment:
+                batch, target = _augmented(spec, norm, blocks, inputs, rows, y_t, config, gen)
             else:
                 batch, target = {k: v[rows] for k, v in blocks.items()}, y_t[rows]
             loss = _loss(_forward(model, batch, slice(None)), target, weights)
@@ -595,6 +622,7 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
     trunk = info["train"].setdefault("trunk", list(TRUNK))  # runs from before these settings have the defaults
     info["train"].setdefault("stop_on", "loss")
     info["train"].setdefault("base_turn", 0.0)
+    info["train"].setdefault("cuboid_symmetry", False)
     try:
         model = FeasibilityMLP(spec.dims, hidden=TrainConfig(trunk=trunk).trunk)
         model.load_state_dict(state)
@@ -731,6 +759,12 @@ def _trained(run: Path, data, config: TrainConfig) -> dict | None:
     return info
 
 
+def _augmentations(config: TrainConfig) -> list[str]:
+    """The training augmentations of `config`, in words (Table 2's caption)."""
+    return ([f"rows turned about the base by up to ±{config.base_turn:g} rad"] if config.base_turn else []) + \
+        (["rows described in the cuboid's four object frames"] if config.cuboid_symmetry else [])
+
+
 def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict) -> None:
     import csv
 
@@ -743,7 +777,7 @@ def _write_table(out: Path, rows: list[dict], config: TrainConfig, lookup: dict)
     target = config.target
     lines = [f"Label-set accuracy on the {config.split_kind}-disjoint test split (targets: {target}, "
              f"{' / '.join(TARGET_SETS[target])}; early stopping on the validation {config.stop_on.replace('_', ' ')}"
-             f"{f'; rows turned about the base by up to ±{config.base_turn:g} rad, ours' if config.base_turn else ''}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
+             f"{''.join(f'; {a}, ours' for a in _augmentations(config))}); paper: its Table 2 (quat encodings, route-disjoint). Lookup: the training "
              "rows' positive rate of the same place episode (`wgp.train.lookup_baseline`), the simplest model of what "
              f"training saw: IK {lookup['ik']['accuracy']:.3f}, COL {lookup['col']['accuracy']:.3f} (balanced "
              f"{lookup['ik']['balanced_accuracy']:.3f}, {lookup['col']['balanced_accuracy']:.3f})."
