@@ -162,6 +162,31 @@ def test_labels_do_not_depend_on_batch_order_or_company(ctx, scene, grasps):
     assert 0 < out["ik"].mean() < 1 and (out["ik_starts"] > 1).any(), "the mix must exercise the branch search"
 
 
+def test_a_candidate_described_in_another_object_frame_gets_its_labels(ctx, scene, grasps):
+    """(ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S) for a half turn S of the cuboid about one of its axes (`in_half_turned_frame`,
+    what `--cuboid-symmetry` trains on) puts the cuboid and the gripper where they were. The real labeller gives it the
+    labels of the candidate as described first, on all but the rows another random IK start decides (its content keys,
+    so its starts, differ: about 0.3 % of y_ik, 1 % of y_col): at most 4 of 120 per label and frame (0 to 2 here). A
+    wrong frame (the grasp left as it was) moves the gripper and changes far more (57 to 103 per label here)."""
+    from wgp.grasps import in_half_turned_frame
+    from wgp.transforms import pose_mul
+
+    rng = np.random.default_rng(11)
+    n = 120
+    T_W_Oi, T_O_G, T_W_Of = random_candidates(scene, grasps, n, rng)
+    meta = grasps.meta[[int(np.flatnonzero((grasps.T_O_G == g).all(axis=1))[0]) for g in T_O_G]]
+    first = label(ctx, T_W_Oi, T_O_G, T_W_Of)
+    names = ("y_ik", "y_col", "y_ik_gt", "y_col_gt")
+    assert 0.2 < first["y_ik"].mean() < 0.9 and (first["y_col"] == 0).any() and (first["y_col"] == 1).any()
+    for turn in (1, 2, 3):
+        S, T_O2_G, _ = in_half_turned_frame(np.full(n, turn), T_O_G, meta, scene.config.cuboid_size)
+        again = label(ctx, pose_mul(T_W_Oi, S), T_O2_G, pose_mul(T_W_Of, S))
+        for k in names:
+            assert (again[k] != first[k]).sum() <= 4, f"{k}, half turn {turn}"
+    wrong = label(ctx, pose_mul(T_W_Oi, S), T_O_G, pose_mul(T_W_Of, S))
+    assert all((wrong[k] != first[k]).sum() > 20 for k in names)
+
+
 def test_pairs_sharing_a_place_episode_get_the_same_labels_together_or_apart(ctx, scene, grasps):
     """The place side's later starts and forward start are searched once per place episode (`ctx.memo`). Pairs
     sharing an episode, labelled in one batch, in a second batch on the warm memo, or each alone on a fresh
