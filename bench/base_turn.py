@@ -16,7 +16,7 @@ turned rows are masked in training.
 `TrainConfig.cuboid_symmetry` (ours) trains on candidates described in another of the cuboid's four object frames
 (`wgp.grasps.in_half_turned_frame`: ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S) and keeps every target: the cuboid and the gripper are
 where they were. The same candidates are labelled so described too (each pick in a frame drawn uniformly from the
-three others), and every label should disagree no more than another seed stream does.
+three others), and every label should disagree about as often as under another seed stream.
 """
 
 import argparse

@@ -562,6 +562,26 @@ def test_base_turn_turns_both_poses_by_one_angle_and_masks_col(tmp_path):
     assert np.abs(angles[0]).max() > 0.4  # the angles spread over the range
 
 
+def _grasped_candidates(n: int = 400):
+    """(spec, norm, inputs, blocks, y, rows) of n random candidates with grasps of the default lattice, for `_augmented`:
+    300 rows of a batch."""
+    from scipy.spatial.transform import Rotation
+
+    from wgp.features import Normalization, encode, feature_spec
+    from wgp.grasps import generate_grasps
+
+    rng = np.random.default_rng(4)
+    g = generate_grasps().take(rng.integers(0, 72, n))
+    inputs = {"T_W_Oi": np.concatenate([rng.uniform(0.1, 0.6, (n, 3)), Rotation.random(n, random_state=1).as_quat()], axis=1),
+              "T_Oi_G": np.array(g.T_O_G),
+              "T_W_Of": np.concatenate([rng.uniform(0.1, 0.6, (n, 3)), Rotation.random(n, random_state=2).as_quat()], axis=1),
+              "meta": np.array(g.meta, np.float32)}
+    spec, norm = feature_spec("main", "6d"), Normalization((0.143, 0.0915, 0.051), (0.0, 0.6, -0.6, 0.6))
+    blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, *inputs.values()).items()}
+    y = torch.from_numpy(rng.integers(0, 2, (n, 2)).astype(np.int8))
+    return spec, norm, inputs, blocks, y, torch.from_numpy(rng.permutation(n)[:300])
+
+
 def test_cuboid_symmetry_moves_no_cuboid_and_no_gripper_and_keeps_every_target():
     """`_augmented` with TrainConfig.cuboid_symmetry: about three rows in four come back described in another of the
     cuboid's object frames. Checked from the encodings alone (scipy's rotations): each changed row's object rotation
@@ -570,21 +590,10 @@ def test_cuboid_symmetry_moves_no_cuboid_and_no_gripper_and_keeps_every_target()
     world normal; the other rows and every target are unchanged."""
     from scipy.spatial.transform import Rotation
 
-    from wgp.features import Normalization, encode, feature_spec
-    from wgp.grasps import generate_grasps
     from wgp.train import _augmented
 
-    rng = np.random.default_rng(4)
-    n, size = 400, np.array([0.143, 0.0915, 0.051])
-    g = generate_grasps().take(rng.integers(0, 72, n))
-    inputs = {"T_W_Oi": np.concatenate([rng.uniform(0.1, 0.6, (n, 3)), Rotation.random(n, random_state=1).as_quat()], axis=1),
-              "T_Oi_G": np.array(g.T_O_G),
-              "T_W_Of": np.concatenate([rng.uniform(0.1, 0.6, (n, 3)), Rotation.random(n, random_state=2).as_quat()], axis=1),
-              "meta": np.array(g.meta, np.float32)}
-    spec, norm = feature_spec("main", "6d"), Normalization(tuple(size), (0.0, 0.6, -0.6, 0.6))
-    blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, *inputs.values()).items()}
-    y = torch.from_numpy(rng.integers(0, 2, (n, 2)).astype(np.int8))
-    rows = torch.from_numpy(rng.permutation(n)[:300])
+    spec, norm, inputs, blocks, y, rows = _grasped_candidates()
+    size = np.asarray(norm.cuboid_size)
     batch, target = _augmented(spec, norm, blocks, inputs, rows, y, TrainConfig(cuboid_symmetry=True), torch.Generator().manual_seed(0))
     assert torch.equal(target, y[rows])
     changed = (batch["pose"] != blocks["pose"][rows]).any(dim=1).numpy()
@@ -628,6 +637,41 @@ def test_cuboid_symmetry_moves_no_cuboid_and_no_gripper_and_keeps_every_target()
                                           + (meta[:, 1:2] - 0.5) * (S[face] @ size)[:, None] * S[face])
         return R.apply(c)
     assert np.allclose(contact(R_f, batch["meta"].double().numpy(), face), contact(R_f0, inputs["meta"][r], face0), atol=1e-6)
+
+
+def test_base_turn_and_cuboid_symmetry_together_turn_the_gripper_and_mask_only_the_turned_rows():
+    """`_augmented` with both (the pose-split recipe), from the encodings alone: about 3/4 of the rows change frame
+    (the object's rotation turns by a half turn about one of its own axes, after any turn about the base), about
+    half turn about the base, and those, and only those, have their COL target masked: the gripper's world pose at
+    place (decoded: object pose ∘ grasp) keeps its distance from the base axis and height, and its azimuth moves on
+    exactly the masked rows; IK targets are kept."""
+    from scipy.spatial.transform import Rotation
+
+    from wgp.train import _augmented
+
+    spec, norm, inputs, blocks, y, rows = _grasped_candidates()
+    size = np.asarray(norm.cuboid_size)
+    batch, target = _augmented(spec, norm, blocks, inputs, rows, y, TrainConfig(base_turn=3.0, cuboid_symmetry=True),
+                               torch.Generator().manual_seed(1))
+    r = rows.numpy()
+    pose = batch["pose"].double().numpy()
+    c0, c1 = pose[:, 21:24], pose[:, 24:27]
+    R_f = Rotation.from_matrix(np.stack([c0, c1, np.cross(c0, c1)], axis=-1))
+    c0, c1 = pose[:, 3:6], pose[:, 6:9]
+    R_G = Rotation.from_matrix(np.stack([c0, c1, np.cross(c0, c1)], axis=-1))
+    grip = pose[:, 18:21] * norm.world_scale + norm.world_centre + R_f.apply(pose[:, :3] * size)
+    grip0 = inputs["T_W_Of"][r, :3] + Rotation.from_quat(inputs["T_W_Of"][r, 3:]).apply(inputs["T_Oi_G"][r, :3])
+    assert np.allclose(np.hypot(grip[:, 0], grip[:, 1]), np.hypot(grip0[:, 0], grip0[:, 1]), atol=1e-6)
+    assert np.allclose(grip[:, 2], grip0[:, 2], atol=1e-6)
+    moved = np.abs(np.angle(np.exp(1j * (np.arctan2(grip[:, 1], grip[:, 0]) - np.arctan2(grip0[:, 1], grip0[:, 0]))))) > 1e-4
+    masked = (target[:, 1] == UNKNOWN).numpy()
+    assert np.array_equal(moved, masked) and 100 < masked.sum() < 200
+    assert torch.equal(target[:, 0], y[rows, 0]) and torch.equal(target[~masked, 1], y[rows][~masked, 1])
+    R_f0 = Rotation.from_quat(inputs["T_W_Of"][r, 3:])
+    gripper_turn = (R_f * R_G).inv() * R_f0 * Rotation.from_quat(inputs["T_Oi_G"][r, 3:])
+    assert np.allclose(gripper_turn[~masked].magnitude(), 0, atol=1e-5)  # where not turned, the gripper's rotation stays
+    frame = (R_f0.inv() * R_f)[~masked].magnitude()  # there the object's rotation changes by its frame alone
+    assert np.allclose(np.minimum(frame, np.abs(frame - np.pi)), 0, atol=1e-5) and 0.6 < (frame > 1).mean() < 0.9
 
 
 @pytest.mark.parametrize("setting,value", [("base_turn", 0.5), ("cuboid_symmetry", True)])

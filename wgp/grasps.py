@@ -134,7 +134,9 @@ def in_half_turned_frame(turn, T_O_G, meta, cuboid_size) -> tuple[np.ndarray, np
     """The same grasps described in the object frame O' = O · HALF_TURNS[turn], from which the cuboid looks the same.
 
     An object pose ᵂT_O is ᵂT_O' = ᵂT_O S in that frame, so the candidate (ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S) puts the
-    cuboid and the gripper where (ᵂT_Oi, ᴼⁱT_G, ᵂT_Of) does: every label of it is the same.
+    cuboid and the gripper where (ᵂT_Oi, ᴼⁱT_G, ᵂT_Of) does: every label of it is the same. On a lattice whose u and v
+    fractions are symmetric about 0.5 and whose rolls are closed under +π (the default) it is again a grasp of the
+    lattice.
 
     Args:
         turn: (n,) int in 0..3, rows of HALF_TURNS.
@@ -145,6 +147,8 @@ def in_half_turned_frame(turn, T_O_G, meta, cuboid_size) -> tuple[np.ndarray, np
         S: (n, 7) the turn as the pose ᴼT_O'; T_O'_G: (n, 7) = S⁻¹ ᴼT_G; meta: (n, 8) in O'.
     """
     turn = np.asarray(turn, dtype=np.int64)
+    if turn.size and (turn.min() < 0 or turn.max() >= len(HALF_TURNS)):
+        raise InputError(f"turn must index HALF_TURNS (0..{len(HALF_TURNS) - 1}), got values in [{turn.min()}, {turn.max()}]")
     meta = np.array(meta, dtype=np.float32)
     S = np.zeros((len(turn), 7))
     S[:, 3:] = HALF_TURNS[turn]
