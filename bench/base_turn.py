@@ -36,16 +36,9 @@ from wgp.config import load_run_config  # noqa: E402
 from wgp.grasps import in_half_turned_frame  # noqa: E402
 from wgp.labels import label_shard, make_label_context  # noqa: E402
 from wgp.pipeline import plan_run, shard_inputs  # noqa: E402
-from wgp.transforms import pose_mul  # noqa: E402
+from wgp.transforms import pose_mul, turned_about_z  # noqa: E402
 
 LABELS = ("y_ik", "y_ik_gt", "y_col", "y_col_gt")
-
-
-def turn_about_base(T_W_O: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """(n, 7) poses turned about the world (= base) z axis by (n,) angles (rad)."""
-    T_z = np.zeros((len(angle), 7))
-    T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
-    return pose_mul(T_z, T_W_O)
 
 
 def main(argv=None) -> int:
@@ -63,8 +56,8 @@ def main(argv=None) -> int:
     turned = []
     for picks, pairs in inputs:
         angle = rng.uniform(-args.angle, args.angle, len(picks["T_W_Oi"]))
-        turned.append(({**picks, "T_W_Oi": turn_about_base(picks["T_W_Oi"], angle)},
-                       {**pairs, "T_W_Of": turn_about_base(pairs["T_W_Of"], angle[pairs["pick_row"]])}))
+        turned.append(({**picks, "T_W_Oi": turned_about_z(picks["T_W_Oi"], angle)},
+                       {**pairs, "T_W_Of": turned_about_z(pairs["T_W_Of"], angle[pairs["pick_row"]])}))
     reframed = []
     for picks, pairs in inputs:
         frame = rng.integers(1, 4, len(picks["T_W_Oi"]))

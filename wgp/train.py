@@ -46,7 +46,7 @@ from .grasps import HALF_TURNS, in_half_turned_frame
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
-from .transforms import pose_mul
+from .transforms import pose_mul, turned_about_z
 
 __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
            "lookup_scores", "lookup_baseline", "nearest_ik_coordinates", "nearest_ik_scores", "nearest_ik_lookup",
@@ -386,10 +386,8 @@ def _augmented(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torc
     if config.base_turn:
         turn = torch.rand(n, generator=gen) < 0.5
         angle = ((2 * torch.rand(n, generator=gen, dtype=torch.float64) - 1) * config.base_turn)[turn].numpy()
-        T_z = np.zeros((len(angle), 7))
-        T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
         turn = turn.numpy()
-        T_W_Oi[turn], T_W_Of[turn] = pose_mul(T_z, T_W_Oi[turn]), pose_mul(T_z, T_W_Of[turn])
+        T_W_Oi[turn], T_W_Of[turn] = turned_about_z(T_W_Oi[turn], angle), turned_about_z(T_W_Of[turn], angle)
         target[turn, 1] = UNKNOWN
         changed |= turn
     if config.cuboid_symmetry:

@@ -19,6 +19,7 @@ __all__ = [
     "slerp",
     "pose_mul",
     "about_z_axis",
+    "turned_about_z",
     "pose_inv",
     "pose_apply",
     "pose_from_matrix",
@@ -164,6 +165,14 @@ def about_z_axis(a, point=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     c, s, zero, one = np.cos(phi), np.sin(phi), np.zeros_like(phi), np.ones_like(phi)
     R_back = np.stack([np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)], -2)
     return np.stack([np.hypot(p[..., 0], p[..., 1]), p[..., 2]], -1), R_back @ quat_to_matrix(a[..., 3:])
+
+
+def turned_about_z(a, angle) -> np.ndarray:
+    """(n, 7) poses `a` turned about the world z axis by (n,) angles (rad): Rz(angle) ∘ a."""
+    angle = np.asarray(angle, dtype=np.float64)
+    T_z = np.zeros((len(angle), 7))
+    T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
+    return pose_mul(T_z, a)
 
 
 def pose_inv(a) -> np.ndarray:
