@@ -1,4 +1,4 @@
-"""Do a candidate's labels survive a turn about the base axis, a mirror, another pick pose or another object frame? (`wgp train --base-turn`, `--base-mirror`, `--pick-swap`, `--cuboid-symmetry`)
+"""Do a candidate's labels survive a turn of the task about the base axis, another object frame, or another pick pose? (`wgp train --base-turn`, `--cuboid-symmetry`)
 
     python bench/base_turn.py                   # 6 shards spread over the paper preset, turns up to ±π/4
     python bench/base_turn.py --shards 2 --preset quick --angle 1.0
@@ -13,15 +13,9 @@ for the IK labels again next to the base axis (G(f) within `NEAR_AXIS`) and fart
 The collision labels are not expected to survive (the pedestal grid does not turn), which is why the COL targets of
 turned rows are masked in training.
 
-`TrainConfig.base_mirror` (ours) trains on candidates mirrored through the world xz plane (both object poses by
-`wgp.transforms.mirrored_through_xz`, the grasp by `wgp.grasps.in_mirrored_frame`). The mirrored arm has joints 1, 3,
-5, 7 negated, whose limits are symmetric, and joint 7 a quarter turn on (the hand sits at 45° on the flange), so the
-IK labels should survive but where joint 7's limits bind; the collision labels need not (the links' housings are not
-symmetric).
-
-`TrainConfig.pick_swap` (ours) trains on place episodes given another row's pick pose: here each pick takes the pose
-of another pick of its shard (its grasp kept). `y_ik` looks at the place approach alone and should survive; `y_col`
-may move (the place search starts from the Ground Truth chain's G(f)), the Ground Truth labels must.
+Another pick pose: each pick takes the pose of another pick of its shard (its grasp kept), so every place episode
+stays. `y_ik` looks at the place approach alone and should survive; `y_col` may move (the place search starts from the
+Ground Truth chain's G(f), which the pick moves), and the Ground Truth labels must.
 
 `TrainConfig.cuboid_symmetry` (ours) trains on candidates described in another of the cuboid's four object frames
 (`wgp.grasps.in_half_turned_frame`: ᵂT_Oi S, S⁻¹ ᴼⁱT_G, ᵂT_Of S) and keeps every target: the cuboid and the gripper are
@@ -43,10 +37,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_info  # noqa: E402
 from ik_errors import NEAR_AXIS  # noqa: E402
 from wgp.config import load_run_config  # noqa: E402
-from wgp.grasps import in_half_turned_frame, in_mirrored_frame  # noqa: E402
+from wgp.grasps import in_half_turned_frame  # noqa: E402
 from wgp.labels import label_shard, make_label_context  # noqa: E402
 from wgp.pipeline import plan_run, shard_inputs  # noqa: E402
-from wgp.transforms import mirrored_through_xz, pose_mul, turned_about_z  # noqa: E402
+from wgp.transforms import pose_mul, turned_about_z  # noqa: E402
 
 LABELS = ("y_ik", "y_ik_gt", "y_col", "y_col_gt")
 
@@ -74,16 +68,10 @@ def main(argv=None) -> int:
         S, T_O_G, _ = in_half_turned_frame(frame, picks["T_O_G"], plan.grasps.meta[picks["grasp"]], plan.scene.config.cuboid_size)
         reframed.append(({**picks, "T_W_Oi": pose_mul(picks["T_W_Oi"], S), "T_O_G": T_O_G},
                          {**pairs, "T_W_Of": pose_mul(pairs["T_W_Of"], S[pairs["pick_row"]])}))
-    mirrored = []
-    for picks, pairs in inputs:
-        T_O_G, _ = in_mirrored_frame(picks["T_O_G"], plan.grasps.meta[picks["grasp"]], plan.scene.config.cuboid_size)
-        mirrored.append(({**picks, "T_W_Oi": mirrored_through_xz(picks["T_W_Oi"]), "T_O_G": T_O_G},
-                         {**pairs, "T_W_Of": mirrored_through_xz(pairs["T_W_Of"])}))
     swapped = [({**picks, "T_W_Oi": picks["T_W_Oi"][rng.permutation(len(picks["T_W_Oi"]))]}, pairs) for picks, pairs in inputs]
-    variants = {"seed stream 1": (1, inputs), "turned": (0, turned), "mirrored": (0, mirrored),
-                "another pick pose": (0, swapped), "other object frame": (0, reframed)}
-    out, others = {}, tuple(variants)
-    for name, (stream, sets) in {"as they are": (0, inputs), **variants}.items():
+    out, others = {}, ("seed stream 1", "turned", "other object frame", "another pick pose")
+    for name, stream, sets in (("as they are", 0, inputs), ("seed stream 1", 1, inputs), ("turned", 0, turned),
+                               ("other object frame", 0, reframed), ("another pick pose", 0, swapped)):
         ctx = make_label_context(plan.scene, template=config.template,
                                  labels=dataclasses.replace(config.labels, ik_rng_seed=stream), device=args.device)
         t0 = time.perf_counter()

@@ -46,12 +46,6 @@ _STOP_HELP = ("What early stopping watches on the validation rows: loss (the def
               "better on the pose split, where the loss rises while the accuracy still improves; docs/model.md).")
 _TURN_HELP = ("Augmentation (ours; 0 = off): each step turns about half the training rows about the robot base's z axis "
               "by up to this many radians, COL targets masked (IK does not change under the turn); helps on unseen poses.")
-_MIRROR_HELP = ("Augmentation (ours; off by default): half the rows that --base-turn moves (with no turn, half the rows) are "
-                "mirrored through the base's xz plane, COL targets masked (IK barely changes: the Panda's joint limits are "
-                "symmetric); helps on unseen poses (docs/model.md).")
-_SWAP_HELP = ("Augmentation (ours; off by default; --target paper): each step gives about half the training rows another "
-              "row's pick pose, COL targets masked (the paper's y_ik looks at the place approach alone); helps on unseen "
-              "poses (docs/model.md).")
 _SYMMETRY_HELP = ("Augmentation (ours; off by default): each step describes every training row in one of the cuboid's four "
                   "object frames (half turns about its axes), targets kept (the cuboid and gripper are where they were); "
                   "helps on unseen poses, costs a little on the route split (docs/model.md).")
@@ -92,8 +86,8 @@ def _metrics_table(title: str, metrics: dict) -> Table:
     return table
 
 
-def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, base_mirror, pick_swap,
-            cuboid_symmetry, trunk: str | None = None):
+def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry,
+            trunk: str | None = None):
     from wgp.errors import ConfigError
     from wgp.train import TrainConfig
 
@@ -105,7 +99,7 @@ def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop
             raise ConfigError(f"--trunk must be comma-separated layer widths such as 256,256,128, got {trunk!r}") from None
     return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
                        batch_size=batch_size, threads=threads, split_kind=split.value, stop_on=stop_on.value, base_turn=base_turn,
-                       base_mirror=base_mirror, pick_swap=pick_swap, cuboid_symmetry=cuboid_symmetry, **widths)
+                       cuboid_symmetry=cuboid_symmetry, **widths)
 
 
 def train(
@@ -117,8 +111,6 @@ def train(
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
     stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
     base_turn: float = typer.Option(0.0, help=_TURN_HELP),
-    base_mirror: bool = typer.Option(False, "--base-mirror", metavar="", help=_MIRROR_HELP),
-    pick_swap: bool = typer.Option(False, "--pick-swap", metavar="", help=_SWAP_HELP),
     cuboid_symmetry: bool = typer.Option(False, "--cuboid-symmetry", metavar="", help=_SYMMETRY_HELP),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
     epochs: int = typer.Option(80, min=1, help="Epoch budget (early stopping usually ends sooner)."),
@@ -131,7 +123,7 @@ def train(
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model
 
-    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, base_mirror, pick_swap, cuboid_symmetry, trunk)
+    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry, trunk)
     console = Console()
     with _bar(console) as bar:
         update = _updater(bar)
@@ -187,8 +179,6 @@ def ablate(
     split: SplitKind = typer.Option(SplitKind.route, help=_SPLIT_HELP),
     stop_on: StopOn = typer.Option(StopOn.loss, help=_STOP_HELP),
     base_turn: float = typer.Option(0.0, help=_TURN_HELP),
-    base_mirror: bool = typer.Option(False, "--base-mirror", metavar="", help=_MIRROR_HELP),
-    pick_swap: bool = typer.Option(False, "--pick-swap", metavar="", help=_SWAP_HELP),
     cuboid_symmetry: bool = typer.Option(False, "--cuboid-symmetry", metavar="", help=_SYMMETRY_HELP),
     seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
     epochs: int = typer.Option(80, min=1, help="Epoch budget per run."),
@@ -208,7 +198,7 @@ def ablate(
 
         read_exec_results(exec_dir)  # a bad run is an error before any training
         trajectory = lambda run: trajectory_accuracy(run, exec_dir)  # noqa: E731
-    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, base_mirror, pick_swap, cuboid_symmetry)
+    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry)
     console = Console()
     with _bar(console) as bar:
         rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar), trajectory=trajectory)

@@ -171,37 +171,6 @@ def test_depth_past_the_object_centre_raises():
 
 
 @pytest.mark.parametrize("size", [SIZE, np.array([0.06, 0.05, 0.12])], ids=["default", "tall"])
-def test_mirrored_grasps_are_lattice_grasps_seen_in_the_mirror(size):
-    """`in_mirrored_frame` with `mirrored_through_xz`: every grasp of Algorithm 1's lattice (with tilts), mirrored, is
-    again a grasp of the lattice with the meta returned, other than itself where it does not lie in the xz plane; the
-    gripper's world pose and the cuboid's corners are those of the first candidate reflected through the world xz plane
-    (matrices: diag(1, −1, 1) R diag(1, −1, 1), not quaternion arithmetic)."""
-    from wgp.grasps import in_mirrored_frame
-    from wgp.scene import cuboid_corners
-    from wgp.transforms import mirrored_through_xz
-
-    cfg = GraspConfig(rolls=(0.0, math.pi), tilts=(-0.2, 0.0, 0.2), max_opening=0.2)
-    g = generate_grasps(cfg, size)
-    q = np.array([0.1, -0.3, 0.5, 0.8])
-    T_W_O = np.tile([0.3, -0.2, 0.1, *q / np.linalg.norm(q)], (len(g), 1))
-    T_O2_G, meta = in_mirrored_frame(g.T_O_G, g.meta, size)
-    d = np.linalg.norm(T_O2_G[:, None, :3] - g.T_O_G[None, :, :3], axis=-1) + np.minimum(
-        np.linalg.norm(T_O2_G[:, None, 3:] - g.T_O_G[None, :, 3:], axis=-1),
-        np.linalg.norm(T_O2_G[:, None, 3:] + g.T_O_G[None, :, 3:], axis=-1))
-    match = d.argmin(axis=1)
-    assert_close(d[np.arange(len(g)), match], 0.0, tol=1e-9)
-    assert_close(meta, g.meta[match], tol=1e-7)
-    assert (match != np.arange(len(g))).mean() > 0.5
-    M = np.diag([1.0, -1.0, 1.0])
-    T_W_O2 = mirrored_through_xz(T_W_O)
-    G, G2 = pose_mul(T_W_O, g.T_O_G), pose_mul(T_W_O2, T_O2_G)
-    assert_close(G2[:, :3], G[:, :3] @ M, tol=1e-12)
-    assert_close(quat_to_matrix(G2[:, 3:]), M @ quat_to_matrix(G[:, 3:]) @ M, tol=1e-12)
-    before, after = cuboid_corners(size, T_W_O[0]) @ M, cuboid_corners(size, T_W_O2[0])
-    assert_close(np.linalg.norm(after[:, None] - before[None], axis=-1).min(axis=1), 0.0, tol=1e-12)
-
-
-@pytest.mark.parametrize("size", [SIZE, np.array([0.06, 0.05, 0.12])], ids=["default", "tall"])
 def test_half_turned_frames_describe_the_same_grasps(size):
     """`in_half_turned_frame`: in each of the cuboid's four frames, every grasp of Algorithm 1's lattice (with tilts, so
     that the tool rotation is not symmetric by itself) is again a grasp of the lattice, and the meta returned is that

@@ -187,34 +187,12 @@ def test_a_candidate_described_in_another_object_frame_gets_its_labels(ctx, scen
     assert all((wrong[k] != first[k]).sum() > 20 for k in names)
 
 
-def test_a_candidate_seen_in_the_mirror_through_the_base_keeps_its_ik_labels(ctx, scene, grasps):
-    """A candidate reflected through the world xz plane (both object poses by `mirrored_through_xz`, the grasp by
-    `in_mirrored_frame`: what `--base-mirror` trains on) needs the mirrored arm: joints 1, 3, 5, 7 negated, whose limits
-    are symmetric, and joint 7 a quarter turn on (the hand sits at 45° on the flange), which its limits allow but near
-    them. The real labeller gives it the IK labels of the first: at most 4 of 120 rows differ per label (0 to 1 here).
-    The grasp left unmirrored is another grasp and changes far more (over 20)."""
-    from wgp.grasps import in_mirrored_frame
-    from wgp.transforms import mirrored_through_xz
-
-    rng = np.random.default_rng(12)
-    n = 120
-    T_W_Oi, T_O_G, T_W_Of = random_candidates(scene, grasps, n, rng)
-    meta = grasps.meta[[int(np.flatnonzero((grasps.T_O_G == g).all(axis=1))[0]) for g in T_O_G]]
-    first = label(ctx, T_W_Oi, T_O_G, T_W_Of)
-    assert 0.2 < first["y_ik"].mean() < 0.9 and 0.2 < first["y_ik_gt"].mean() < 0.9
-    T_O2_G, _ = in_mirrored_frame(T_O_G, meta, scene.config.cuboid_size)
-    mirrored = label(ctx, mirrored_through_xz(T_W_Oi), T_O2_G, mirrored_through_xz(T_W_Of))
-    wrong = label(ctx, mirrored_through_xz(T_W_Oi), T_O_G, mirrored_through_xz(T_W_Of))
-    for k in ("y_ik", "y_ik_gt"):
-        assert (mirrored[k] != first[k]).sum() <= 4, k
-        assert (wrong[k] != first[k]).sum() > 20, k
-
-
 def test_another_pick_pose_keeps_y_ik_and_changes_the_ground_truth_labels(ctx, scene, grasps):
-    """The paper's y_ik looks at the place approach alone (what `--pick-swap` trains on): the real labeller gives 120
-    place episodes, each from another row's pick pose, the y_ik of the first on all but at most 4 rows (0 here; y_col moves on 7, the place search starting from
-    the chain's G(f), hence its mask in training). The Ground Truth labels follow the pick: y_ik_gt changes on over 20
-    (43 here)."""
+    """The paper's y_ik looks at the place approach alone, so it depends on the place episode and not on the pick
+    (why the route split's test place episodes, all seen in training, make it a recall test; docs/model.md): the real
+    labeller gives 120 place episodes, each from another row's pick pose, the y_ik of the first on all but at most 4
+    rows (0 here; y_col moves on 7, the place search starting from the chain's G(f)). The Ground Truth labels follow
+    the pick: y_ik_gt changes on over 20 (43 here)."""
     rng = np.random.default_rng(13)
     n = 120
     T_W_Oi, T_O_G, T_W_Of = random_candidates(scene, grasps, n, rng)

@@ -257,8 +257,7 @@ def test_cli_defaults_build_the_library_defaults():
         given = {name: p.default.default for name, p in inspect.signature(command).parameters.items()}
         cfg = learn._config(given.get("variant", learn.Variant.main), given.get("rot", learn.Rot.sixd), given["target"],
                             given["seed"], given["epochs"], given["batch_size"], given["threads"], given["split"],
-                            given["stop_on"], given["base_turn"], given["base_mirror"], given["pick_swap"],
-                            given["cuboid_symmetry"], given.get("trunk"))
+                            given["stop_on"], given["base_turn"], given["cuboid_symmetry"], given.get("trunk"))
         assert cfg == TrainConfig(), command.__name__
 
 
@@ -675,82 +674,7 @@ def test_base_turn_and_cuboid_symmetry_together_turn_the_gripper_and_mask_only_t
     assert np.allclose(np.minimum(frame, np.abs(frame - np.pi)), 0, atol=1e-5) and 0.6 < (frame > 1).mean() < 0.9
 
 
-def test_base_mirror_reflects_the_whole_candidate_and_masks_col():
-    """`_augmented` with TrainConfig.base_mirror alone: about half the rows come back as the candidate seen in the
-    mirror through the world xz plane. Checked from the encodings alone (scipy, M = diag(1, −1, 1)): both object poses
-    and the gripper's world pose at place (decoded: object pose ∘ grasp) are M t and M R M, the grasped face's world
-    normal is M n and the contact point the meta names is M c; those rows, and only those, have their COL target
-    masked; the other rows and every IK target are unchanged."""
-    from scipy.spatial.transform import Rotation
-
-    from wgp.train import _augmented
-
-    spec, norm, inputs, blocks, y, rows = _grasped_candidates()
-    size = np.asarray(norm.cuboid_size)
-    batch, target = _augmented(spec, norm, blocks, inputs, rows, y, TrainConfig(base_mirror=True), torch.Generator().manual_seed(2))
-    changed = (batch["pose"] != blocks["pose"][rows]).any(dim=1).numpy()
-    assert 100 < changed.sum() < 200 and np.array_equal((target[:, 1] == UNKNOWN).numpy(), changed)
-    assert torch.equal(target[:, 0], y[rows, 0]) and torch.equal(target[~changed, 1], y[rows][~changed, 1])
-    for k in batch:
-        assert torch.equal(batch[k][~changed], blocks[k][rows][~changed])
-    M, r, pose = np.diag([1.0, -1.0, 1.0]), rows.numpy()[changed], batch["pose"][changed].double().numpy()
-
-    def rotation(six):
-        c0, c1 = six[:, :3], six[:, 3:]
-        return np.stack([c0, c1, np.cross(c0, c1)], axis=-1)
-
-    R_G = rotation(pose[:, 3:9])
-    for off, name in ((9, "T_W_Oi"), (18, "T_W_Of")):
-        t_O, R_O = pose[:, off:off + 3] * norm.world_scale + norm.world_centre, rotation(pose[:, off + 3:off + 9])
-        R_O0 = Rotation.from_quat(inputs[name][r, 3:]).as_matrix()
-        assert np.allclose(t_O, inputs[name][r, :3] @ M, atol=1e-6) and np.allclose(R_O, M @ R_O0 @ M, atol=1e-5)
-        grip0 = inputs[name][r, :3] + np.einsum("nij,nj->ni", R_O0, inputs["T_Oi_G"][r, :3])
-        R_grip0 = R_O0 @ Rotation.from_quat(inputs["T_Oi_G"][r, 3:]).as_matrix()
-        assert np.allclose(t_O + np.einsum("nij,nj->ni", R_O, pose[:, :3] * size), grip0 @ M, atol=1e-6)
-        assert np.allclose(R_O @ R_G, M @ R_grip0 @ M, atol=1e-5)
-    normals = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)  # +X -X +Y -Y +Z -Z
-    meta, meta0 = batch["meta"][changed].double().numpy(), inputs["meta"][r]
-    face, face0 = meta[:, 2:].argmax(1), meta0[:, 2:].argmax(1)
-    eye = np.eye(3)  # L, S of each face for this cuboid (Algorithm 1: the longer and the shorter in-plane axis)
-    L, S = eye[[1, 1, 0, 0, 0, 0]], eye[[2, 2, 2, 2, 1, 1]]
-
-    def contact(meta, face):  # the lattice point the meta names, in O
-        return 0.5 * size * normals[face] + ((meta[:, :1] - 0.5) * (L[face] @ size)[:, None] * L[face]
-                                             + (meta[:, 1:2] - 0.5) * (S[face] @ size)[:, None] * S[face])
-    R_f, R_f0 = rotation(pose[:, 21:27]), Rotation.from_quat(inputs["T_W_Of"][r, 3:]).as_matrix()
-    assert np.allclose(np.einsum("nij,nj->ni", R_f, normals[face]), np.einsum("nij,nj->ni", R_f0, normals[face0]) @ M, atol=1e-5)
-    assert np.allclose(np.einsum("nij,nj->ni", R_f, contact(meta, face)),
-                       np.einsum("nij,nj->ni", R_f0, contact(meta0, face0)) @ M, atol=1e-6)
-    assert 0.1 < (face != face0).mean() < 0.9  # the ±Y faces trade places
-
-
-def test_pick_swap_gives_half_the_rows_another_rows_pick_pose_and_masks_col():
-    """`_augmented` with TrainConfig.pick_swap: about half the rows have their COL target masked and come back with
-    the pick-pose block of another row of the batch (decoded, it is that row's ᵂT_Oi; each row gives at most once),
-    every other block as it was (grasp, place pose, corners, meta); no other row changes, every IK target is kept."""
-    from wgp.train import _augmented
-
-    spec, norm, inputs, blocks, y, rows = _grasped_candidates()
-    batch, target = _augmented(spec, norm, blocks, inputs, rows, y, TrainConfig(pick_swap=True), torch.Generator().manual_seed(3))
-    swapped = (target[:, 1] == UNKNOWN).numpy()
-    changed = (batch["pose"] != blocks["pose"][rows]).any(dim=1).numpy()
-    assert 100 < swapped.sum() < 200 and not (changed & ~swapped).any()
-    assert (swapped & ~changed).sum() <= 3  # rows the permutation gave their own pick pose
-    assert torch.equal(target[:, 0], y[rows, 0]) and torch.equal(target[~swapped, 1], y[rows][~swapped, 1])
-    keep = np.r_[0:9, 18:27]  # the grasp and place blocks
-    assert torch.equal(batch["pose"][:, keep], blocks["pose"][rows][:, keep])
-    for k in set(batch) - {"pose"}:
-        assert torch.equal(batch[k], blocks[k][rows]), k
-    t_i = batch["pose"][swapped, 9:12].double().numpy() * norm.world_scale + norm.world_centre
-    picks = inputs["T_W_Oi"][rows.numpy()]
-    donor = np.linalg.norm(t_i[:, None] - picks[None, :, :3], axis=-1).argmin(axis=1)
-    assert np.allclose(t_i, picks[donor, :3], atol=1e-6) and (donor != np.flatnonzero(swapped)).mean() > 0.95
-    assert len(np.unique(donor)) == len(donor)  # each donor gives once (a permutation)
-    donor_block = blocks["pose"][rows][torch.from_numpy(donor), 9:18]
-    assert torch.allclose(batch["pose"][swapped, 9:18], donor_block, atol=1e-6)
-
-
-@pytest.mark.parametrize("setting,value", [("base_turn", 0.5), ("base_mirror", True), ("pick_swap", True), ("cuboid_symmetry", True)])
+@pytest.mark.parametrize("setting,value", [("base_turn", 0.5), ("cuboid_symmetry", True)])
 def test_augmented_training_repeats_and_is_recorded(data, tmp_path, setting, value):
     """A training with an augmentation gives the same weights twice, other weights than without it, and run.json
     records it."""
@@ -763,11 +687,8 @@ def test_augmented_training_repeats_and_is_recorded(data, tmp_path, setting, val
     assert json.loads((tmp_path / "aug0" / "run.json").read_text())["train"][setting] == value
     with pytest.raises(ConfigError, match=r"base_turn must be in \[0, 3.14159\], got 4.0"):
         TrainConfig(base_turn=4.0)
-    with pytest.raises(ConfigError, match="pick_swap keeps the IK target of another pick pose.*target 'gt'"):
-        TrainConfig(pick_swap=True, target="gt")
-    for flag in ("base_mirror", "pick_swap", "cuboid_symmetry"):
-        with pytest.raises(ConfigError, match=f"{flag} must be True or False, got 'yes'"):
-            TrainConfig(**{flag: "yes"})
+    with pytest.raises(ConfigError, match="cuboid_symmetry must be True or False, got 'yes'"):
+        TrainConfig(cuboid_symmetry="yes")
 
 
 def test_dropout_keeps_each_unit_with_probability_1_minus_p_and_scales_it():

@@ -37,9 +37,9 @@ from .fields import number, numbers
 from .errors import ConfigError, InputError
 from .robot import PANDA_MAX_OPENING, PANDA_TCP_OFFSET
 from .scene import FACE_NORMALS, SceneConfig
-from .transforms import matrix_to_quat, mirrored_through_xz, pose_mul, quat_from_axis_angle, quat_mul
+from .transforms import matrix_to_quat, pose_mul, quat_from_axis_angle, quat_mul
 
-__all__ = ["GraspConfig", "GraspSet", "HALF_TURNS", "face_frames", "tool_rotations", "generate_grasps", "in_half_turned_frame", "in_mirrored_frame"]
+__all__ = ["GraspConfig", "GraspSet", "HALF_TURNS", "face_frames", "tool_rotations", "generate_grasps", "in_half_turned_frame"]
 
 
 @dataclass(kw_only=True, frozen=True)
@@ -149,43 +149,19 @@ def in_half_turned_frame(turn, T_O_G, meta, cuboid_size) -> tuple[np.ndarray, np
     turn = np.asarray(turn, dtype=np.int64)
     if turn.size and (turn.min() < 0 or turn.max() >= len(HALF_TURNS)):
         raise InputError(f"turn must index HALF_TURNS (0..{len(HALF_TURNS) - 1}), got values in [{turn.min()}, {turn.max()}]")
+    meta = np.array(meta, dtype=np.float32)
     S = np.zeros((len(turn), 7))
     S[:, 3:] = HALF_TURNS[turn]
-    return S, pose_mul(S, np.asarray(T_O_G, dtype=np.float64)), _meta_with_axes_flipped(_HALF_TURN_SIGNS[turn], meta, cuboid_size)
-
-
-def in_mirrored_frame(T_O_G, meta, cuboid_size) -> tuple[np.ndarray, np.ndarray]:
-    """The mirror images of grasps through their object's xz plane, M ᴼT_G M with M = diag(1, −1, 1).
-
-    Mirroring a whole candidate through the world xz plane (`wgp.transforms.mirrored_through_xz` of both object
-    poses, this of the grasp) gives the candidate seen in that mirror: the cuboid and the gripper (symmetric about
-    their own xz planes, across which the fingers close) are their own mirror images. On a lattice whose fractions
-    are symmetric about 0.5 and whose rolls are closed under negation (the default) it is again a grasp of the
-    lattice.
-
-    Args:
-        T_O_G: (n, 7) grasps in O; meta: (n, 8) their [u_frac, v_frac, onehot(face)].
-        cuboid_size: (3,) edge lengths, m.
-
-    Returns:
-        T_O_G: (n, 7) the mirrored grasps; meta: (n, 8) theirs.
-    """
-    signs = np.broadcast_to(np.array([1, -1, 1]), (len(T_O_G), 3))
-    return mirrored_through_xz(T_O_G), _meta_with_axes_flipped(signs, meta, cuboid_size)
-
-
-def _meta_with_axes_flipped(signs, meta, cuboid_size) -> np.ndarray:
-    """(n, 8) grasp meta after the object's axes are multiplied by (n, 3) `signs` (±1): the grasped face becomes the
-    one whose normal is signs · n, and u or v is mirrored about 0.5 where its edge direction flips."""
-    meta = np.array(meta, dtype=np.float32)
+    signs = _HALF_TURN_SIGNS[turn]  # (n, 3): a half turn is its own inverse, S⁻¹ n = signs · n
     L, S_axis, normal = face_frames(cuboid_size)
     face = meta[:, 2:].argmax(axis=1)
-    rows = np.arange(len(meta))
-    new_face = np.argmax((signs * normal[face]) @ normal.T, axis=1)
+    rows = np.arange(len(turn))
+    new_normal = signs * normal[face]
+    new_face = np.argmax(new_normal @ normal.T, axis=1)
     meta[:, 0] = 0.5 + signs[rows, L[face].argmax(axis=1)] * (meta[:, 0] - 0.5)
     meta[:, 1] = 0.5 + signs[rows, S_axis[face].argmax(axis=1)] * (meta[:, 1] - 0.5)
     meta[:, 2:] = np.eye(6, dtype=np.float32)[new_face]
-    return meta
+    return S, pose_mul(S, np.asarray(T_O_G, dtype=np.float64)), meta
 
 
 def _ro(a) -> np.ndarray:

@@ -42,11 +42,11 @@ from .config import run_config_from_dict
 from .dataset import MANIFEST_NAME, POSE_COLUMNS, TARGET_SETS, UNKNOWN, open_dataset
 from .errors import ConfigError, DatasetError, WgpError
 from .features import Normalization, encode, feature_spec, gripper_about_base
-from .grasps import HALF_TURNS, in_half_turned_frame, in_mirrored_frame
+from .grasps import HALF_TURNS, in_half_turned_frame
 from .model import TRUNK, FeasibilityMLP
 from .runs import MODEL_FORMAT, MODEL_MANIFEST, atomic_file, file_sha256, write_json_atomic, writer_lock
 from .scene import build_scene
-from .transforms import mirrored_through_xz, pose_mul, turned_about_z
+from .transforms import pose_mul, turned_about_z
 
 __all__ = ["SPLITS", "STOP_ON", "TrainConfig", "CheckpointError", "route_split", "pose_split", "make_split", "split_overlap",
            "lookup_scores", "lookup_baseline", "nearest_ik_coordinates", "nearest_ik_scores", "nearest_ik_lookup",
@@ -108,20 +108,6 @@ class TrainConfig:
     [−base_turn, base_turn]) and its COL target masked. IK feasibility does not change under that turn (joint 1 is
     the axis; `bench/base_turn.py` measures it), collisions do (the pedestal grid stays). It helps on unseen poses
     (the pose split, docs/model.md)."""
-    base_mirror: bool = False
-    """Augmentation (ours; off = the paper's recipe): the rows moved by `base_turn` (with base_turn 0: about half the
-    rows, COL masked the same way) are, with probability 1/2 (all of them without a turn), also mirrored through the
-    world xz plane, the plane of the base's axis and its +X: both object poses and the grasp
-    (`wgp.grasps.in_mirrored_frame`). The Panda's joint limits are symmetric in joints 1, 3, 5, 7, so IK feasibility
-    does not change under the mirror, except where joint 7's limits bind (the hand is mounted at 45° on the flange);
-    `bench/base_turn.py` measures it."""
-    pick_swap: bool = False
-    """Augmentation (ours; off = the paper's recipe; target paper only): at every step each training row is, with
-    probability 1/2, given the pick pose ᵂT_Oi of another row of its batch, and its COL target masked. The paper's
-    y_ik and y_col look at the place approach alone, so the pick pose is a nuisance input: y_ik is the same for every
-    pick of a place episode (all but 0.04 % of `runs/paper4`'s rows agree with their episode's majority), y_col
-    nearly (2.9 % do not: the place search starts from the Ground Truth chain's G(f), which the pick moves), hence
-    the mask. It helps on unseen poses (the pose split, docs/model.md)."""
     cuboid_symmetry: bool = False
     """Augmentation (ours; off = the paper's recipe): at every step each training row is described in one of the
     cuboid's four object frames (the identity and the half turns about its x, y, z axes, from which it looks the
@@ -145,9 +131,6 @@ class TrainConfig:
         if feature_spec(self.variant).ik_wrist and self.target != "paper":
             raise ConfigError(f"variant {self.variant} predicts IK from G(f) alone, the paper's y_ik; target {self.target!r} "
                               "includes the pick waypoints: use target paper or another variant")
-        if self.pick_swap is True and self.target != "paper":
-            raise ConfigError(f"pick_swap keeps the IK target of another pick pose, which the paper's y_ik allows; target "
-                              f"{self.target!r} includes the pick waypoints: use target paper or leave pick_swap off")
         if self.split_kind not in SPLITS:
             raise ConfigError(f"split_kind must be one of {', '.join(SPLITS)}, got {self.split_kind!r}")
         if self.stop_on not in STOP_ON:
@@ -156,9 +139,8 @@ class TrainConfig:
                              ("max_epochs", 1, 10000), ("patience", 1, 1000), ("min_steps", 1, 10**6),
                              ("threads", 0, 1024)):
             object.__setattr__(self, name, integer(name, getattr(self, name), lo, hi))
-        for name in ("base_mirror", "pick_swap", "cuboid_symmetry"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if not isinstance(self.cuboid_symmetry, bool):
+            raise ConfigError(f"cuboid_symmetry must be True or False, got {self.cuboid_symmetry!r}")
         for name, lo, hi, open_lo in (("lr", 0.0, 1.0, True), ("weight_decay", 0.0, 1.0, False), ("grad_clip", 0.0, 100.0, True),
                                       ("base_turn", 0.0, math.pi, False)):
             object.__setattr__(self, name, number(name, getattr(self, name), lo, hi, open_lo=open_lo))
@@ -392,10 +374,6 @@ def _augmented(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torc
 
     - `TrainConfig.base_turn`: about half its rows turned about the base's z axis, ᵂT_Oi and ᵂT_Of of a row by one
       angle uniform in [−base_turn, base_turn] rad, their COL targets UNKNOWN;
-    - `TrainConfig.base_mirror`: of those rows (all of them without a turn) about half mirrored through the world
-      xz plane, both object poses and the grasp (`wgp.grasps.in_mirrored_frame`), their COL targets UNKNOWN;
-    - `TrainConfig.pick_swap`: about half the rows given the pick pose ᵂT_Oi of another row of the batch, their COL
-      targets UNKNOWN;
     - `TrainConfig.cuboid_symmetry`: each row described in one of the cuboid's four object frames, drawn uniformly
       (`wgp.grasps.in_half_turned_frame`), its targets kept.
 
@@ -405,22 +383,13 @@ def _augmented(spec, norm: Normalization, blocks: dict, inputs: dict, rows: torc
     meta = inputs["meta"][picked]
     target = y[rows].clone()
     changed = np.zeros(n, dtype=bool)
-    if config.base_turn or config.base_mirror:
-        moved = (torch.rand(n, generator=gen) < 0.5).numpy()
-        if config.base_turn:
-            angle = ((2 * torch.rand(n, generator=gen, dtype=torch.float64) - 1) * config.base_turn).numpy()[moved]
-            T_W_Oi[moved], T_W_Of[moved] = turned_about_z(T_W_Oi[moved], angle), turned_about_z(T_W_Of[moved], angle)
-        if config.base_mirror:
-            flip = (moved & (torch.rand(n, generator=gen) < 0.5).numpy()) if config.base_turn else moved
-            T_W_Oi[flip], T_W_Of[flip] = mirrored_through_xz(T_W_Oi[flip]), mirrored_through_xz(T_W_Of[flip])
-            T_Oi_G[flip], meta[flip] = in_mirrored_frame(T_Oi_G[flip], meta[flip], norm.cuboid_size)
-        target[moved, 1] = UNKNOWN
-        changed |= moved
-    if config.pick_swap:
-        swap = (torch.rand(n, generator=gen) < 0.5).numpy()
-        T_W_Oi[swap] = T_W_Oi[torch.randperm(n, generator=gen).numpy()[swap]]
-        target[swap, 1] = UNKNOWN
-        changed |= swap
+    if config.base_turn:
+        turn = torch.rand(n, generator=gen) < 0.5
+        angle = ((2 * torch.rand(n, generator=gen, dtype=torch.float64) - 1) * config.base_turn)[turn].numpy()
+        turn = turn.numpy()
+        T_W_Oi[turn], T_W_Of[turn] = turned_about_z(T_W_Oi[turn], angle), turned_about_z(T_W_Of[turn], angle)
+        target[turn, 1] = UNKNOWN
+        changed |= turn
     if config.cuboid_symmetry:
         frame = torch.randint(0, len(HALF_TURNS), (n,), generator=gen).numpy()
         S, T_Oi_G, meta = in_half_turned_frame(frame, T_Oi_G, meta, norm.cuboid_size)
@@ -489,7 +458,7 @@ def _train(data, out: Path, config: TrainConfig, threads: int, progress) -> dict
     spec = feature_spec(config.variant, config.rotation)
     blocks, y, routes, keys, norm, identity, inputs = _load(data, spec, config.target)
     gripper = nearest_ik_coordinates(inputs)
-    augment = config.base_turn or config.base_mirror or config.pick_swap or config.cuboid_symmetry
+    augment = config.base_turn or config.cuboid_symmetry
     inputs = inputs if augment else None  # only the augmentations re-encode them
     split = make_split(config.split_kind, routes, keys, config.split, config.seed)
     for name, rows in split.items():
@@ -651,8 +620,6 @@ def load_model(run) -> tuple[FeasibilityMLP, dict]:
     trunk = info["train"].setdefault("trunk", list(TRUNK))  # runs from before these settings have the defaults
     info["train"].setdefault("stop_on", "loss")
     info["train"].setdefault("base_turn", 0.0)
-    info["train"].setdefault("base_mirror", False)
-    info["train"].setdefault("pick_swap", False)
     info["train"].setdefault("cuboid_symmetry", False)
     try:
         model = FeasibilityMLP(spec.dims, hidden=TrainConfig(trunk=trunk).trunk)
@@ -793,8 +760,6 @@ def _trained(run: Path, data, config: TrainConfig) -> dict | None:
 def _augmentations(config: TrainConfig) -> list[str]:
     """The training augmentations of `config`, in words (Table 2's caption)."""
     return ([f"rows turned about the base by up to ±{config.base_turn:g} rad"] if config.base_turn else []) + \
-        (["rows mirrored through the base's xz plane"] if config.base_mirror else []) + \
-        (["rows given another row's pick pose"] if config.pick_swap else []) + \
         (["rows described in the cuboid's four object frames"] if config.cuboid_symmetry else [])
 
 

@@ -20,7 +20,6 @@ __all__ = [
     "pose_mul",
     "about_z_axis",
     "turned_about_z",
-    "mirrored_through_xz",
     "pose_inv",
     "pose_apply",
     "pose_from_matrix",
@@ -174,12 +173,6 @@ def turned_about_z(a, angle) -> np.ndarray:
     T_z = np.zeros((len(angle), 7))
     T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
     return pose_mul(T_z, a)
-
-
-def mirrored_through_xz(a) -> np.ndarray:
-    """(..., 7) poses `a` seen in the mirror through the world xz plane, M ∘ a ∘ M with M = diag(1, −1, 1): the
-    position's y and the rotation's x and z quaternion parts change sign (a proper rotation, M R M)."""
-    return np.asarray(a, dtype=np.float64) * np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
 
 
 def pose_inv(a) -> np.ndarray:
