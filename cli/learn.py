@@ -46,6 +46,7 @@ _STOP_HELP = ("What early stopping watches on the validation rows: loss (the def
               "better on the pose split, where the loss rises while the accuracy still improves; docs/model.md).")
 _TURN_HELP = ("Augmentation (ours; 0 = off): each step turns about half the training rows about the robot base's z axis "
               "by up to this many radians, COL targets masked (IK does not change under the turn); helps on unseen poses.")
+_PATIENCE_HELP = "Early stopping: stop after this many epochs without a better validation measure (the paper's 10)."
 _SYMMETRY_HELP = ("Augmentation (ours; off by default): each step describes every training row in one of the cuboid's four "
                   "object frames (half turns about its axes), targets kept (the cuboid and gripper are where they were); "
                   "helps on unseen poses, costs a little on the route split (docs/model.md).")
@@ -86,7 +87,7 @@ def _metrics_table(title: str, metrics: dict) -> Table:
     return table
 
 
-def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry,
+def _config(variant, rot, target, seed, epochs, patience, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry,
             trunk: str | None = None):
     from wgp.errors import ConfigError
     from wgp.train import TrainConfig
@@ -98,8 +99,8 @@ def _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop
         except ValueError:
             raise ConfigError(f"--trunk must be comma-separated layer widths such as 256,256,128, got {trunk!r}") from None
     return TrainConfig(variant=variant.value, rotation=rot.value, target=target.value, seed=seed, max_epochs=epochs,
-                       batch_size=batch_size, threads=threads, split_kind=split.value, stop_on=stop_on.value, base_turn=base_turn,
-                       cuboid_symmetry=cuboid_symmetry, **widths)
+                       patience=patience, batch_size=batch_size, threads=threads, split_kind=split.value,
+                       stop_on=stop_on.value, base_turn=base_turn, cuboid_symmetry=cuboid_symmetry, **widths)
 
 
 def train(
@@ -114,6 +115,7 @@ def train(
     cuboid_symmetry: bool = typer.Option(False, "--cuboid-symmetry", metavar="", help=_SYMMETRY_HELP),
     seed: int = typer.Option(0, help="Seed of the split, weights, dropout and batch order."),
     epochs: int = typer.Option(80, min=1, help="Epoch budget (early stopping usually ends sooner)."),
+    patience: int = typer.Option(10, min=1, max=1000, help=_PATIENCE_HELP),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
     trunk: str = typer.Option(None, help="Trunk widths, comma-separated (default 128,128,64; a wider one such as 256,256,128 is ours, "
@@ -123,7 +125,7 @@ def train(
     """Train the dual-output feasibility MLP on a label dataset (route-disjoint split, early stopping)."""
     from wgp.train import train_model
 
-    cfg = _config(variant, rot, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry, trunk)
+    cfg = _config(variant, rot, target, seed, epochs, patience, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry, trunk)
     console = Console()
     with _bar(console) as bar:
         update = _updater(bar)
@@ -182,6 +184,7 @@ def ablate(
     cuboid_symmetry: bool = typer.Option(False, "--cuboid-symmetry", metavar="", help=_SYMMETRY_HELP),
     seed: int = typer.Option(0, help="Seed shared by every run (same split)."),
     epochs: int = typer.Option(80, min=1, help="Epoch budget per run."),
+    patience: int = typer.Option(10, min=1, max=1000, help=_PATIENCE_HELP),
     batch_size: int = typer.Option(4096, min=1, help="Rows per step (fewer where an epoch would take under 32 steps)."),
     threads: int = typer.Option(0, min=0, max=1024, help="torch CPU threads (0: torch's default); weights repeat at a fixed count."),
     overwrite: bool = typer.Option(False, "--overwrite", metavar="", help="Retrain every run in --out (without it, a rerun "
@@ -198,7 +201,7 @@ def ablate(
 
         read_exec_results(exec_dir)  # a bad run is an error before any training
         trajectory = lambda run: trajectory_accuracy(run, exec_dir)  # noqa: E731
-    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry)
+    cfg = _config(Variant.main, Rot.sixd, target, seed, epochs, patience, batch_size, threads, split, stop_on, base_turn, cuboid_symmetry)
     console = Console()
     with _bar(console) as bar:
         rows = run_ablate(data, out, cfg, overwrite=overwrite, progress=_updater(bar), trajectory=trajectory)

@@ -256,8 +256,8 @@ def test_cli_defaults_build_the_library_defaults():
     for command in (learn.train, learn.ablate):
         given = {name: p.default.default for name, p in inspect.signature(command).parameters.items()}
         cfg = learn._config(given.get("variant", learn.Variant.main), given.get("rot", learn.Rot.sixd), given["target"],
-                            given["seed"], given["epochs"], given["batch_size"], given["threads"], given["split"],
-                            given["stop_on"], given["base_turn"], given["cuboid_symmetry"], given.get("trunk"))
+                            given["seed"], given["epochs"], given["patience"], given["batch_size"], given["threads"],
+                            given["split"], given["stop_on"], given["base_turn"], given["cuboid_symmetry"], given.get("trunk"))
         assert cfg == TrainConfig(), command.__name__
 
 
@@ -520,6 +520,20 @@ def test_early_stopping_on_balanced_accuracy_keeps_the_epoch_it_names(tmp_path):
     assert json.loads((tmp_path / "balanced_accuracy" / "run.json").read_text())["train"]["stop_on"] == "balanced_accuracy"
     with pytest.raises(ConfigError, match="stop_on must be one of loss, balanced_accuracy"):
         TrainConfig(stop_on="accuracy")
+
+
+def test_cli_patience_stops_that_many_epochs_after_the_best_and_is_recorded(tmp_path):
+    """`wgp train --patience 2` on shuffled labels (the validation loss is least early, then rises): the run stops
+    two epochs after its best one, long before the epoch budget, and run.json records the patience."""
+    from wgp_cli import console_script
+
+    data = synthetic_dataset(tmp_path / "shuffled", shuffle_labels=True)
+    r = console_script(["train", "--data", str(data), "--out", str(tmp_path / "run"), "--epochs", "40", "--patience", "2",
+                        "--batch-size", "512", "--threads", "1"])
+    assert r.returncode == 0, r.stderr
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert info["train"]["patience"] == 2
+    assert len(info["history"]) == info["best_epoch"] + 2 < 40
 
 
 def test_base_turn_turns_both_poses_by_one_angle_and_masks_col(tmp_path):

@@ -93,7 +93,7 @@ class TrainConfig:
     """Epoch budget (the cosine decay reaches 0 here), in [1, 10000]. 80 (ours: the paper gives none) scores as 200
     do on the paper's targets and keeps main on 10⁶ rows within 15 min up to 10.6 s an epoch (docs/model.md)."""
     patience: int = 10
-    """Early stopping: epochs without a better validation loss, in [1, 1000]."""
+    """Early stopping: epochs without a better validation measure (`stop_on`), in [1, 1000] (`--patience`)."""
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     """Row fractions of the train / val / test routes, each in (0, 1), summing to 1."""
     split_kind: str = "route"
