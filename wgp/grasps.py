@@ -37,7 +37,7 @@ from .fields import number, numbers
 from .errors import ConfigError, InputError
 from .robot import PANDA_MAX_OPENING, PANDA_TCP_OFFSET
 from .scene import FACE_NORMALS, SceneConfig
-from .transforms import matrix_to_quat, pose_mul, quat_from_axis_angle, quat_mul
+from .transforms import matrix_to_quat, pose_mul, quat_from_axis_angle, quat_mul, quat_to_matrix
 
 __all__ = ["GraspConfig", "GraspSet", "HALF_TURNS", "face_frames", "tool_rotations", "generate_grasps", "in_half_turned_frame"]
 
@@ -127,7 +127,7 @@ class GraspSet:
 HALF_TURNS = np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 """(4, 4) [qx, qy, qz, qw]: the turns about the cuboid's centre that map it onto itself, the identity and the half
 turns about O's x, y and z axes."""
-_HALF_TURN_SIGNS = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]])  # what each does to O's axes
+_HALF_TURN_SIGNS = np.rint(np.diagonal(quat_to_matrix(HALF_TURNS), axis1=1, axis2=2)).astype(np.int64)  # (4, 3): ±1 on O's axes
 
 
 def in_half_turned_frame(turn, T_O_G, meta, cuboid_size) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -169,10 +169,8 @@ def about_z_axis(a, point=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
 
 def turned_about_z(a, angle) -> np.ndarray:
     """(n, 7) poses `a` turned about the world z axis by (n,) angles (rad): Rz(angle) ∘ a."""
-    angle = np.asarray(angle, dtype=np.float64)
-    T_z = np.zeros((len(angle), 7))
-    T_z[:, 5], T_z[:, 6] = np.sin(0.5 * angle), np.cos(0.5 * angle)
-    return pose_mul(T_z, a)
+    q = quat_from_axis_angle((0.0, 0.0, 1.0), angle)
+    return pose_mul(np.concatenate([np.zeros(q.shape[:-1] + (3,)), q], axis=-1), a)
 
 
 def pose_inv(a) -> np.ndarray:
