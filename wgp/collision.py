@@ -24,8 +24,15 @@ and the last held sample of a path (the pick grasp and the place release, where 
 support): see `support_contact_tol`.
 """
 
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
@@ -56,6 +63,8 @@ __all__ = [
     "fit_link_spheres",
     "robot_spheres",
     "robot_hulls",
+    "geometry_cache_dir",
+    "GEOMETRY_CACHE_FORMAT",
     "self_collision_pairs",
     "scene_environment",
     "support_contact_tol",
@@ -144,28 +153,97 @@ def fit_link_spheres(
     return LinkSpheres(np.array(centers), np.array(radii))
 
 
+GEOMETRY_CACHE_FORMAT = 1
+"""Version of what `robot_spheres` and `robot_hulls` compute from the meshes: bump it when `fit_link_spheres` or
+`_convex_parts` changes, so that no cached geometry of the old code is read."""
+
+
+def geometry_cache_dir() -> Path:
+    """Folder of the cached link geometry: `$WGP_CACHE_DIR`, else `$XDG_CACHE_HOME/wgp`, else `~/.cache/wgp`."""
+    if os.environ.get("WGP_CACHE_DIR"):
+        return Path(os.environ["WGP_CACHE_DIR"]).expanduser()
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "wgp"
+
+
+def _cached_arrays(kind: str, robot, params: dict, compute) -> dict[str, np.ndarray]:
+    """The arrays `compute()` returns for `robot` and `params`, read from the geometry cache where it holds them.
+
+    The key hashes the robot's collision geometry (`Robot.collision_digest`), `params`, `GEOMETRY_CACHE_FORMAT` and
+    the versions of the libraries the fit uses; a file that cannot be read is computed again. A folder that cannot
+    be written is skipped: the cache saves time (loading the meshes and fitting them: about 2.5 s a process), it
+    never changes a result.
+    """
+    versions = {name: metadata.version(name) for name in ("numpy", "scipy", "trimesh")}
+    blob = json.dumps([kind, robot.collision_digest, params, GEOMETRY_CACHE_FORMAT, versions], sort_keys=True)
+    key = hashlib.sha256(blob.encode()).hexdigest()[:32]
+    path = geometry_cache_dir() / f"{kind}-{key}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            if str(f["key"]) == key:
+                return {name: f[name] for name in f.files if name != "key"}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
+        pass
+    arrays = compute()
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as f:
+            tmp = Path(f.name)
+            np.savez(f, key=np.array(key), **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+    return arrays
+
+
+def _per_link(links: list[str], arrays: list[np.ndarray]) -> dict[str, np.ndarray]:
+    """`_cached_arrays`' form of per-link arrays (n_i, ...): their links, row counts and rows stacked."""
+    return {"links": np.array(links), "counts": np.array([len(a) for a in arrays]), "rows": np.concatenate(arrays)}
+
+
+def _from_per_link(a: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
+    """The (link, rows) of `_per_link`'s arrays, in their order."""
+    ends = np.cumsum(a["counts"])
+    return [(str(link), a["rows"][e - n : e]) for link, n, e in zip(a["links"], a["counts"], ends)]
+
+
 @lru_cache(maxsize=8)
 def _robot_spheres_cached(robot, margin, surface_spacing):
-    return {link: fit_link_spheres(m, margin=margin, surface_spacing=surface_spacing) for link, m in robot.collision_meshes.items()}
+    def fit():  # each sphere a row [x, y, z, radius]
+        spheres = {link: fit_link_spheres(m, margin=margin, surface_spacing=surface_spacing) for link, m in robot.collision_meshes.items()}
+        return _per_link(list(spheres), [np.column_stack([s.centers, s.radii]) for s in spheres.values()])
+
+    rows = _from_per_link(_cached_arrays("spheres", robot, {"margin": margin, "surface_spacing": surface_spacing}, fit))
+    return {link: LinkSpheres(r[:, :3], r[:, 3]) for link, r in rows}
 
 
 def robot_spheres(robot, *, margin: float = DEFAULT_MARGIN, surface_spacing: float = DEFAULT_SURFACE_SPACING) -> dict:
-    """Link name -> `LinkSpheres` covering its collision mesh (cached per robot, margin and spacing)."""
+    """Link name -> `LinkSpheres` covering its collision mesh (cached per robot, margin and spacing, on disk too:
+    `geometry_cache_dir`)."""
     return _robot_spheres_cached(robot, float(margin), float(surface_spacing))
 
 
+@lru_cache(maxsize=8)
+def _convex_part_vertices(robot) -> list[tuple[str, np.ndarray]]:
+    """(link, hull vertices (k, 3)) of every convex part of the robot's collision meshes, m, link frame."""
+    def parts():
+        found = [(link, np.asarray(h.vertices)) for link, m in robot.collision_meshes.items() for h in _convex_parts(m)]
+        return _per_link([link for link, _ in found], [v for _, v in found])
+
+    return _from_per_link(_cached_arrays("hulls", robot, {}, parts))
+
+
 def robot_hulls(robot, chain) -> LinkHulls:
-    """The convex parts of every link's collision mesh (hull vertices, link frame) on `chain`'s links and device.
+    """The convex parts of every link's collision mesh (hull vertices, link frame) on `chain`'s links and device
+    (cached on disk: `geometry_cache_dir`).
 
     Each connected part is taken as its convex hull: the real geometry for the Panda (its parts are
     convex), a conservative one for a concave part.
     """
-    links, verts = [], []
-    for name, mesh in robot.collision_meshes.items():
-        for hull in _convex_parts(mesh):
-            links.append(chain.link_index(name))
-            verts.append(np.asarray(hull.vertices))
-    return LinkHulls.from_parts(chain.link_count, links, verts, device=chain.device)
+    parts = _convex_part_vertices(robot)
+    return LinkHulls.from_parts(chain.link_count, [chain.link_index(link) for link, _ in parts], [v for _, v in parts],
+                                device=chain.device)
 
 
 def self_collision_pairs(robot, chain, links) -> list[tuple[str, str]]:

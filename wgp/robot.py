@@ -4,6 +4,7 @@ The default is the Franka Panda of the `example-robot-data` package. `load_robot
 another URDF; package:// mesh paths resolve against the folder above the URDF's package.
 """
 
+import hashlib
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -71,6 +72,8 @@ def _origin(elem) -> np.ndarray:
 
 
 def _pose_matrix(pose: np.ndarray) -> np.ndarray:
+    """trimesh's matrix of a pose (7,), to place collision mesh parts: its last bit differs from `pose_to_matrix` on
+    some of the Panda's origins, and the sphere fit (so the labels) would follow that bit."""
     import trimesh
 
     x, y, z, w = pose[3:]
@@ -154,7 +157,7 @@ class Robot:
                 origin.append(j.origin)
             elif j.type != "fixed":  # frozen: fold the joint motion into the origin
                 shift = j.axis * per_finger if j.type == "prismatic" else np.zeros(3)
-                pose = _pose_matrix(j.origin) @ np.block([[np.eye(3), shift[:, None]], [np.zeros((1, 3)), 1.0]])
+                pose = pose_to_matrix(j.origin) @ np.block([[np.eye(3), shift[:, None]], [np.zeros((1, 3)), 1.0]])
                 jtype.append(0)
                 q_index.append(-1)
                 origin.append(np.concatenate([pose[:3, 3], j.origin[3:]]))
@@ -210,6 +213,19 @@ class Robot:
             if parts:
                 meshes[link] = trimesh.util.concatenate(parts)
         return meshes
+
+    @cached_property
+    def collision_digest(self) -> str:
+        """sha256 of what `collision_meshes` is built from: each link's collision elements and its mesh files' bytes."""
+        h = hashlib.sha256()
+        for link, elems in self._collision_elems.items():
+            h.update(link.encode())
+            for origin, geom in elems:
+                h.update(np.asarray(origin, np.float64).tobytes())
+                h.update(ET.tostring(geom))
+                if geom.find("mesh") is not None:
+                    h.update(self._resolve(geom.find("mesh").get("filename")).read_bytes())
+        return h.hexdigest()
 
     def collision_urdf(self) -> str:
         """The URDF as XML text without its `<visual>` elements, each mesh named by its absolute path: what physics

@@ -1,0 +1,83 @@
+"""The on-disk cache of the robot's link geometry (`wgp.collision.geometry_cache_dir`): it returns what a fresh fit of
+the meshes gives, a new process reads it instead of fitting, and a file it cannot read is fitted again."""
+
+import numpy as np
+import pytest
+
+import wgp.collision as collision
+from wgp.robot import load_robot
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("WGP_CACHE_DIR", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+@pytest.fixture(scope="module")
+def fresh():
+    """The spheres and convex parts fitted from the meshes, without any cache: {link: (centers, radii)}, [(link, vertices)]."""
+    robot = load_robot()
+    spheres = {}
+    for link, mesh in robot.collision_meshes.items():
+        s = collision.fit_link_spheres(mesh)
+        spheres[link] = (s.centers, s.radii)
+    parts = [(link, np.asarray(h.vertices)) for link, m in robot.collision_meshes.items() for h in collision._convex_parts(m)]
+    return spheres, parts
+
+
+def _geometry(robot):
+    """What the CollisionChecker is built from: robot_spheres and robot_hulls, in the form of `fresh`."""
+    spheres = {link: (s.centers, s.radii) for link, s in collision.robot_spheres(robot).items()}
+    chain = robot.chain()
+    hulls = collision.robot_hulls(robot, chain)
+    parts = [(chain.link_names[i], v) for i, v in zip(hulls.part_link, hulls.part_vertices)]
+    return spheres, parts
+
+
+def _assert_same(got, want):
+    (s1, p1), (s2, p2) = got, want
+    assert list(s1) == list(s2)
+    for link in s1:
+        for a, b in zip(s1[link], s2[link]):
+            np.testing.assert_array_equal(a, b, err_msg=link)
+    by_link = [{}, {}]
+    for parts, found in zip((p1, p2), by_link):
+        for link, v in parts:
+            found.setdefault(link, []).append(v)
+    assert by_link[0].keys() == by_link[1].keys()
+    for link, vs in by_link[0].items():
+        assert len(vs) == len(by_link[1][link]), link
+        for a, b in zip(vs, by_link[1][link]):
+            np.testing.assert_array_equal(a, b, err_msg=link)
+
+
+def _forbid_fitting(monkeypatch):
+    def no_fit(*args, **kwargs):
+        raise AssertionError("fitted the meshes although the cache holds their geometry")
+
+    monkeypatch.setattr(collision, "fit_link_spheres", no_fit)
+    monkeypatch.setattr(collision, "_convex_parts", no_fit)
+
+
+def test_a_new_robot_reads_the_cached_geometry_and_it_equals_a_fresh_fit(cache, fresh, monkeypatch):
+    _assert_same(_geometry(load_robot()), fresh)  # a new Robot object: the in-process caches miss; fitted and stored
+    assert sorted(p.name.split("-")[0] for p in cache.iterdir()) == ["hulls", "spheres"]  # no temporary file left
+    _forbid_fitting(monkeypatch)
+    _assert_same(_geometry(load_robot()), fresh)  # another process would see only the files
+    with pytest.raises(AssertionError, match="fitted the meshes"):  # another margin is another file
+        collision.robot_spheres(load_robot(), margin=0.03)
+
+
+def test_a_corrupt_cache_file_is_fitted_again_and_an_unwritable_folder_is_skipped(cache, fresh, monkeypatch, tmp_path):
+    _geometry(load_robot())
+    for path in cache.iterdir():
+        path.write_bytes(path.read_bytes()[:100])  # truncated
+    _assert_same(_geometry(load_robot()), fresh)
+    _forbid_fitting(monkeypatch)
+    _assert_same(_geometry(load_robot()), fresh)  # and written again, whole
+    monkeypatch.undo()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("WGP_CACHE_DIR", str(blocker / "cache"))
+    _assert_same(_geometry(load_robot()), fresh)
