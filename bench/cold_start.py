@@ -1,7 +1,8 @@
 """Cold and warm start of the README's main job, `wgp label --device cpu --out DIR` (quick preset).
 
-Runs the job as a fresh process, alternating: cold (an empty kernel cache: a new `WARP_CACHE_PATH`
-folder, as on a new machine) and warm (the first cold run's cache), `--pairs` times, each into a new
+Runs the job as a fresh process, alternating: cold (empty caches, as on a new machine: new folders for Warp's
+kernels, `WARP_CACHE_PATH`, and for the robot's fitted link geometry, `WGP_CACHE_DIR`) and warm (the first cold
+run's caches), `--pairs` times, each into a new
 folder, and prints the wall time of each run (process start, imports and the compiles included), the
 medians, the cold/warm ratio and, for the first cold run, the time of each Warp module load (one line
 per load, so a module that compiles twice shows twice). Goal (issue 23): cold <= 25 s, warm <= 10 s
@@ -35,11 +36,12 @@ _LOAD = re.compile(r"^Module (\S+) (\w+) load on device '[^']+' took ([\d.]+) ms
 
 
 def run_job(cache: Path, device: str) -> dict:
-    """One `wgp label --device DEVICE --out <new folder>` process with `cache` as Warp's kernel cache.
+    """One `wgp label --device DEVICE --out <new folder>` process with its caches (Warp's kernels, wgp's geometry)
+    below `cache`.
 
     Returns {"wall_s", "loads": [(module, hash, ms, "compiled" | "cached"), ...]}.
     """
-    env = dict(os.environ, WARP_CACHE_PATH=str(cache), PYTHONPATH=os.pathsep.join(
+    env = dict(os.environ, WARP_CACHE_PATH=str(cache / "warp"), WGP_CACHE_DIR=str(cache / "wgp"), PYTHONPATH=os.pathsep.join(
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
     with tempfile.TemporaryDirectory(prefix="wgp-cold-start-") as tmp:
         t0 = time.perf_counter()

@@ -12,6 +12,9 @@ appended to its pose block, in this process only:
   workspace's scale), and the rotation turned back by its azimuth (ᴿz(−φ) ᵂR_G). Joint 1 is that axis, so these
   inputs do not change when the task turns about it, nor does IK feasibility; a nearest-neighbour lookup on them
   scores the pose split's IK far above the model (`bench/ik_errors.py`).
+- `swing` (18 more with 6d): `gripper_cyl`'s, then the wrist centre's azimuth at pick and at place over π, in
+  (−1, 1]. Joint 1 follows that azimuth, so the swing L(i) → L(f), where most of the Ground Truth COL errors lie,
+  sweeps about the interval between the two (BENCHMARKS: they add nothing over `gripper_cyl`).
 - `branch` (28 more inputs): the stored chain's joint configurations at L(i), L(f), P(f), G(f) (`q_waypoints`, each
   joint scaled from its limits to [−1, 1]; 0 where unsolved). Not a model: the labeller computes them, no model is
   given them. It bounds what knowing the branch is worth. Its IK figure means nothing (an unsolved waypoint shows).
@@ -22,6 +25,7 @@ metrics with `wgp train --target gt --epochs 40` on the same data.
 """
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -33,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import wgp.features as features  # noqa: E402
 import wgp.train as train  # noqa: E402
 from wgp.dataset import TARGET_SETS, open_dataset  # noqa: E402
-from wgp.robot import load_robot  # noqa: E402
+from wgp.robot import load_robot, reach_bound  # noqa: E402
 from wgp.transforms import pose_mul, quat_to_matrix  # noqa: E402
 
 _encode, _dims = features.encode, features.FeatureSpec.dims
@@ -63,7 +67,26 @@ def gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
     return np.concatenate(extra, axis=1)
 
 
-INPUTS = {"gripper": gripper_poses, "gripper_cyl": gripper_poses_about_base}  # the pose-derived inputs
+@functools.cache
+def _wrist_centre() -> np.ndarray:
+    """(3,) the Panda's wrist centre in its TCP frame, m (read once: with --base-turn every step encodes)."""
+    return reach_bound(load_robot()).wrist_centre
+
+
+def swing(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
+    """(n, 2 (2 + rot_dim) + 2): `gripper_poses_about_base`, then the azimuth of the wrist centre at pick and at
+    place over π, in (−1, 1]: joint 1 follows it, so the swing L(i) → L(f) sweeps about that interval."""
+    grasp = np.asarray(T_Oi_G, np.float64).reshape(-1, 7)
+    wrist = _wrist_centre()
+    phi = []
+    for T_W_O in (T_W_Oi, T_W_Of):
+        T_W_G = pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp)
+        p = T_W_G[:, :3] + np.einsum("nij,j->ni", quat_to_matrix(T_W_G[:, 3:]), wrist)
+        phi.append(np.arctan2(p[:, 1], p[:, 0]) / np.pi)
+    return np.concatenate([gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of), np.stack(phi, axis=1)], axis=1)
+
+
+INPUTS = {"gripper": gripper_poses, "gripper_cyl": gripper_poses_about_base, "swing": swing}  # the pose-derived inputs
 
 
 def branch_configurations(data) -> np.ndarray:
@@ -100,7 +123,7 @@ def main(argv=None) -> int:
 
     def dims(spec) -> dict:
         d = dict(_dims.fget(spec))
-        d["pose"] += width if width is not None else 2 * ({"gripper": 3, "gripper_cyl": 2}[args.inputs] + spec.rot_dim)
+        d["pose"] += width if width is not None else 2 * ({"gripper": 3, "gripper_cyl": 2, "swing": 2}[args.inputs] + spec.rot_dim) + 2 * (args.inputs == "swing")
         return d
 
     def encode(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict:
