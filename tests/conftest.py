@@ -15,6 +15,17 @@ if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
     os.environ.setdefault("OMP_NUM_THREADS", _share)
     os.environ.setdefault("WARP_KERNELS_THREADS", _share)
 
+# The suite fits the robot's link geometry itself, once a run, into a folder of its own instead of reading the
+# user's ~/.cache/wgp (`wgp.collision.geometry_cache_dir`): the tests check what this checkout's code computes. Set
+# here, before the xdist workers start, so that they and the tests' subprocesses share it.
+if "WGP_CACHE_DIR" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["WGP_CACHE_DIR"] = tempfile.mkdtemp(prefix="wgp-test-geometry-")
+    atexit.register(shutil.rmtree, os.environ["WGP_CACHE_DIR"], True)
+
 import numpy as np
 import pytest
 import warp as wp

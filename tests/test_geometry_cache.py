@@ -1,6 +1,8 @@
 """The on-disk cache of the robot's link geometry (`wgp.collision.geometry_cache_dir`): it returns what a fresh fit of
 the meshes gives, a new process reads it instead of fitting, and a file it cannot read is fitted again."""
 
+import io
+
 import numpy as np
 import pytest
 
@@ -69,15 +71,74 @@ def test_a_new_robot_reads_the_cached_geometry_and_it_equals_a_fresh_fit(cache, 
         collision.robot_spheres(load_robot(), margin=0.03)
 
 
+def _clear_process_caches():
+    """What a new process starts with: no geometry in memory (the robot keeps its loaded meshes)."""
+    collision._robot_spheres_cached.cache_clear()
+    collision._convex_part_vertices.cache_clear()
+
+
+def _npz(**arrays) -> bytes:
+    out = io.BytesIO()
+    np.savez(out, **arrays)
+    return out.getvalue()
+
+
 def test_a_corrupt_cache_file_is_fitted_again_and_an_unwritable_folder_is_skipped(cache, fresh, monkeypatch, tmp_path):
-    _geometry(load_robot())
-    for path in cache.iterdir():
-        path.write_bytes(path.read_bytes()[:100])  # truncated
-    _assert_same(_geometry(load_robot()), fresh)
-    _forbid_fitting(monkeypatch)
-    _assert_same(_geometry(load_robot()), fresh)  # and written again, whole
-    monkeypatch.undo()
+    robot = load_robot()
+    _geometry(robot)
+    files = sorted(cache.iterdir())
+    with np.load(files[1]) as f:  # spheres-...
+        good = {k: f[k] for k in f.files}
+    npy = io.BytesIO()
+    np.save(npy, np.zeros(3))
+    files[0].write_bytes(files[0].read_bytes()[:100])  # hulls-...: truncated
+    for spoilt in (files[1].read_bytes()[:100], npy.getvalue(),  # truncated; an .npy, not an archive
+                   _npz(**{**good, "counts": good["counts"] + 1})):  # loads, but the rows do not add up
+        files[1].write_bytes(spoilt)
+        _clear_process_caches()
+        _assert_same(_geometry(robot), fresh)
+    with monkeypatch.context() as m:
+        _forbid_fitting(m)
+        _assert_same(_geometry(load_robot()), fresh)  # and written again, whole
+    assert sorted(cache.iterdir()) == files
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     monkeypatch.setenv("WGP_CACHE_DIR", str(blocker / "cache"))
-    _assert_same(_geometry(load_robot()), fresh)
+    _clear_process_caches()
+    _assert_same(_geometry(robot), fresh)
+
+
+def test_the_key_follows_the_meshes_their_placement_and_the_libraries(cache, monkeypatch):
+    _geometry(load_robot())
+    _forbid_fitting(monkeypatch)
+    _geometry(load_robot())  # the same geometry: read
+
+    def changed(edit):
+        robot = load_robot()
+        link, elems = next((link, e) for link, e in robot._collision_elems.items() if e)
+        edit(robot, link, elems)
+        with pytest.raises(AssertionError, match="fitted the meshes"):
+            collision.robot_spheres(robot)
+
+    def other_mesh_file(robot, link, elems):  # another link's mesh file: other bytes
+        other = next(e for name, e in robot._collision_elems.items() if e and name != link)[0][1].find("mesh").get("filename")
+        elems[0][1].find("mesh").set("filename", other)
+
+    changed(other_mesh_file)
+    changed(lambda robot, link, elems: elems[0][1].find("mesh").set("scale", "1.01 1 1"))
+    changed(lambda robot, link, elems: elems.__setitem__(0, (elems[0][0] + np.array([0.001, 0, 0, 0, 0, 0, 0]), elems[0][1])))
+    real = collision.metadata.version
+    monkeypatch.setattr(collision.metadata, "version", lambda name: "0.0" if name == "trimesh" else real(name))
+    with pytest.raises(AssertionError, match="fitted the meshes"):
+        collision.robot_spheres(load_robot())
+
+
+def test_a_robot_without_collision_meshes_has_no_spheres_nor_parts(cache, tmp_path):
+    urdf = tmp_path / "pendulum.urdf"
+    urdf.write_text("""<robot name="pendulum"><link name="base"/><link name="arm"/>
+        <joint name="hinge" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 1 0"/>
+        <limit lower="-1" upper="1" velocity="2"/></joint></robot>""")
+    for _ in range(2):  # fitted, then read
+        robot = load_robot(urdf, tool_link="arm", tcp_offset=(0, 0, 0))
+        assert collision.robot_spheres(robot) == {}
+        assert collision.robot_hulls(robot, robot.chain()).part_count == 0

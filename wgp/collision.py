@@ -25,12 +25,12 @@ support): see `support_contact_tol`.
 """
 
 import hashlib
+import inspect
 import json
 import os
 import tempfile
-import zipfile
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib import metadata
 from pathlib import Path
 
@@ -64,7 +64,6 @@ __all__ = [
     "robot_spheres",
     "robot_hulls",
     "geometry_cache_dir",
-    "GEOMETRY_CACHE_FORMAT",
     "self_collision_pairs",
     "scene_environment",
     "support_contact_tol",
@@ -153,68 +152,83 @@ def fit_link_spheres(
     return LinkSpheres(np.array(centers), np.array(radii))
 
 
-GEOMETRY_CACHE_FORMAT = 1
-"""Version of what `robot_spheres` and `robot_hulls` compute from the meshes: bump it when `fit_link_spheres` or
-`_convex_parts` changes, so that no cached geometry of the old code is read."""
-
-
-def geometry_cache_dir() -> Path:
-    """Folder of the cached link geometry: `$WGP_CACHE_DIR`, else `$XDG_CACHE_HOME/wgp`, else `~/.cache/wgp`."""
+def geometry_cache_dir() -> Path | None:
+    """Folder of the cached link geometry: `$WGP_CACHE_DIR`, else `$XDG_CACHE_HOME/wgp`, else `~/.cache/wgp`; None
+    where there is no home folder to put it in (then nothing is cached)."""
     if os.environ.get("WGP_CACHE_DIR"):
         return Path(os.environ["WGP_CACHE_DIR"]).expanduser()
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "wgp"
+    try:
+        return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "wgp"
+    except RuntimeError:  # no HOME and no passwd entry
+        return None
 
 
-def _cached_arrays(kind: str, robot, params: dict, compute) -> dict[str, np.ndarray]:
-    """The arrays `compute()` returns for `robot` and `params`, read from the geometry cache where it holds them.
+@cache
+def _fit_source() -> str:
+    """The code that fits the meshes (a changed line is another key; the code that builds the meshes is in
+    `Robot.collision_digest`), read once a process."""
+    return inspect.getsource(fit_link_spheres) + inspect.getsource(_convex_parts)
 
-    The key hashes the robot's collision geometry (`Robot.collision_digest`), `params`, `GEOMETRY_CACHE_FORMAT` and
-    the versions of the libraries the fit uses; a file that cannot be read is computed again. A folder that cannot
-    be written is skipped: the cache saves time (loading the meshes and fitting them: about 2.5 s a process), it
-    never changes a result.
+
+def _cached_per_link(kind: str, robot, params: dict, compute, width: int) -> list[tuple[str, np.ndarray]]:
+    """The (link, rows (n, width)) list `compute()` returns for `robot` and `params`, read from the geometry cache
+    (`geometry_cache_dir`) where it holds them.
+
+    The key hashes the robot's collision meshes (`Robot.collision_digest`), `params`, the fit's code and the
+    versions of the libraries it uses. A file that cannot be read, or does not hold such a list, is computed
+    again; a folder that cannot be written is skipped. The cache saves time (loading the meshes and fitting them:
+    about 2.8 s a process), never a result. One folder serves one machine: the fit's float arithmetic may round
+    otherwise on another CPU.
     """
-    versions = {name: metadata.version(name) for name in ("numpy", "scipy", "trimesh")}
-    blob = json.dumps([kind, robot.collision_digest, params, GEOMETRY_CACHE_FORMAT, versions], sort_keys=True)
-    key = hashlib.sha256(blob.encode()).hexdigest()[:32]
-    path = geometry_cache_dir() / f"{kind}-{key}.npz"
+    path = None
     try:
-        with np.load(path, allow_pickle=False) as f:
-            if str(f["key"]) == key:
-                return {name: f[name] for name in f.files if name != "key"}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
+        versions = {name: metadata.version(name) for name in ("numpy", "scipy", "trimesh")}
+        blob = json.dumps([kind, robot.collision_digest, params, _fit_source(), versions], sort_keys=True)
+        folder = geometry_cache_dir()
+        if folder is not None:
+            path = folder / f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:32]}.npz"
+    except (OSError, TypeError, ImportError):  # no source or metadata to hash (a frozen install): no cache
         pass
-    arrays = compute()
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as f:
-            tmp = Path(f.name)
-            np.savez(f, key=np.array(key), **arrays)
-        os.replace(tmp, path)
-    except OSError:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
-    return arrays
-
-
-def _per_link(links: list[str], arrays: list[np.ndarray]) -> dict[str, np.ndarray]:
-    """`_cached_arrays`' form of per-link arrays (n_i, ...): their links, row counts and rows stacked."""
-    return {"links": np.array(links), "counts": np.array([len(a) for a in arrays]), "rows": np.concatenate(arrays)}
-
-
-def _from_per_link(a: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
-    """The (link, rows) of `_per_link`'s arrays, in their order."""
-    ends = np.cumsum(a["counts"])
-    return [(str(link), a["rows"][e - n : e]) for link, n, e in zip(a["links"], a["counts"], ends)]
+    if path is not None:
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                links, counts, rows = f["links"], f["counts"], f["rows"]
+            if not (links.ndim == counts.ndim == 1 and len(links) == len(counts) and counts.dtype.kind == "i"
+                    and (counts >= 0).all() and rows.shape == (counts.sum(), width) and np.isfinite(rows).all()):
+                raise ValueError(f"{path} does not hold per-link rows of width {width}")
+            ends = np.cumsum(counts)
+            return [(str(link), rows[e - n : e]) for link, n, e in zip(links, counts, ends)]
+        except Exception:  # noqa: BLE001 - whatever is wrong with a cache file, it is fitted again
+            pass
+    found = compute()
+    if path is not None:
+        arrays = {"links": np.array([link for link, _ in found], dtype=str), "counts": np.array([len(r) for _, r in found], np.int64),
+                  "rows": np.concatenate([r for _, r in found]) if found else np.zeros((0, width))}
+        tmp = None
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as f:
+                tmp = Path(f.name)
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        except OSError:
+            pass
+        finally:  # after os.replace there is no temporary file left
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+    return found
 
 
 @lru_cache(maxsize=8)
 def _robot_spheres_cached(robot, margin, surface_spacing):
     def fit():  # each sphere a row [x, y, z, radius]
-        spheres = {link: fit_link_spheres(m, margin=margin, surface_spacing=surface_spacing) for link, m in robot.collision_meshes.items()}
-        return _per_link(list(spheres), [np.column_stack([s.centers, s.radii]) for s in spheres.values()])
+        rows = []
+        for link, mesh in robot.collision_meshes.items():
+            s = fit_link_spheres(mesh, margin=margin, surface_spacing=surface_spacing)
+            rows.append((link, np.column_stack([s.centers, s.radii])))
+        return rows
 
-    rows = _from_per_link(_cached_arrays("spheres", robot, {"margin": margin, "surface_spacing": surface_spacing}, fit))
+    rows = _cached_per_link("spheres", robot, {"margin": margin, "surface_spacing": surface_spacing}, fit, 4)
     return {link: LinkSpheres(r[:, :3], r[:, 3]) for link, r in rows}
 
 
@@ -228,10 +242,9 @@ def robot_spheres(robot, *, margin: float = DEFAULT_MARGIN, surface_spacing: flo
 def _convex_part_vertices(robot) -> list[tuple[str, np.ndarray]]:
     """(link, hull vertices (k, 3)) of every convex part of the robot's collision meshes, m, link frame."""
     def parts():
-        found = [(link, np.asarray(h.vertices)) for link, m in robot.collision_meshes.items() for h in _convex_parts(m)]
-        return _per_link([link for link, _ in found], [v for _, v in found])
+        return [(link, np.asarray(h.vertices)) for link, m in robot.collision_meshes.items() for h in _convex_parts(m)]
 
-    return _from_per_link(_cached_arrays("hulls", robot, {}, parts))
+    return _cached_per_link("hulls", robot, {}, parts, 3)
 
 
 def robot_hulls(robot, chain) -> LinkHulls:

@@ -5,6 +5,7 @@ another URDF; package:// mesh paths resolve against the folder above the URDF's 
 """
 
 import hashlib
+import inspect
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -216,8 +217,9 @@ class Robot:
 
     @cached_property
     def collision_digest(self) -> str:
-        """sha256 of what `collision_meshes` is built from: each link's collision elements and its mesh files' bytes."""
-        h = hashlib.sha256()
+        """sha256 of what `collision_meshes` is built from: each link's collision elements, its mesh files' bytes and
+        the code that builds them (OSError where that code has no source, a frozen install)."""
+        h = hashlib.sha256("".join(inspect.getsource(f) for f in (Robot.collision_meshes.func, _pose_matrix)).encode())
         for link, elems in self._collision_elems.items():
             h.update(link.encode())
             for origin, geom in elems:
