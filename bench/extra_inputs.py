@@ -38,7 +38,7 @@ import wgp.features as features  # noqa: E402
 import wgp.train as train  # noqa: E402
 from wgp.dataset import TARGET_SETS, open_dataset  # noqa: E402
 from wgp.robot import load_robot, reach_bound  # noqa: E402
-from wgp.transforms import pose_mul, quat_to_matrix  # noqa: E402
+from wgp.transforms import pose_apply, pose_mul, quat_to_matrix  # noqa: E402
 
 _encode, _dims = features.encode, features.FeatureSpec.dims
 
@@ -81,7 +81,7 @@ def swing(spec, norm, T_W_Oi, T_Oi_G, T_W_Of) -> np.ndarray:
     phi = []
     for T_W_O in (T_W_Oi, T_W_Of):
         T_W_G = pose_mul(np.asarray(T_W_O, np.float64).reshape(-1, 7), grasp)
-        p = T_W_G[:, :3] + np.einsum("nij,j->ni", quat_to_matrix(T_W_G[:, 3:]), wrist)
+        p = pose_apply(T_W_G, wrist)
         phi.append(np.arctan2(p[:, 1], p[:, 0]) / np.pi)
     return np.concatenate([gripper_poses_about_base(spec, norm, T_W_Oi, T_Oi_G, T_W_Of), np.stack(phi, axis=1)], axis=1)
 
@@ -123,7 +123,8 @@ def main(argv=None) -> int:
 
     def dims(spec) -> dict:
         d = dict(_dims.fget(spec))
-        d["pose"] += width if width is not None else 2 * ({"gripper": 3, "gripper_cyl": 2, "swing": 2}[args.inputs] + spec.rot_dim) + 2 * (args.inputs == "swing")
+        extra = {"gripper": 2 * (3 + spec.rot_dim), "gripper_cyl": 2 * (2 + spec.rot_dim), "swing": 2 * (2 + spec.rot_dim) + 2}
+        d["pose"] += width if width is not None else extra[args.inputs]
         return d
 
     def encode(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta=None) -> dict:
