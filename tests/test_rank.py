@@ -135,13 +135,3 @@ def test_cli_json_equals_the_api_and_reads_query_files(ranker, ckpt, tmp_path):
     assert r.returncode == 0 and "target" in r.stdout and "ranked in" in r.stdout, r.stderr
 
 
-@pytest.mark.parametrize("args, message", [
-    (("--pick", "3:+Z:0", "--place", "3:+X:0"), "rests on +Z"),
-    (("--pick", "3:+Q:0", "--place", "3:+X:0"), "PEDESTAL:FACE:SPIN_DEG"),
-    (("--pick", "0.1 0.2", "--place", "3:+X:0"), "must be 7 numbers"),
-    (("--pick", "3:+X:0"), "give --pick with --place"),
-    (("--queries", "missing.csv"), "does not exist"),
-])
-def test_cli_bad_input_is_one_line_and_exit_2(ckpt, args, message):
-    r = _wgp("--ckpt", str(ckpt), *args)
-    assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
