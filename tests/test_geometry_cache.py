@@ -2,6 +2,8 @@
 the meshes gives, a new process reads it instead of fitting, and a file it cannot read is fitted again."""
 
 import io
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -63,8 +65,13 @@ def _forbid_fitting(monkeypatch):
 
 
 def test_a_new_robot_reads_the_cached_geometry_and_it_equals_a_fresh_fit(cache, fresh, monkeypatch):
-    _assert_same(_geometry(load_robot()), fresh)  # a new Robot object: the in-process caches miss; fitted and stored
+    umask = os.umask(0o022)
+    try:
+        _assert_same(_geometry(load_robot()), fresh)  # a new Robot object: the in-process caches miss; fitted and stored
+    finally:
+        os.umask(umask)
     assert sorted(p.name.split("-")[0] for p in cache.iterdir()) == ["hulls", "spheres"]  # no temporary file left
+    assert {stat.S_IMODE(p.stat().st_mode) for p in cache.iterdir()} == {0o644}  # the umask's: other users may read them
     _forbid_fitting(monkeypatch)
     _assert_same(_geometry(load_robot()), fresh)  # another process would see only the files
     with pytest.raises(AssertionError, match="fitted the meshes"):  # another margin is another file

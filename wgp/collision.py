@@ -28,7 +28,6 @@ import hashlib
 import inspect
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from functools import cache, lru_cache
 from importlib import metadata
@@ -51,7 +50,8 @@ from warp_kernels import (
     sweep_collisions,
 )
 
-from .errors import ConfigError, InputError
+from .errors import ConfigError, InputError, WgpError
+from .runs import atomic_file
 from .transforms import check_poses, pose_inv
 
 __all__ = [
@@ -204,18 +204,11 @@ def _cached_per_link(kind: str, robot, params: dict, compute, width: int) -> lis
     if path is not None:
         arrays = {"links": np.array([link for link, _ in found], dtype=str), "counts": np.array([len(r) for _, r in found], np.int64),
                   "rows": np.concatenate([r for _, r in found]) if found else np.zeros((0, width))}
-        tmp = None
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix=".tmp", delete=False) as f:
-                tmp = Path(f.name)
+            with atomic_file(path) as tmp, open(tmp, "wb") as f:  # a file object: np.savez would append .npz to a name
                 np.savez(f, **arrays)
-            os.replace(tmp, path)
-        except OSError:
+        except WgpError:  # the folder cannot be written: no cache
             pass
-        finally:  # after os.replace there is no temporary file left
-            if tmp is not None:
-                tmp.unlink(missing_ok=True)
     return found
 
 
