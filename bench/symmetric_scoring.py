@@ -37,6 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--turns", type=int, default=8, help="turns about the base axis per frame, for IK (1 = none)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
+    if args.turns < 1:
+        ap.error(f"--turns must be at least 1, got {args.turns}")
     torch.set_num_threads(args.threads)
     print(machine_info())
     model, info = train.load_model(args.ckpt)

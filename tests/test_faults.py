@@ -34,7 +34,7 @@ import pytest
 from test_ray import ray_env  # noqa: F401 - the fixture
 from wgp.config import load_run_config
 from wgp.dataset import MANIFEST_NAME, open_dataset
-from wgp.runs import file_sha256
+from wgp.runs import atomic_file, file_sha256
 from wgp.errors import DatasetError
 from wgp.pipeline import run_label
 from wgp.parallel import RAY_TEMP_PREFIX, _processes_under
@@ -335,6 +335,31 @@ def test_a_full_disk_is_one_line_and_leaves_the_files_untouched(toml, partial, t
     r = _finish(_wgp("label", "--preset", "tiny", "--config", str(toml), "--out", str(out), preexec_fn=small_files))
     _assert_one_line_error(r, "cannot write", "shard-00003.parquet", "File too large", "free disk space")
     assert _tree(out) == before
+
+
+def test_a_temporary_file_that_cannot_be_removed_leaves_the_write_error_standing(tmp_path, monkeypatch):
+    """`atomic_file`: where the failed write's temporary file cannot be removed either (a folder the process may
+    not search, another user's file in a sticky folder: EACCES, EPERM), the one-line DatasetError of the write is
+    what the caller gets, and two writers of one file never share a temporary name."""
+    import errno
+    import os
+
+    names = []
+    for _ in range(2):
+        with atomic_file(tmp_path / "a.bin") as tmp:
+            names.append(tmp.name)
+            tmp.write_bytes(b"x")
+    assert names[0] != names[1] and all(n.startswith(f".a.bin.{os.getpid()}.") and n.endswith(".tmp") for n in names)
+
+    def unremovable(self, missing_ok=False):
+        raise PermissionError(errno.EPERM, "Operation not permitted", str(self))
+
+    monkeypatch.setattr(Path, "unlink", unremovable)
+    with pytest.raises(DatasetError, match=r"^cannot write .*b\.bin: No space left on device; free disk space"):
+        with atomic_file(tmp_path / "b.bin") as tmp:
+            tmp.write_bytes(b"partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert not (tmp_path / "b.bin").exists()
 
 
 @needs_unshare

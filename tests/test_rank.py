@@ -133,5 +133,3 @@ def test_cli_json_equals_the_api_and_reads_query_files(ranker, ckpt, tmp_path):
     assert [[g["grasp_id"] for g in q["grasps"]] for q in json.loads(r.stdout)] == api.grasp_id.tolist()
     r = _wgp("--ckpt", str(ckpt), "--pick", f"{near}:+X:0", "--place", f"{far}:-X:0", "--free-spin", "4")
     assert r.returncode == 0 and "target" in r.stdout and "ranked in" in r.stdout, r.stderr
-
-

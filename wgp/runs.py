@@ -19,9 +19,10 @@ import fcntl
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -78,7 +79,7 @@ def atomic_file(path) -> Iterator[Path]:
     folder) becomes a one-line DatasetError and the temporary file is removed; `path` is untouched.
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")  # unguessable, even to a same-pid writer
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         yield tmp
@@ -94,8 +95,8 @@ def atomic_file(path) -> Iterator[Path]:
         reason = os.strerror(e.errno) if e.errno else str(e)
         raise DatasetError(f"cannot write {path}: {reason}; free disk space or choose a writable directory, "
                            f"then rerun the same command") from None
-    finally:
-        if tmp.exists():  # not unlink(missing_ok=True): on a read-only filesystem that raises
+    finally:  # gone after the rename; where it cannot be removed (a read-only or unsearchable folder) the error above stands
+        with suppress(OSError):
             tmp.unlink()
 
 
