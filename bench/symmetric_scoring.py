@@ -51,8 +51,7 @@ def main(argv=None) -> int:
 
     def probabilities(T_W_Oi, T_Oi_G, T_W_Of, meta) -> np.ndarray:
         blocks = {k: torch.from_numpy(v) for k, v in encode(spec, norm, T_W_Oi, T_Oi_G, T_W_Of, meta).items()}
-        with torch.inference_mode():
-            return torch.sigmoid(train._forward(model, blocks, slice(None))).numpy()
+        return train._predict(model, blocks, np.arange(n))
 
     plain = probabilities(T_W_Oi, T_Oi_G, T_W_Of, meta)
     ik, col = np.zeros(n), np.zeros(n)
